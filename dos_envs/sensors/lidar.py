@@ -1,0 +1,80 @@
+"""Multi-channel spinning LiDAR over the same prism geometry as the cameras (shared ray-casting core).
+
+Beams: `azimuth_steps` horizontal directions x `channels` elevations. A beam returns the first box surface it
+meets (front face or roof) or, failing that, the ground, if within `range` (3D distance from the mount).
+Output: float32 (P, 4) points (x, y, z, intensity) in the ego frame (x forward, y left, z up from the ground)
+and an int8 (P,) validity mask; when more than P beams return, an evenly spaced subset is kept, so the drop
+is deterministic and spread over the whole sweep.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from dos_envs.common.scene import RoadMap, Scene
+from dos_envs.sensors import palette
+from dos_envs.sensors.palette import ActorLooks
+from dos_envs.sensors.raycast import PixelHits, ego_to_world
+
+
+class Lidar:
+    """Per-config constants (beam directions, slopes, ground returns) and `scan`."""
+
+    def __init__(self, cfg: dict[str, Any]) -> None:
+        self.range = cfg["range"]
+        self.points = cfg["points"]
+        mount_x, mount_y, self.mount_height = cfg["mount"]
+        elevation = np.radians(np.linspace(cfg["elevation_min"], cfg["elevation_max"], cfg["channels"]))
+        azimuth = np.arange(cfg["azimuth_steps"]) * (2 * np.pi / cfg["azimuth_steps"])
+        self.directions = np.stack([np.cos(azimuth), np.sin(azimuth)], axis=-1)  # (A, 2)
+        self.origins = np.broadcast_to(np.array([mount_x, mount_y]), self.directions.shape)
+        self.slopes = np.broadcast_to(np.tan(elevation)[:, None], (elevation.size, azimuth.size))  # (C, A)
+
+        with np.errstate(divide="ignore"):
+            ground_distance = np.where(self.slopes < 0, -self.mount_height / self.slopes, np.inf)
+        self.ground_returns = np.hypot(ground_distance, self.mount_height) <= self.range  # (C, A)
+        self.ground_points = self.origins[None] + np.where(self.ground_returns, ground_distance, 0)[..., None] * self.directions[None]
+
+    def returns_from_boxes(self, hits: PixelHits) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Beams that hit a box within range: flat beam index, (ray, layer) gather index, distance, height."""
+        flat, gather = hits.covered()
+        distance, z, _ = hits.geometry(flat, gather)
+        in_range = np.hypot(distance, z - self.mount_height) <= self.range
+        return flat[in_range], gather[in_range], distance[in_range], z[in_range]
+
+    def boxes_seen(self, hits: PixelHits) -> np.ndarray:
+        """Indices into EgoBoxes of boxes that return at least one point."""
+        _, gather, _, _ = self.returns_from_boxes(hits)
+        return np.unique(hits.columns.box.ravel()[gather])
+
+    def scan(self, hits: PixelHits, looks: ActorLooks, scene: Scene, roadmap: RoadMap) -> tuple[np.ndarray, np.ndarray]:
+        """(P, 4) float32 points and (P,) int8 mask."""
+        n_beams = hits.layer.size
+        cloud = np.zeros((n_beams, 4), dtype=np.float32)
+        valid = np.zeros(n_beams, dtype=bool)
+
+        ground = np.flatnonzero(self.ground_returns.ravel() & (hits.layer.ravel() < 0))
+        if ground.size:
+            p = self.ground_points.reshape(-1, 2)[ground]
+            cloud[ground, :2] = p
+            cloud[ground, 3] = palette.GROUND_REFLECTIVITY[roadmap.lookup(ego_to_world(scene, p))]
+            valid[ground] = True
+
+        flat, gather, distance, z = self.returns_from_boxes(hits)
+        if flat.size:
+            rays = flat % hits.layer.shape[1]
+            cloud[flat, :2] = self.origins[rays] + distance[:, None] * self.directions[rays]
+            cloud[flat, 2] = z
+            box = hits.columns.box.ravel()[gather]
+            cloud[flat, 3] = palette.ACTOR_REFLECTIVITY[looks.at(box, z)]
+            valid[flat] = True
+
+        returned = np.flatnonzero(valid)
+        if returned.size > self.points:  # evenly spaced subset: deterministic and unbiased over the sweep
+            returned = returned[np.linspace(0, returned.size - 1, self.points).astype(np.int64)]
+        points = np.zeros((self.points, 4), dtype=np.float32)
+        points[: returned.size] = cloud[returned]
+        mask = np.zeros(self.points, dtype=np.int8)
+        mask[: returned.size] = 1
+        return points, mask
