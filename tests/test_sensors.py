@@ -201,3 +201,16 @@ def test_bad_config_raises_naming_key_and_range(config, key, valid):
     with pytest.raises(ValueError) as error:
         SensorSuite(config)
     assert f"'{key}'" in str(error.value) and valid in str(error.value)
+
+
+def test_dashboard_composes_all_panels(suite, roadmap):
+    from dos_envs.sensors.dashboard import dashboard_image
+
+    scene = scene_with(at(TRUCK, 20, 0), at(CAR, 35, 0), at(CAR, 10, 4))
+    obs, visible = suite.observe_with_visibility(scene, roadmap)
+    bev = np.zeros((50, 50), dtype=np.float32)
+    bev[20:30, 20:30] = 1.0
+    image = dashboard_image(obs, scene, roadmap, visible, {"BEV label": bev})
+    assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
+    assert image.shape[0] >= 400 and image.shape[1] >= 800  # 2 rows of 4 panels
+    assert (image.reshape(-1, 3) == (255, 0, 0)).all(axis=1).any()  # the hidden car's red marker
