@@ -1,0 +1,32 @@
+"""CleanRL-style command lines: a script's arguments are one dataclass; each field is a `--flag` (dashes or
+underscores) with the field's default and the `help` text from the field's metadata."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from collections.abc import Sequence
+from typing import TypeVar, get_type_hints
+
+A = TypeVar("A")
+
+
+def _bool(text: str) -> bool:
+    if text.lower() in ("1", "true", "yes", "on"):
+        return True
+    if text.lower() in ("0", "false", "no", "off"):
+        return False
+    raise argparse.ArgumentTypeError(f"not a boolean: {text!r}")
+
+
+def parse_args(cls: type[A], argv: Sequence[str] | None = None, description: str | None = None) -> A:
+    """Parse `argv` into an instance of the dataclass `cls` (str, int, float, bool and `X | None` fields)."""
+    parser = argparse.ArgumentParser(description=description or cls.__doc__,
+                                     formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    hints = get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        kind = hints[f.name]
+        base = next((t for t in getattr(kind, "__args__", ()) if t is not type(None)), kind)
+        flags = dict.fromkeys([f"--{f.name.replace('_', '-')}", f"--{f.name}"])
+        parser.add_argument(*flags, dest=f.name, default=f.default,
+                            type=_bool if base is bool else base, help=f.metadata.get("help", " "))
+    return cls(**vars(parser.parse_args(argv)))

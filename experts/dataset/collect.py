@@ -1,0 +1,241 @@
+"""dos-collect: drive the privileged expert through DOS scenarios and write the training dataset (DESIGN §6).
+
+    dos-collect --scenarios all --episodes 100 --workers 8 --out data/        # procedural variants
+    dos-collect --scenarios all --episodes 0 --cases train --case-repeats 20 --out data/   # train cases 0-4
+    dos-collect --backend ray --workers 32 ...                                # same dataset, on Ray
+    dos-collect stats --out data/                                             # dataset statistics
+
+Episodes are defined by their seeds: episode `number` of `scenario` gets its environment and noise seeds
+from (--seed, scenario, source, number, repeat) alone, so the dataset does not depend on the number of
+workers, the backend or the order episodes finish in. Each finished episode becomes one shard, written
+atomically; rerunning the same command skips the shards that exist and continues, so a killed collection
+resumed ends identical to an uninterrupted one. Only the train-split cases (0-4) can be collected; the eval
+cases (5-24) are refused.
+
+Noise: from time to time (--noise-rate per step) a burst of --noise-duration seconds adds a triangular
+ramp to a random peak offset to the executed controls; the recorded `expert_action` stays the expert's
+clean action, so the data shows recoveries labelled with the expert's intention (see `recorder.py`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import json
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from dos_envs import EVAL_CASES, SCENARIOS, TRAIN_CASES
+from experts.dataset.args import parse_args
+from experts.dataset.index import SHARD_DIR, append_entry, reconcile, summarize
+from experts.dataset.pool import BACKENDS, imap_unordered
+from experts.dataset.recorder import EpisodeRecorder
+from experts.dataset.shard import SHARD_SUFFIX, remove_stale_tmp, write_shard
+
+FORMAT_VERSION = 1
+SETTINGS_NAME = "dataset.json"
+SOURCES = ("procedural", "case")
+
+
+@dataclass
+class Args:
+    """Collect the privileged expert's driving (with recovery noise) into per-episode shards."""
+
+    out: str = field(default="data", metadata={"help": "dataset root (shards/, index.jsonl, dataset.json)"})
+    scenarios: str = field(default="all", metadata={"help": f"'all' or a comma list of {', '.join(SCENARIOS)}"})
+    episodes: int = field(default=10, metadata={"help": "procedural episodes per scenario"})
+    cases: str = field(default="", metadata={"help": "'train' (cases 0-4) or a comma list of train cases"})
+    case_repeats: int = field(default=1, metadata={"help": "episodes per train case (each with its own noise)"})
+    seed: int = field(default=0, metadata={"help": "base seed all episode seeds derive from"})
+    workers: int = field(default=1, metadata={"help": "parallel episode workers"})
+    backend: str = field(default="local", metadata={"help": f"one of {BACKENDS}"})
+    ray_address: str | None = field(default=None, metadata={"help": "Ray cluster address (default: local)"})
+    noise_rate: float = field(default=0.02, metadata={"help": "probability per step that a noise burst starts"})
+    noise_duration: float = field(default=1.5, metadata={"help": "longest noise burst (s)"})
+    noise_steer: float = field(default=0.4, metadata={"help": "std of a burst's peak steering offset"})
+    noise_accel: float = field(default=0.4, metadata={"help": "std of a burst's peak acceleration offset"})
+    max_steps: int = field(default=1000, metadata={"help": "safety cap on steps per episode"})
+    env_config: str = field(default="{}", metadata={"help": "JSON merged into every environment config"})
+    env_factory: str = field(default="experts.dataset.collect:make_dos_env",
+                             metadata={"help": "module:function(scenario, config) -> env"})
+    expert: str = field(default="experts.expert:PrivilegedExpert", metadata={"help": "module:class of the expert"})
+
+
+# The settings that change what an episode contains; a dataset root holds one setting (dataset.json).
+CONTENT_SETTINGS = ("seed", "noise_rate", "noise_duration", "noise_steer", "noise_accel", "max_steps",
+                    "env_config", "env_factory", "expert")
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode: a procedural variant `number` of `scenario`, or `repeat` of train case `number`."""
+
+    scenario: str
+    source: str
+    number: int
+    repeat: int = 0
+
+    @property
+    def name(self) -> str:
+        tag = f"p{self.number:06d}" if self.source == "procedural" else f"c{self.number:02d}-r{self.repeat:04d}"
+        return f"{self.scenario}-{tag}"
+
+    @property
+    def relpath(self) -> str:
+        return f"{SHARD_DIR}/{self.scenario}/{self.name}{SHARD_SUFFIX}"
+
+    def seeds(self, base_seed: int) -> tuple[int, int]:
+        """(environment seed, noise seed), a function of the spec and the base seed only."""
+        entropy = [base_seed, SCENARIOS[self.scenario][1], SOURCES.index(self.source), self.number, self.repeat]
+        env_seed, noise_seed = np.random.SeedSequence(entropy).generate_state(2)
+        return int(env_seed >> 1), int(noise_seed)
+
+
+@dataclass(frozen=True)
+class Job:
+    spec: EpisodeSpec
+    settings: dict[str, Any]
+    root: str
+
+
+def make_dos_env(scenario: str, config: dict[str, Any]):
+    import gymnasium as gym
+
+    return gym.make(SCENARIOS[scenario][0], config=config)
+
+
+def load_object(path: str) -> Any:
+    module, _, attr = path.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def parse_cases(text: str) -> list[int]:
+    if not text:
+        return []
+    cases = list(TRAIN_CASES) if text == "train" else [int(c) for c in text.split(",")]
+    bad = [c for c in cases if c not in TRAIN_CASES]
+    if bad:
+        kind = "eval-split" if all(c in EVAL_CASES for c in bad) else "unknown"
+        raise ValueError(f"cases {bad} are {kind} cases; only the train split {list(TRAIN_CASES)} may be collected")
+    return cases
+
+
+def episode_specs(args: Args) -> list[EpisodeSpec]:
+    names = list(SCENARIOS) if args.scenarios == "all" else args.scenarios.split(",")
+    unknown = [n for n in names if n not in SCENARIOS]
+    if unknown:
+        raise ValueError(f"unknown scenarios {unknown}; choose from {list(SCENARIOS)}")
+    specs = [EpisodeSpec(n, "procedural", i) for n in names for i in range(args.episodes)]
+    specs += [EpisodeSpec(n, "case", c, r) for n in names for c in parse_cases(args.cases)
+              for r in range(args.case_repeats)]
+    return specs
+
+
+class ControlNoise:
+    """Noise bursts on the executed action: a triangular ramp up to a random peak offset and back down."""
+
+    def __init__(self, rng: np.random.Generator, rate: float, max_steps: int, std: tuple[float, float]):
+        self.rng, self.rate, self.max_steps, self.std = rng, rate, max_steps, np.asarray(std)
+        self.profile = np.zeros((0, 2))
+
+    def __call__(self, action: np.ndarray) -> tuple[np.ndarray, bool]:
+        """(executed action, whether noise was added)."""
+        if len(self.profile) == 0 and self.max_steps >= 2 and self.rng.random() < self.rate:
+            steps = int(self.rng.integers(2, self.max_steps + 1))
+            ramp = 1.0 - np.abs(np.linspace(-1.0, 1.0, steps + 2)[1:-1])
+            self.profile = ramp[:, None] * self.rng.normal(0.0, self.std)
+        if len(self.profile) == 0:
+            return np.asarray(action, dtype=np.float32), False
+        offset, self.profile = self.profile[0], self.profile[1:]
+        return np.clip(action + offset, -1.0, 1.0).astype(np.float32), True
+
+
+def run_episode(job: Job) -> dict[str, Any]:
+    """Drive one episode, write its shard atomically, return its index entry (runs in a worker)."""
+    spec, s = job.spec, job.settings
+    env_seed, noise_seed = spec.seeds(s["seed"])
+    expert_cls = load_object(s["expert"])
+    env_config = {**getattr(expert_cls, "env_config", {}), **json.loads(s["env_config"])}
+    env = load_object(s["env_factory"])(spec.scenario, env_config)
+    expert = expert_cls()
+    frame_rate = float(getattr(env.unwrapped, "config", {}).get("policy_frequency", 10))
+    noise = ControlNoise(np.random.default_rng(noise_seed), s["noise_rate"],
+                         int(round(s["noise_duration"] * frame_rate)), (s["noise_accel"], s["noise_steer"]))
+    options = {"case": spec.number} if spec.source == "case" else None
+    obs, info = env.reset(seed=env_seed, options=options)
+    expert.reset()
+    recorder = EpisodeRecorder(frame_rate)
+    terminated = truncated = False
+    while not (terminated or truncated) and len(recorder) < s["max_steps"]:
+        clean = np.asarray(expert.act(obs, info), dtype=np.float32)
+        executed, noisy = noise(clean)
+        recorder.add(info["privileged"], clean, executed, noisy)
+        obs, _, terminated, truncated, info = env.step(executed)
+    arrays = recorder.finish(env.unwrapped.roadmap)
+    env.close()
+    meta = {**dataclasses.asdict(spec), "name": spec.name, "case": spec.number if spec.source == "case" else None,
+            "seed": env_seed, "noise_seed": noise_seed, "frame_rate": frame_rate, "terminated": bool(terminated),
+            "format_version": FORMAT_VERSION, "settings": s, "metrics": _jsonable(info.get("metrics"))}
+    path = Path(job.root) / spec.relpath
+    sha = write_shard(path, arrays, meta)
+    return summarize(meta, arrays, spec.relpath, sha, path.stat().st_size)
+
+
+def _jsonable(value: Any) -> Any:
+    try:
+        return json.loads(json.dumps(value, default=float))
+    except (TypeError, ValueError):
+        return None
+
+
+def check_settings(root: Path, settings: dict[str, Any]) -> None:
+    """Record the content settings in a new root; refuse to extend a root collected with other settings."""
+    path = root / SETTINGS_NAME
+    if path.exists():
+        stored = json.loads(path.read_text())
+        if stored != settings:
+            diff = {k: (stored.get(k), settings.get(k)) for k in settings if stored.get(k) != settings.get(k)}
+            raise ValueError(f"{root} holds a dataset collected with other settings (stored, asked): {diff}")
+    else:
+        path.write_text(json.dumps(settings, indent=1, sort_keys=True) + "\n")
+
+
+def collect(args: Args) -> dict[str, dict[str, Any]]:
+    """Collect every episode of `args` not yet in `args.out`; returns the final index (name -> entry)."""
+    root = Path(args.out)
+    root.mkdir(parents=True, exist_ok=True)
+    settings = {k: getattr(args, k) for k in CONTENT_SETTINGS}
+    check_settings(root, settings)
+    remove_stale_tmp(root)
+    done = reconcile(root)
+    specs = episode_specs(args)
+    todo = [Job(spec, settings, str(root)) for spec in specs if spec.name not in done]
+    print(f"{len(specs)} episodes asked, {len(specs) - len(todo)} already in {root}, collecting {len(todo)} "
+          f"with {args.workers} worker(s) on {args.backend}", file=sys.stderr)
+    frames, start = 0, time.perf_counter()
+    with tqdm(total=len(todo), unit="ep", dynamic_ncols=True) as bar:
+        for entry in imap_unordered(run_episode, todo, args.backend, args.workers, args.ray_address):
+            append_entry(root, entry)
+            frames += entry["frames"]
+            bar.set_postfix(frames=frames, fps=f"{frames / (time.perf_counter() - start):.1f}")
+            bar.update()
+    return reconcile(root)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["stats"]:
+        from experts.dataset.stats import main as stats_main
+
+        return stats_main(argv[1:])
+    collect(parse_args(Args, argv))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,102 @@
+"""`ClipDataset`: clips of consecutive frames for ReasonNet's temporal module, with every label and sensor.
+
+A clip is `clip_len` consecutive frames of one episode (default CLIP_LEN = T_s·τ + 4 = 12: the short-term
+memory bank spans T_s·τ = 8 frames, plus history for the long-term buffer). Each item is a dict of tensors
+with a leading time axis (clip_len, ...): every per-frame array of the shard (measurements, actions, labels,
+`label_clean`, the ego pose) plus, when a `render` callable is given, the sensors it returns for each frame
+from the stored scene and the episode's road map (`render(scene, roadmap) -> dict[str, ndarray]`, e.g.
+`SensorRenderer(config)` around `dos_envs.sensors.SensorSuite`). Also `episode` (index position) and
+`start` (first frame).
+
+Each loader worker keeps its last `cache_shards` episodes in memory; a shard that cannot be read raises
+`ShardError` naming the file (and with `verify=True` a shard whose sha256 differs from the index does too).
+"""
+from __future__ import annotations
+
+import os
+from collections import OrderedDict
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from dos_envs.common.scene import RoadMap, Scene
+from experts.dataset.index import read_index
+from experts.dataset.shard import Shard, ShardError, file_sha256
+
+T_S, TAU = 4, 2  # DESIGN §7: short-term buffer size and memory update interval
+CLIP_LEN = T_S * TAU + 4
+# Per-episode arrays that are not per-frame values (the packed actors and the road map).
+_EPISODE_KEYS = ("actor_offsets", "roadmap_grid", "roadmap_origin")
+Renderer = Callable[[Scene, RoadMap], Mapping[str, np.ndarray]]
+
+
+class SensorRenderer:
+    """Picklable `render` callable around the sensor suite; builds it lazily once per loader worker."""
+
+    def __init__(self, config: Mapping[str, Any] | None = None):
+        self.config = dict(config or {})
+        self._suite = None
+
+    def __call__(self, scene: Scene, roadmap: RoadMap) -> Mapping[str, np.ndarray]:
+        if self._suite is None:
+            from dos_envs.sensors import SensorSuite
+
+            self._suite = SensorSuite(self.config)
+        return self._suite.observe(scene, roadmap)
+
+    def __getstate__(self):
+        return {"config": self.config, "_suite": None}
+
+
+class ClipDataset(Dataset):
+    """Clips of `clip_len` frames every `stride` frames from the episodes of a collected dataset root."""
+
+    def __init__(self, root: str | os.PathLike, clip_len: int = CLIP_LEN, stride: int = 1,
+                 render: Renderer | None = None, scenarios: Sequence[str] | None = None,
+                 cache_shards: int = 4, verify: bool = False):
+        self.root = Path(root)
+        self.clip_len, self.render, self.cache_shards, self.verify = clip_len, render, cache_shards, verify
+        self.entries = [e for e in read_index(self.root) if scenarios is None or e["scenario"] in scenarios]
+        starts = [(i, s) for i, e in enumerate(self.entries) for s in range(0, e["frames"] - clip_len + 1, stride)]
+        self.clips = np.array(starts, dtype=np.int64).reshape(-1, 2)
+        self._cache: OrderedDict[int, Shard] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self.clips)
+
+    def shard(self, episode: int) -> Shard:
+        """The loaded shard of index entry `episode` (LRU-cached per worker)."""
+        if episode in self._cache:
+            self._cache.move_to_end(episode)
+            return self._cache[episode]
+        entry = self.entries[episode]
+        path = self.root / entry["path"]
+        if self.verify and file_sha256(path) != entry["sha256"]:
+            raise ShardError(f"shard {path} does not match the sha256 in {self.root / 'index.jsonl'}")
+        shard = Shard(path)
+        if shard.num_frames != entry["frames"]:
+            raise ShardError(f"shard {path} has {shard.num_frames} frames, the index says {entry['frames']}")
+        self._cache[episode] = shard
+        while len(self._cache) > self.cache_shards:
+            self._cache.popitem(last=False)
+        return shard
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        episode, start = (int(v) for v in self.clips[i])
+        shard = self.shard(episode)
+        frames = slice(start, start + self.clip_len)
+        item = {k: torch.from_numpy(np.ascontiguousarray(v[frames])) for k, v in shard.arrays.items()
+                if k not in _EPISODE_KEYS and not k.startswith("actor_")}
+        if self.render is not None:
+            roadmap = shard.roadmap
+            views = [self.render(shard.scene(t), roadmap) for t in range(start, start + self.clip_len)]
+            item.update({k: torch.from_numpy(np.stack([v[k] for v in views])) for k in views[0]})
+        item["episode"], item["start"] = episode, start
+        return item
+
+    def __getstate__(self):  # loader workers start with an empty cache
+        return {**self.__dict__, "_cache": OrderedDict()}
