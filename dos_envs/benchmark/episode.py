@@ -1,0 +1,119 @@
+"""Running one episode inside a worker process and recording what came of it."""
+from __future__ import annotations
+
+import contextlib
+import random
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from dos_envs.agent import Agent
+from dos_envs.benchmark.agents import AgentRecipe
+from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, atomic_path, episode_record
+
+# A guard against an env that never ends its episode (its own route timeout should end it long before):
+# the episode is recorded as an error instead of stalling the worker forever.
+MAX_EPISODE_STEPS = 20_000
+DEFAULT_POLICY_HZ = 10
+
+
+class EpisodeRunner:
+    """Runs episodes for one worker: one agent for all of them, and one env kept while consecutive episodes
+    share its scenario (and render mode). Every outcome, exceptions included, ends up as a record on disk."""
+
+    def __init__(self, recipe: AgentRecipe, identity: AgentIdentity, store: RecordStore) -> None:
+        self.recipe = recipe
+        self.identity = identity
+        self.store = store
+        self.agent: Agent | None = None
+        self.env: gym.Env | None = None
+        self.env_key: tuple[str, bool] | None = None
+
+    def run(self, episode: Episode) -> dict[str, Any]:
+        """Run `episode`, write its record and return it."""
+        start = time.perf_counter()
+        steps = 0
+        try:
+            metrics, steps = self._drive(episode)
+            error = None
+        except Exception:
+            metrics, error = None, traceback.format_exc()
+            self._close_env()  # an env that raised may be left in any state: the next episode gets a fresh one
+        record = episode_record(
+            self.identity, episode, metrics=metrics, steps=steps, wall_time_s=time.perf_counter() - start, error=error
+        )
+        try:
+            self.store.write(record, episode)
+        except TypeError:  # metrics that are not JSON-serialisable break the env contract: record that instead
+            record = {**record, "metrics": None, "error": traceback.format_exc()}
+            self.store.write(record, episode)
+        return record
+
+    def close(self) -> None:
+        self._close_env()
+
+    def _drive(self, episode: Episode) -> tuple[dict[str, Any], int]:
+        if self.agent is None:
+            self.agent = self.recipe.build()
+        env = self._env_for(episode)
+        _seed_global_rngs(episode.seed)
+        self.agent.reset()
+        obs, info = env.reset(seed=episode.seed, options={"case": episode.case})
+        frames = [env.render()] if episode.video else []
+        for step in range(1, MAX_EPISODE_STEPS + 1):
+            action = np.asarray(self.agent.act(obs, info), dtype=np.float32)
+            obs, _, terminated, truncated, info = env.step(action)
+            if episode.video:
+                frames.append(env.render())
+            if terminated or truncated:
+                break
+        else:
+            raise RuntimeError(f"the episode did not end within {MAX_EPISODE_STEPS} steps")
+        if "metrics" not in info:
+            raise RuntimeError("the env ended the episode without info['metrics']")
+        if episode.video:
+            config = getattr(env.unwrapped, "config", {})
+            save_gif(frames, self.store.video_path(episode), fps=config.get("policy_frequency", DEFAULT_POLICY_HZ))
+        return info["metrics"], step
+
+    def _env_for(self, episode: Episode) -> gym.Env:
+        key = (episode.env_id, episode.video)
+        if self.env_key != key:
+            self._close_env()
+            render_mode = "rgb_array" if episode.video else None
+            self.env = gym.make(episode.env_id, config=self.identity.env_config, render_mode=render_mode)
+            self.env_key = key
+        assert self.env is not None
+        return self.env
+
+    def _close_env(self) -> None:
+        if self.env is not None:
+            # An env that just raised may raise again on close; the episode's error is already recorded.
+            with contextlib.suppress(Exception):
+                self.env.close()
+        self.env, self.env_key = None, None
+
+
+def _seed_global_rngs(seed: int) -> None:
+    """Seed the global RNGs: the Agent interface passes no seed, so this is how a stochastic agent's draws
+    follow the repeat's seed. Torch is seeded only if the agent already imported it (importing it is slow)."""
+    random.seed(seed)
+    np.random.seed(seed)
+    if "torch" in sys.modules:
+        sys.modules["torch"].manual_seed(seed)
+
+
+def save_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
+    """Save RGB uint8 frames as a looping GIF at `fps` frames per second."""
+    from PIL import Image
+
+    images = [Image.fromarray(np.asarray(frame, dtype=np.uint8)) for frame in frames]
+    with atomic_path(path) as tmp:
+        images[0].save(
+            tmp, format="GIF", save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0
+        )

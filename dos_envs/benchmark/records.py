@@ -1,0 +1,152 @@
+"""The on-disk layout of a benchmark run: one JSON record per episode, written atomically, and the rules that
+decide which recorded episodes a rerun may keep.
+
+    <out>/episodes/<scenario>/case<k>_rep<r>.json   one record per episode (metrics, or the error traceback)
+    <out>/videos/<scenario>_case<k>_rep<r>.gif      top-down videos of the episodes asked for
+    <out>/summary.csv, <out>/summary.json           the table (written by `summary.py`)
+"""
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+
+class RunError(RuntimeError):
+    """A run that must not start, e.g. because its output folder belongs to another agent."""
+
+
+@dataclass(frozen=True)
+class Episode:
+    """One episode to run: a fixed case of a scenario, in one repeat."""
+
+    scenario: str
+    env_id: str
+    case: int
+    repeat: int
+    seed: int
+    video: bool = False
+
+    @property
+    def name(self) -> str:
+        return f"{self.scenario}/case{self.case}_rep{self.repeat}"
+
+
+@dataclass(frozen=True)
+class AgentIdentity:
+    """What makes episodes recorded earlier comparable with this run's: the same agent, built the same way,
+    driving the same env config. Values are stored as they read back from JSON, so they compare equal."""
+
+    agent: str
+    agent_kwargs: dict[str, Any]
+    env_config: dict[str, Any]
+    privileged: bool
+
+    @classmethod
+    def of(cls, agent: str, agent_kwargs: dict[str, Any], env_config: dict[str, Any], privileged: bool):
+        return cls(agent, _json_roundtrip(agent_kwargs), _json_roundtrip(env_config), bool(privileged))
+
+    def matches(self, record: dict[str, Any]) -> bool:
+        return all(record.get(key) == value for key, value in asdict(self).items())
+
+
+def _json_roundtrip(value: Any) -> Any:
+    return json.loads(json.dumps(value))
+
+
+def episode_record(
+    identity: AgentIdentity,
+    episode: Episode,
+    *,
+    metrics: dict[str, Any] | None,
+    steps: int,
+    wall_time_s: float,
+    error: str | None,
+) -> dict[str, Any]:
+    """The JSON record of one episode: `metrics` when it finished, else the `error` traceback."""
+    return {
+        **asdict(identity),
+        "scenario": episode.scenario,
+        "env_id": episode.env_id,
+        "case": episode.case,
+        "repeat": episode.repeat,
+        "seed": episode.seed,
+        "metrics": metrics,
+        "steps": steps,
+        "wall_time_s": round(wall_time_s, 3),
+        "error": error,
+    }
+
+
+@contextlib.contextmanager
+def atomic_path(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside `path` to write to; it replaces `path` only if the block succeeds, so a
+    killed writer never leaves a half-written file under the final name."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp_name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    tmp = Path(tmp_name)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def write_json(path: Path, data: Any) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2) + "\n")
+
+
+class RecordStore:
+    """The episode records and videos under one output folder."""
+
+    def __init__(self, out_dir: Path) -> None:
+        self.out_dir = Path(out_dir)
+        self.episodes_dir = self.out_dir / "episodes"
+        self.videos_dir = self.out_dir / "videos"
+
+    def record_path(self, episode: Episode) -> Path:
+        return self.episodes_dir / episode.scenario / f"case{episode.case}_rep{episode.repeat}.json"
+
+    def video_path(self, episode: Episode) -> Path:
+        return self.videos_dir / f"{episode.scenario}_case{episode.case}_rep{episode.repeat}.gif"
+
+    def write(self, record: dict[str, Any], episode: Episode) -> None:
+        write_json(self.record_path(episode), record)
+
+    def read(self, episode: Episode) -> dict[str, Any] | None:
+        """The episode's record, or None when there is none (or it cannot be parsed, so it is run again)."""
+        try:
+            return json.loads(self.record_path(episode).read_text())
+        except (FileNotFoundError, json.JSONDecodeError):
+            return None
+
+    def check_owner(self, identity: AgentIdentity) -> None:
+        """Refuse an output folder holding records of another agent: mixing them would corrupt the table."""
+        for path in sorted(self.episodes_dir.glob("*/*.json")):
+            try:
+                agent = json.loads(path.read_text()).get("agent")
+            except json.JSONDecodeError:
+                continue
+            if agent != identity.agent:
+                raise RunError(
+                    f"{self.out_dir} holds episodes of agent {agent!r} (e.g. {path}), not {identity.agent!r}; "
+                    f"choose another --out"
+                )
+
+    def is_done(self, episode: Episode, identity: AgentIdentity) -> bool:
+        """Whether a rerun may keep the episode's record: it finished without error, with this agent and
+        config, and its video exists if one is asked for. Error records are always run again."""
+        record = self.read(episode)
+        return (
+            record is not None
+            and record.get("error") is None
+            and identity.matches(record)
+            and (not episode.video or self.video_path(episode).is_file())
+        )

@@ -1,0 +1,250 @@
+"""`dos-bench`: evaluate an agent on the DOS cases and print the paper's table.
+
+The command-line arguments are the fields of one dataclass, `RunSpec`; notebooks call the same thing with
+`run_benchmark(RunSpec(agent="constant-speed", split="train"))`, which returns a `Summary`.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+from collections.abc import Sequence
+from dataclasses import MISSING, asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+import dos_envs
+from dos_envs.benchmark.agents import AGENTS, AgentError, resolve_agent
+from dos_envs.benchmark.pool import run_episodes
+from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
+from dos_envs.benchmark.summary import Summary, table_row
+
+SPLITS: dict[str, tuple[int, ...]] = {
+    "train": tuple(dos_envs.TRAIN_CASES),
+    "eval": tuple(dos_envs.EVAL_CASES),
+    "all": tuple(range(dos_envs.NUM_CASES)),
+}
+ALL = "all"
+
+
+def default_workers() -> int:
+    return min(2, os.cpu_count() or 1)
+
+
+def _option(default: Any = MISSING, help: str = "", **kwargs: Any) -> Any:
+    """A RunSpec field with its command-line help, so the help is written once."""
+    return field(default=default, metadata={"help": help}, **kwargs)
+
+
+@dataclass
+class RunSpec:
+    """One benchmark run. `__post_init__` checks every field and resolves "all" and the split, so that
+    `scenarios`, `cases` and `video` hold exactly what will run. Lists may also be given as comma-separated
+    strings, as on the command line."""
+
+    agent: str = _option("expert", f"{', '.join(AGENTS)}; or module:Class; or sb3:[ALGO:]model.zip")
+    agent_kwargs: dict[str, Any] = _option(help="JSON object of agent constructor arguments", default_factory=dict)
+    scenarios: Sequence[str] = _option((ALL,), f"comma-separated: {', '.join(dos_envs.SCENARIOS)}; or all")
+    split: str = _option("eval", "case split: train (0-4), eval (5-24) or all (0-24)")
+    cases: Sequence[int] | None = _option(None, f"comma-separated cases 0..{dos_envs.NUM_CASES - 1} (overrides --split)")
+    repeats: int = _option(1, "runs of every case")
+    seed: int = _option(0, "base seed; repeat r uses seed + r")
+    workers: int = _option(help="parallel worker processes", default_factory=default_workers)
+    out: str | Path | None = _option(None, "output folder; reruns on it resume (default: results/<agent>)")
+    video: Sequence[str] = _option((), "save GIFs of these episodes: scenario:case,... or all")
+
+    def __post_init__(self) -> None:
+        scenario_names = list(dos_envs.SCENARIOS)
+        scenarios = _items(self.scenarios)
+        self.scenarios = tuple(scenario_names if ALL in scenarios else dict.fromkeys(scenarios))
+        for name in self.scenarios:
+            if name not in dos_envs.SCENARIOS:
+                raise ValueError(f"unknown scenario {name!r}; valid: {', '.join([*scenario_names, ALL])}")
+        if self.split not in SPLITS:
+            raise ValueError(f"unknown split {self.split!r}; valid: {', '.join(SPLITS)}")
+        self.cases = tuple(SPLITS[self.split] if self.cases is None else dict.fromkeys(self.cases))
+        for case in self.cases:
+            _check_case(case)
+        if self.repeats < 1 or self.workers < 1:
+            raise ValueError(f"repeats and workers must be at least 1, got {self.repeats} and {self.workers}")
+        if not isinstance(self.agent_kwargs, dict):
+            raise ValueError(f"agent_kwargs must be a JSON object (a dict), got {self.agent_kwargs!r}")
+        self.out = Path(self.out) if self.out is not None else Path("results") / re.sub(r"[^\w.-]+", "_", self.agent)
+        self.video = self._resolve_video(_items(self.video))
+
+    def _resolve_video(self, items: list[str]) -> tuple[str, ...]:
+        if ALL in items:
+            return tuple(f"{scenario}:{case}" for scenario in self.scenarios for case in self.cases)
+        resolved = []
+        for item in items:
+            scenario, _, case = item.partition(":")
+            try:
+                case_number = int(case)
+            except ValueError:
+                raise ValueError(f"video item {item!r} is not 'scenario:case' (e.g. parked_cars:5) or 'all'") from None
+            if scenario not in self.scenarios or case_number not in self.cases:
+                raise ValueError(f"video item {item!r} is not among this run's scenarios and cases")
+            resolved.append(f"{scenario}:{case_number}")
+        return tuple(dict.fromkeys(resolved))
+
+    def episodes(self) -> list[Episode]:
+        return [
+            Episode(
+                scenario=scenario,
+                env_id=dos_envs.SCENARIOS[scenario][0],
+                case=case,
+                repeat=repeat,
+                seed=self.seed + repeat,
+                video=f"{scenario}:{case}" in self.video,
+            )
+            for scenario in self.scenarios
+            for case in self.cases
+            for repeat in range(self.repeats)
+        ]
+
+
+def _check_case(case: int) -> None:
+    if not 0 <= case < dos_envs.NUM_CASES:
+        raise ValueError(f"case {case} is outside 0..{dos_envs.NUM_CASES - 1}")
+
+
+def scenario_label(scenario: str) -> str:
+    """The paper's row name, e.g. '#1 ParkedCars' for the env ID 'dos/ParkedCars-v0'."""
+    env_id, number, _ = dos_envs.SCENARIOS[scenario]
+    return f"#{number} {env_id.rpartition('/')[2].rpartition('-v')[0]}"
+
+
+def run_benchmark(spec: RunSpec) -> Summary:
+    """Run the episodes of `spec` not already recorded under `spec.out`, then write and return the summary.
+
+    Raises `AgentError` for an agent that cannot be built and `RunError` when `spec.out` holds another agent's
+    episodes. Episodes that crash are recorded as errors and listed in `Summary.errors`; they never stop the run.
+    """
+    recipe = resolve_agent(spec.agent, spec.agent_kwargs)
+    identity = AgentIdentity.of(spec.agent, spec.agent_kwargs, recipe.cls.env_config, recipe.cls.privileged)
+    assert isinstance(spec.out, Path)
+    store = RecordStore(spec.out)
+    store.check_owner(identity)
+    episodes = spec.episodes()
+    pending = [episode for episode in episodes if not store.is_done(episode, identity)]
+
+    if pending:
+        errors = 0
+        with tqdm(total=len(pending), desc=f"dos-bench {spec.agent}", unit="episode") as progress:
+
+            def on_done(episode: Episode, errored: bool) -> None:
+                nonlocal errors
+                errors += errored
+                progress.set_postfix_str(f"{episode.name}, errors={errors}")
+                progress.update()
+
+            run_episodes(pending, recipe, identity, store, spec.workers, on_done)
+
+    records = {episode: store.read(episode) for episode in episodes}
+    rows = [
+        table_row(scenario_label(scenario), scenario, [r for e, r in records.items() if e.scenario == scenario and r])
+        for scenario in spec.scenarios
+    ]
+    rows.append(table_row(ALL, ALL, [r for r in records.values() if r]))
+    errors = [
+        {
+            "episode": episode.name,
+            "record": str(store.record_path(episode)),
+            "error": record["error"].strip().splitlines()[-1] if record else "no record was written",
+        }
+        for episode, record in records.items()
+        if record is None or record.get("error") is not None
+    ]
+    summary = Summary(
+        agent=spec.agent,
+        privileged=identity.privileged,
+        rows=rows,
+        errors=errors,
+        out_dir=spec.out,
+        ran=len(pending),
+        skipped=len(episodes) - len(pending),
+        spec={**asdict(spec), "out": str(spec.out)},
+    )
+    summary.write()
+    return summary
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="dos-bench",
+        description="Evaluate an agent on the DOS occlusion benchmark and print the paper's table "
+        "(DS, RC, IS, CR, Red, Blocked, SR: mean ± std over repeats). Reruns on the same --out resume.",
+    )
+    fields = RunSpec.__dataclass_fields__
+
+    def add(name: str, default: Any, **kwargs: Any) -> None:
+        # String defaults go through `type` like typed-in values do, and show in --help as typed.
+        help = fields[name].metadata["help"] + (" (default: %(default)s)" if default not in (None, "") else "")
+        parser.add_argument("--" + name.replace("_", "-"), dest=name, default=default, help=help, **kwargs)
+
+    add("agent", fields["agent"].default)
+    add("agent_kwargs", "{}", type=_json_object, metavar="JSON")
+    add("scenarios", ALL, type=_items)
+    add("split", fields["split"].default, choices=list(SPLITS))
+    add("cases", None, type=_case_list)
+    add("repeats", fields["repeats"].default, type=int)
+    add("seed", fields["seed"].default, type=int)
+    add("workers", default_workers(), type=int)
+    add("out", None)
+    add("video", "", type=_items)
+    return parser
+
+
+def _items(value: str | Sequence[str]) -> list[str]:
+    """A list as given: a comma-separated string (the command line), or a sequence of strings."""
+    items = value.split(",") if isinstance(value, str) else value
+    return [item.strip() for item in items if item.strip()]
+
+
+def _case_list(text: str) -> list[int]:
+    try:
+        return [int(item) for item in _items(text)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated integers 0..{dos_envs.NUM_CASES - 1}, got {text!r}")
+
+
+def _json_object(text: str) -> dict[str, Any]:
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise argparse.ArgumentTypeError(f"not valid JSON ({err}): {text!r}")
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f'expected a JSON object such as \'{{"target_speed": 6}}\', got {text!r}')
+    return value
+
+
+def parse_args(argv: Sequence[str] | None = None) -> RunSpec:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return RunSpec(**vars(args))
+    except ValueError as err:
+        parser.error(str(err))
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """The `dos-bench` command; returns the exit status (1 when any episode errored)."""
+    spec = parse_args(argv)
+    try:
+        summary = run_benchmark(spec)
+    except (AgentError, RunError) as err:
+        print(f"dos-bench: error: {err}", file=sys.stderr)
+        return 2
+    print(f"\nAgent {summary.agent}: {summary.ran} episodes run, {summary.skipped} kept from earlier runs.")
+    print(summary.table())
+    print(f"\nRecords in {summary.out_dir / 'episodes'}; summary in {summary.out_dir / 'summary.csv'} and .json")
+    if summary.errors:
+        print(f"\n{len(summary.errors)} episodes errored and are not counted (rerun to retry them):", file=sys.stderr)
+        for error in summary.errors:
+            print(f"  {error['episode']}: {error['error']}  [{error['record']}]", file=sys.stderr)
+        return 1
+    return 0

@@ -1,0 +1,251 @@
+"""End-to-end tests of `dos-bench` on a small fake env that honours the DOS env contract.
+
+The runner's workers are spawned processes: they import this module (gym.make's "module:ID" form, and
+pickled agent classes), so the fake env and agents live at module level, and tests steer them through
+environment variables, which spawned processes inherit.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.envs.registration import register, registry
+from PIL import Image
+
+import dos_envs
+from dos_envs.benchmark import RunSpec, run_benchmark
+from dos_envs.benchmark.records import RunError
+from dos_envs.benchmark.runner import main
+from experts.baselines import ConstantSpeedAgent
+
+EVENT_LOG = "DOS_TEST_EVENT_LOG"  # file the fake env appends "make" / "reset <case>" lines to
+CRASH = "DOS_TEST_CRASH"  # "raise:<case>" or "exit:<case>": how and where CrashingAgent fails
+
+FAKE_IDS = {"parked_cars": "dos-test/FakeParked-v0", "left_turn": "dos-test/FakeTurn-v0"}
+CRASHING_AGENT = f"{__name__}:CrashingAgent"
+
+
+class FakeDOSEnv(gym.Env):
+    """A straight route of `route_length_m`; odd cases have one vehicle collision (IS 0.6, no success)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    DT = 0.1
+
+    def __init__(self, config: dict[str, Any] | None = None, render_mode: str | None = None) -> None:
+        self.config = {"route_length_m": 12.0, "policy_frequency": 10, **(config or {})}
+        self.render_mode = render_mode
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.observation_space = gym.spaces.Dict(
+            {
+                "speed": gym.spaces.Box(0.0, 50.0, (1,), np.float32),
+                "target_point": gym.spaces.Box(-100.0, 100.0, (2,), np.float32),
+            }
+        )
+        _log_event("make")
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        self.case = (options or {})["case"]
+        self.position, self.speed, self.steps = 0.0, 0.0, 0
+        _log_event(f"reset {self.case}")
+        return self._obs(), {"case": self.case}
+
+    def step(self, action: np.ndarray):
+        self.speed = max(0.0, self.speed + 5.0 * float(action[0]) * self.DT)
+        self.position += self.speed * self.DT
+        self.steps += 1
+        arrived = self.position >= self.config["route_length_m"]
+        timeout = self.steps >= 300
+        info: dict[str, Any] = {"case": self.case}
+        if arrived or timeout:
+            info["metrics"] = self._metrics(timeout)
+        return self._obs(), 0.0, arrived, timeout and not arrived, info
+
+    def render(self) -> np.ndarray:
+        frame = np.zeros((16, 64, 3), np.uint8)
+        frame[6:10, min(63, int(self.position * 4))] = 255
+        frame[0, self.steps % 64] = 255  # every frame differs, so the GIF keeps them all
+        return frame
+
+    def _obs(self) -> dict[str, np.ndarray]:
+        remaining = self.config["route_length_m"] - self.position
+        return {"speed": np.array([self.speed], np.float32), "target_point": np.array([remaining, 0.0], np.float32)}
+
+    def _metrics(self, timeout: bool) -> dict[str, Any]:
+        route_length = self.config["route_length_m"]
+        collided = self.case % 2 == 1
+        completion = 100.0 * min(1.0, self.position / route_length)
+        infraction_score = 0.6 if collided else 1.0
+        return {
+            "route_completion": completion,
+            "infraction_score": infraction_score,
+            "driving_score": completion * infraction_score,
+            "success": not collided and not timeout,
+            "route_length_m": route_length,
+            "distance_m": self.position,
+            "duration_s": self.steps * self.DT,
+            "collisions_pedestrian": 0,
+            "collisions_vehicle": int(collided),
+            "collisions_layout": 0,
+            "red_light": 0,
+            "stop_sign": 0,
+            "blocked": False,
+            "timeout": timeout,
+            "termination": "timeout" if timeout else "route_completed",
+            "infractions": [{"type": "collision_vehicle", "time": 0.5, "actor_id": 7, "penalty": 0.6}] if collided else [],
+        }
+
+
+for _env_id in FAKE_IDS.values():
+    if _env_id not in registry:
+        register(id=_env_id, entry_point=f"{__name__}:FakeDOSEnv")
+
+
+def _log_event(line: str) -> None:
+    if os.environ.get(EVENT_LOG):
+        with open(os.environ[EVENT_LOG], "a") as log:
+            log.write(f"{line}\n")
+
+
+class CrashingAgent(ConstantSpeedAgent):
+    """The constant-speed agent, failing on the case named by $DOS_TEST_CRASH (unset: the bug is fixed)."""
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        how, _, case = os.environ.get(CRASH, "").partition(":")
+        if case and info["case"] == int(case):
+            if how == "exit":
+                os._exit(3)  # the worker process dies without a Python exception
+            raise RuntimeError(f"agent bug on case {case}")
+        return super().act(obs, info)
+
+
+@pytest.fixture
+def events(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Route the scenarios to the fake env; returns the event log the env writes."""
+    scenarios = {name: (f"{__name__}:{env_id}", dos_envs.SCENARIOS[name][1], "") for name, env_id in FAKE_IDS.items()}
+    monkeypatch.setattr(dos_envs, "SCENARIOS", scenarios)
+    log = tmp_path / "events.log"
+    monkeypatch.setenv(EVENT_LOG, str(log))
+    monkeypatch.delenv(CRASH, raising=False)
+    return log
+
+
+def _resets(log: Path) -> list[str]:
+    return [line for line in log.read_text().splitlines() if line.startswith("reset")] if log.exists() else []
+
+
+def _record(out: Path, scenario: str, case: int, repeat: int = 0) -> dict[str, Any]:
+    return json.loads((out / "episodes" / scenario / f"case{case}_rep{repeat}.json").read_text())
+
+
+def test_run_writes_records_summary_and_video(events: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    spec = RunSpec(
+        agent="constant-speed", scenarios="all", cases=[0, 1], repeats=2, seed=10, workers=2, out=out,
+        video=["parked_cars:1"],
+    )
+    summary = run_benchmark(spec)
+
+    records = sorted((out / "episodes").glob("*/*.json"))
+    assert len(records) == 2 * 2 * 2
+    record = _record(out, "left_turn", 1, repeat=1)
+    assert (record["agent"], record["scenario"], record["case"], record["repeat"], record["seed"]) == (
+        "constant-speed", "left_turn", 1, 1, 11,
+    )
+    assert record["error"] is None and record["wall_time_s"] > 0 and record["steps"] > 0
+    assert record["metrics"]["collisions_vehicle"] == 1 and record["metrics"]["route_completion"] == 100.0
+    # Episodes of one scenario share a worker's env: far fewer envs built than episodes run.
+    assert events.read_text().count("make") < len(records)
+
+    assert [row.label for row in summary.rows] == ["#1 FakeParked", "#3 FakeTurn", "all"]
+    all_row = summary.rows[-1]
+    assert all_row.episodes == 8
+    assert all_row.stats["SR"].mean == pytest.approx(50.0)  # the odd case collides
+    assert all_row.stats["IS"].mean == pytest.approx(0.8)
+    assert summary.errors == [] and (summary.ran, summary.skipped) == (8, 0)
+    assert "#3 FakeTurn" in summary.table() and "50.0 ± 0.0" in summary.table()
+    csv_lines = (out / "summary.csv").read_text().splitlines()
+    assert csv_lines[0].startswith("scenario,label,agent,privileged,episodes,DS_mean,DS_std")
+    assert len(csv_lines) == 1 + 3
+    assert json.loads((out / "summary.json").read_text())["rows"][2]["episodes"] == 8
+
+    videos = sorted(path.name for path in (out / "videos").iterdir())
+    assert videos == ["parked_cars_case1_rep0.gif", "parked_cars_case1_rep1.gif"]
+    with Image.open(out / "videos" / videos[0]) as gif:
+        assert gif.n_frames == _record(out, "parked_cars", 1)["steps"] + 1  # the reset frame, then one per step
+
+
+def test_rerun_skips_recorded_episodes(events: Path, tmp_path: Path) -> None:
+    spec = dict(agent="constant-speed", scenarios="parked_cars", cases=[2, 3], workers=1, out=tmp_path / "out")
+    run_benchmark(RunSpec(**spec))
+    assert len(_resets(events)) == 2
+
+    again = run_benchmark(RunSpec(**spec))
+    assert len(_resets(events)) == 2
+    assert (again.ran, again.skipped) == (0, 2) and again.rows[0].episodes == 2
+
+    more = run_benchmark(RunSpec(**spec, repeats=2))  # only the new repeat runs
+    assert sorted(_resets(events)[2:]) == ["reset 2", "reset 3"]
+    assert (more.ran, more.skipped, more.rows[-1].episodes) == (2, 2, 4)
+
+
+def test_crashing_agent_is_recorded_and_retried(events: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "out"
+    argv = ["--agent", CRASHING_AGENT, "--scenarios", "parked_cars", "--cases", "4,5,6", "--workers", "2", "--out", str(out)]
+    monkeypatch.setenv(CRASH, "raise:5")
+    assert main(argv) == 1
+    failed = _record(out, "parked_cars", 5)
+    assert failed["metrics"] is None and "RuntimeError: agent bug on case 5" in failed["error"]
+    assert "Traceback" in failed["error"]
+    assert _record(out, "parked_cars", 4)["error"] is None and _record(out, "parked_cars", 6)["error"] is None
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["rows"][0]["episodes"] == 2
+    assert [error["episode"] for error in summary["errors"]] == ["parked_cars/case5_rep0"]
+
+    monkeypatch.delenv(CRASH)  # the agent is fixed: only the errored episode runs again
+    assert main(argv) == 0
+    assert sorted(_resets(events)) == ["reset 4", "reset 5", "reset 5", "reset 6"]
+    assert _record(out, "parked_cars", 5)["metrics"]["success"] is False  # odd case: a collision
+
+
+def test_dying_worker_is_charged_to_its_episode(events: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(CRASH, "exit:1")
+    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1, 2], workers=1, out=tmp_path / "out")
+    summary = run_benchmark(spec)
+    assert [error["episode"] for error in summary.errors] == ["parked_cars/case1_rep0"]
+    assert "died (exit code 3)" in _record(tmp_path / "out", "parked_cars", 1)["error"]
+    assert summary.rows[0].episodes == 2  # the replacement worker ran the remaining case
+
+
+def test_refuses_an_out_dir_of_another_agent(events: Path, tmp_path: Path) -> None:
+    run_benchmark(RunSpec(agent="constant-speed", scenarios="parked_cars", cases=[0], workers=1, out=tmp_path))
+    with pytest.raises(RunError, match="holds episodes of agent 'constant-speed'"):
+        run_benchmark(RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0], workers=1, out=tmp_path))
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--scenarios", "parked_cars,nowhere"], "unknown scenario 'nowhere'; valid: parked_cars, left_turn, all"),
+        (["--cases", "3,25"], "case 25 is outside 0..24"),
+        (["--cases", "3,x"], "expected comma-separated integers 0..24"),
+        (["--agent-kwargs", "{target_speed: 3}"], "argument --agent-kwargs: not valid JSON"),
+        (["--agent-kwargs", "[1]"], "expected a JSON object"),
+        (["--video", "left_turn:3"], "video item 'left_turn:3' is not among this run's scenarios and cases"),
+    ],
+)
+def test_bad_arguments_are_named(events: Path, argv: list[str], message: str, capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 2
+    assert message in capsys.readouterr().err
+
+
+def test_unknown_agent_lists_registered_names(events: Path, capsys: pytest.CaptureFixture) -> None:
+    assert main(["--agent", "nobody", "--out", "unused"]) == 2
+    assert "unknown agent 'nobody'; registered agents: constant-speed, expert" in capsys.readouterr().err
