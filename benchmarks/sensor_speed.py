@@ -62,11 +62,14 @@ def urban_actors(count: int, rng: np.random.Generator) -> Actors:
 
 
 def time_ms(fn, scenes: list[Scene], repeats: int) -> float:
+    """Median wall time of one call in ms (the median resists other processes sharing the CPU)."""
     fn(scenes[0])  # warm-up
-    start = time.perf_counter()
+    times = []
     for i in range(repeats):
+        start = time.perf_counter()
         fn(scenes[i % len(scenes)])
-    return (time.perf_counter() - start) / repeats * 1e3
+        times.append(time.perf_counter() - start)
+    return float(np.median(times)) * 1e3
 
 
 def main() -> None:
@@ -81,7 +84,7 @@ def main() -> None:
               for i in range(20)]
     off = {name: {"enabled": False} for name in SENSOR_NAMES}
 
-    print(f"{len(actors)} actors, {args.repeats} observations each, ms per observation")
+    print(f"{len(actors)} actors, median ms per observation over {args.repeats}")
     for name in SENSOR_NAMES:
         single = SensorSuite({**off, name: {"enabled": True}})
         print(f"  {name:<22s}{time_ms(lambda s: single.observe(s, roadmap), scenes, args.repeats):7.2f}")

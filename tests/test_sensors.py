@@ -214,3 +214,17 @@ def test_dashboard_composes_all_panels(suite, roadmap):
     assert image.dtype == np.uint8 and image.ndim == 3 and image.shape[2] == 3
     assert image.shape[0] >= 400 and image.shape[1] >= 800  # 2 rows of 4 panels
     assert (image.reshape(-1, 3) == (255, 0, 0)).all(axis=1).any()  # the hidden car's red marker
+
+
+def test_ground_sampler_matches_roadmap_lookup(roadmap):
+    from dos_envs.sensors.raycast import ground_under
+
+    scene = scene_with(ego_position=(37.3, -2.1), ego_heading=2.4)
+    ego_points = np.random.default_rng(0).uniform(-150, 150, size=(5000, 2))
+    expected = roadmap.lookup(_ego_to_world(scene, ego_points))
+    np.testing.assert_array_equal(ground_under(scene, roadmap, ego_points[:, 0], ego_points[:, 1]), expected)
+
+
+def _ego_to_world(scene: Scene, points: np.ndarray) -> np.ndarray:
+    c, s = np.cos(scene.ego_heading), np.sin(scene.ego_heading)
+    return points @ np.array([[c, s], [-s, c]]) + scene.ego_position

@@ -14,12 +14,23 @@ import numpy as np
 from dos_envs.common.scene import RoadMap, Scene
 from dos_envs.sensors import palette
 from dos_envs.sensors.palette import ActorLooks
-from dos_envs.sensors.raycast import PixelHits, ego_to_world
+from dos_envs.sensors.raycast import PixelHits, ground_under
 
 SHADE_LEVELS = 64
 DARKEST = 0.35  # brightness of the farthest, most oblique surfaces
-_ACTOR_TABLE = palette.shaded_table(palette.ACTOR_COLOURS, SHADE_LEVELS, DARKEST)
-_GROUND_TABLE = palette.shaded_table(palette.GROUND_COLOURS, SHADE_LEVELS, DARKEST)
+# A pixel is first written as one integer "code" into a single colour table, then the whole image is one
+# gather: integer scatters are far cheaper than scattering RGB rows.
+_ACTOR_CODES = 0  # + look * SHADE_LEVELS + level
+_GROUND_CODES = len(palette.ACTOR_COLOURS) * SHADE_LEVELS  # + ground class * SHADE_LEVELS + level
+_SKY_CODE = _GROUND_CODES + len(palette.GROUND_COLOURS) * SHADE_LEVELS
+_HAZE_CODE = _SKY_CODE + 1
+_COLOUR_TABLE = np.concatenate(
+    [
+        palette.shaded_table(palette.ACTOR_COLOURS, SHADE_LEVELS, DARKEST).reshape(-1, 3),
+        palette.shaded_table(palette.GROUND_COLOURS, SHADE_LEVELS, DARKEST).reshape(-1, 3),
+        [palette.SKY_COLOUR, palette.HAZE_COLOUR],
+    ]
+)
 
 
 def _level(brightness: np.ndarray) -> np.ndarray:
@@ -57,10 +68,10 @@ class Camera:
         self.ground_pixels = np.flatnonzero(is_ground)  # flat indices of pixels that can see the ground
         rows, cols = np.divmod(self.ground_pixels, self.width)
         distance = ground_distance[rows, cols]
-        self.ground_points = self.origins[cols] + distance[:, None] * self.directions[cols]  # ego frame
+        ground_points = self.origins[cols] + distance[:, None] * self.directions[cols]  # ego frame
+        self.ground_x, self.ground_y = (np.ascontiguousarray(a) for a in ground_points.T)
         self.ground_level = _level(_distance_brightness(distance, self.range))
-        background = np.where((self.slopes >= 0)[..., None], palette.SKY_COLOUR, palette.HAZE_COLOUR)
-        self.background = background.astype(np.uint8).reshape(-1, 3)
+        self.background = np.where(self.slopes >= 0, _SKY_CODE, _HAZE_CODE).astype(np.int32).ravel()
 
     def boxes_seen(self, hits: PixelHits) -> np.ndarray:
         """Indices into EgoBoxes of boxes at least one pixel shows."""
@@ -68,12 +79,12 @@ class Camera:
 
     def render(self, hits: PixelHits, looks: ActorLooks, scene: Scene, roadmap: RoadMap) -> np.ndarray:
         """(H, W, 3) uint8 image from this camera's pixel hits."""
-        image = self.background.copy()
+        code = self.background.copy()
         keep = hits.layer.ravel()[self.ground_pixels] < 0  # ground pixels no box stands in front of
         free_ground = self.ground_pixels[keep]
         if free_ground.size:
-            ground_class = roadmap.lookup(ego_to_world(scene, self.ground_points[keep]))
-            image[free_ground] = _GROUND_TABLE[ground_class, self.ground_level[keep]]
+            ground_class = ground_under(scene, roadmap, self.ground_x[keep], self.ground_y[keep])
+            code[free_ground] = _GROUND_CODES + ground_class.astype(np.int32) * SHADE_LEVELS + self.ground_level[keep]
 
         flat, gather = hits.covered()
         if flat.size:
@@ -83,5 +94,5 @@ class Camera:
             facing = hits.columns.facing.ravel()[gather]
             brightness = _distance_brightness(distance, self.range) * np.where(on_roof, 0.9, 0.6 + 0.4 * facing)
             level = np.where(palette.EMISSIVE[look], 0, _level(brightness))
-            image[flat] = _ACTOR_TABLE[look, level]
-        return image.reshape(self.height, self.width, 3)
+            code[flat] = _ACTOR_CODES + look * SHADE_LEVELS + level
+        return _COLOUR_TABLE.take(code, axis=0).reshape(self.height, self.width, 3)

@@ -12,7 +12,7 @@ from matplotlib.patches import Polygon  # noqa: E402
 
 from dos_envs.common.geometry import box_corners  # noqa: E402
 from dos_envs.common.scene import RoadMap, Scene  # noqa: E402
-from dos_envs.sensors.raycast import ego_to_world  # noqa: E402
+from dos_envs.sensors.raycast import ground_under  # noqa: E402
 
 TOP_DOWN_EXTENT = (-25.0, 45.0, -35.0, 35.0)  # ego frame x_min, x_max, y_min, y_max in metres
 
@@ -93,7 +93,6 @@ def _draw_roadmap(ax, scene: Scene, roadmap: RoadMap, resolution: float = 0.5) -
     xs = np.arange(x_max, x_min, -resolution)  # panel rows: forward at the top
     ys = np.arange(y_max, y_min, -resolution)  # panel columns: left at the left
     ego_x, ego_y = np.meshgrid(xs, ys, indexing="ij")
-    world = ego_to_world(scene, np.stack([ego_x.ravel(), ego_y.ravel()], axis=-1))
-    ground = roadmap.lookup(world).reshape(ego_x.shape)
+    ground = ground_under(scene, roadmap, ego_x, ego_y)
     ax.imshow(ground, cmap="gray", vmin=0, vmax=12, extent=(-y_max, -y_min, x_min, x_max), interpolation="nearest")
 

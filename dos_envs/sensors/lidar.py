@@ -15,7 +15,7 @@ import numpy as np
 from dos_envs.common.scene import RoadMap, Scene
 from dos_envs.sensors import palette
 from dos_envs.sensors.palette import ActorLooks
-from dos_envs.sensors.raycast import PixelHits, ego_to_world
+from dos_envs.sensors.raycast import PixelHits, ground_under
 
 
 class Lidar:
@@ -58,7 +58,7 @@ class Lidar:
         if ground.size:
             p = self.ground_points.reshape(-1, 2)[ground]
             cloud[ground, :2] = p
-            cloud[ground, 3] = palette.GROUND_REFLECTIVITY[roadmap.lookup(ego_to_world(scene, p))]
+            cloud[ground, 3] = palette.GROUND_REFLECTIVITY[ground_under(scene, roadmap, p[:, 0], p[:, 1])]
             valid[ground] = True
 
         flat, gather, distance, z = self.returns_from_boxes(hits)

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dos_envs.common.scene import Scene
+from dos_envs.common.scene import Ground, RoadMap, Scene
 
 _TINY = 1e-12
 
@@ -63,11 +63,22 @@ def boxes_in_ego_frame(scene: Scene, max_range: float) -> EgoBoxes:
     )
 
 
-def ego_to_world(scene: Scene, points: np.ndarray) -> np.ndarray:
-    """Ego-frame points (K, 2) -> world frame (inverse of `Scene.to_ego_frame`)."""
+def ground_under(scene: Scene, roadmap: RoadMap, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """`RoadMap` classes under ego-frame ground points (x, y arrays), OFFROAD outside the map.
+
+    Same cells as `RoadMap.lookup(world_points)`, with the ego->world transform folded into the grid-index
+    arithmetic: this runs on every ground pixel and beam of every observation.
+    """
     c, s = np.cos(scene.ego_heading), np.sin(scene.ego_heading)
-    x, y = points[:, 0], points[:, 1]
-    return np.stack([c * x - s * y, s * x + c * y], axis=-1) + scene.ego_position
+    scale = 1.0 / roadmap.resolution
+    offset_j = (scene.ego_position[0] - roadmap.x_min) * scale
+    offset_i = (scene.ego_position[1] - roadmap.y_min) * scale
+    j = np.floor((c * scale) * x - (s * scale) * y + offset_j)
+    i = np.floor((s * scale) * x + (c * scale) * y + offset_i)
+    rows, cols = roadmap.grid.shape
+    inside = (i >= 0) & (i < rows) & (j >= 0) & (j < cols)
+    cell = np.where(inside, i * cols + j, 0).astype(np.int64)
+    return np.where(inside, roadmap.grid.ravel()[cell], Ground.OFFROAD).astype(np.uint8)
 
 
 @dataclass
