@@ -19,20 +19,22 @@ class ConstantSpeedAgent(Agent):
     """Follows the route at a constant target speed and never brakes for anything it sees.
 
     Longitudinal: a P-controller on the measured speed. Lateral: pure pursuit on the route's target point
-    (ego frame, x forward, y left; positive steering turns left). The physical ranges behind the normalised
-    action are constructor arguments so the baseline can match the env's vehicle model.
+    (ego frame, x forward, y left; positive steering turns left). The defaults match the DOS ego: highway-env's
+    kinematic bicycle, whose curvature is about tan(steering) / car length (4.6 m), and the env's default
+    `max_steering` of 0.6 rad at action ±1; they are constructor arguments for other vehicle models.
     """
 
     # Reads `info["privileged"]` only for the measurements its observation lacks (speed, target point).
     privileged = False
-    env_config: dict[str, Any] = {}
+    # It looks at no camera or LiDAR, so the env need not render them (the measurements stay in the obs).
+    env_config: dict[str, Any] = {"sensors": {"enabled": False}}
 
     def __init__(
         self,
         target_speed: float = 8.0,
         speed_gain: float = 0.5,
-        wheelbase_m: float = 2.5,
-        max_steer_rad: float = math.pi / 4,
+        wheelbase_m: float = 4.6,
+        max_steer_rad: float = 0.6,
     ) -> None:
         self.target_speed = target_speed
         self.speed_gain = speed_gain  # action units per m/s of speed error

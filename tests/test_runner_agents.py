@@ -56,8 +56,8 @@ def test_constant_speed_agent_holds_speed_and_pursues_the_target() -> None:
     agent = ConstantSpeedAgent(target_speed=8.0)
     slow_left = agent.act({"speed": np.array([4.0]), "target_point": np.array([10.0, 2.0])}, {})
     assert slow_left[0] == pytest.approx(1.0) and 0 < slow_left[1] < 1  # speeds up, steers left
-    # Pure pursuit: curvature 2y/d^2 = 0.04 with a 2.5 m wheelbase -> atan(0.1) of a pi/4 range.
-    assert slow_left[1] == pytest.approx(math.atan(2.5 * 2 * 2.0 / 104.0) / (math.pi / 4))
+    # Pure pursuit: curvature 2y/d^2 = 4/104, times the 4.6 m wheelbase, as a share of the 0.6 rad range.
+    assert slow_left[1] == pytest.approx(math.atan(4.6 * 4.0 / 104.0) / 0.6)
 
     # Without measurements in the observation it reads the privileged ground truth; above the target it eases off.
     fast_right = agent.act({}, {"privileged": {"ego_speed": 9.0, "target_point": [5.0, -3.0]}})
