@@ -228,3 +228,43 @@ def test_ground_sampler_matches_roadmap_lookup(roadmap):
 def _ego_to_world(scene: Scene, points: np.ndarray) -> np.ndarray:
     c, s = np.cos(scene.ego_heading), np.sin(scene.ego_heading)
     return points @ np.array([[c, s], [-s, c]]) + scene.ego_position
+
+
+def test_broad_phase_cast_matches_brute_force_edge_intersections():
+    """The angular broad phase must never drop a (ray, box) pair, including spans across +-pi."""
+    from dos_envs.common.geometry import box_corners
+    from dos_envs.sensors.raycast import HorizontalRays, boxes_in_ego_frame
+
+    rng = np.random.default_rng(1)
+    rows = [dict(kind=ActorKind.CAR, position=rng.uniform(-40, 40, 2), heading=rng.uniform(-np.pi, np.pi),
+                 length=rng.uniform(0.3, 12), width=rng.uniform(0.3, 3), height=1.5) for _ in range(60)]
+    rows.append(dict(kind=ActorKind.CAR, position=(-1.0, 0.2), length=1.0, width=1.0, height=1.0))  # around a mount
+    scene = scene_with(*rows)
+    origin_choices = np.array([[1.3, 0.0], [-1.3, 0.0], [0.0, 0.0]])
+    origins = origin_choices[rng.integers(0, 3, 3000)]
+    angle = np.concatenate([rng.uniform(-np.pi, np.pi, 2990), [np.pi, -np.pi, 0.0, np.pi / 2, -np.pi / 2] * 2])
+    directions = np.stack([np.cos(angle), np.sin(angle)], -1)
+    ranges = rng.uniform(10, 60, 3000)
+    boxes = boxes_in_ego_frame(scene, 80.0)
+    hits = HorizontalRays(origins, directions, ranges).cast(boxes)
+
+    # Reference: intersect each ray with the 4 edges of every box; t_in = nearest crossing (0 if inside).
+    corners = scene.to_ego_frame(box_corners(scene.actors.position, scene.actors.heading,
+                                             scene.actors.length, scene.actors.width))[boxes.index]
+    a, b = corners, np.roll(corners, -1, axis=1)  # (M, 4, 2) edges a -> b
+    edge = b - a
+    o, d = origins[:, None, None, :], directions[:, None, None, :]
+    cross = lambda u, v: u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]  # noqa: E731
+    denom = cross(d, edge)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = cross(a - o, edge) / denom
+        s = cross(a - o, d) / denom
+    t = np.where((s >= 0) & (s <= 1) & (t >= 0), t, np.inf).min(axis=-1)  # (R, M)
+    inside = (cross(edge, o - a) >= 0).all(axis=-1)  # corners run counter-clockwise
+    t = np.where(inside, 0.0, t)
+    t = np.where(t <= ranges[:, None], t, np.inf)
+    for r in range(3000):
+        expected = np.flatnonzero(np.isfinite(t[r]))
+        got = hits.box[r][np.isfinite(hits.t_in[r])]
+        assert sorted(got.tolist()) == sorted(expected.tolist()), r
+        np.testing.assert_allclose(np.sort(hits.t_in[r][np.isfinite(hits.t_in[r])]), np.sort(t[r, expected]), atol=1e-6)

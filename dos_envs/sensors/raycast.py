@@ -5,7 +5,7 @@ ground (z = 0) to its height. A sensor ray is described by a horizontal directio
 LiDAR azimuth) and a slope dz/dt (t = horizontal distance), one per image row or LiDAR channel.
 
 Two steps, so the expensive per-pixel work is a few vectorised passes:
-1. `cast_columns`: each horizontal ray against every footprint (slab test in the box frame). Along one
+1. `HorizontalRays.cast`: each horizontal ray against the footprints (slab test in the box frame). Along one
    horizontal ray, the vertical slice of a prism is the rectangle [t_in, t_out] x [0, height], and boxes that
    do not overlap give disjoint intervals, so sorting by t_in gives an exact front-to-back order.
 2. `ColumnHits.resolve`: seen from a mount at height h, that rectangle covers the slope interval
@@ -149,31 +149,101 @@ class PixelHits:
         return np.unique(self.columns.box.ravel()[gather])
 
 
-def cast_columns(origins: np.ndarray, directions: np.ndarray, ranges: np.ndarray, boxes: EgoBoxes) -> ColumnHits:
-    """Intersect R horizontal rays (origins, unit directions (R, 2), max ranges (R,)) with all footprints."""
-    n_rays, n_boxes = origins.shape[0], len(boxes)
-    if n_boxes == 0:
-        empty = np.zeros((n_rays, 0))
-        return ColumnHits(empty.astype(np.int64), empty, empty, empty)
-    # Ray origin and direction in each box's own frame: (R, M).
-    dx = origins[:, 0:1] - boxes.centre[:, 0]
-    dy = origins[:, 1:2] - boxes.centre[:, 1]
-    ox = dx * boxes.cos + dy * boxes.sin
-    oy = -dx * boxes.sin + dy * boxes.cos
-    ux = directions[:, 0:1] * boxes.cos + directions[:, 1:2] * boxes.sin
-    uy = -directions[:, 0:1] * boxes.sin + directions[:, 1:2] * boxes.cos
-    ux = np.where(np.abs(ux) < _TINY, _TINY, ux)  # rays parallel to a face: slab bounds become +-huge
-    uy = np.where(np.abs(uy) < _TINY, _TINY, uy)
-    ax, bx = (-boxes.half_length - ox) / ux, (boxes.half_length - ox) / ux
-    ay, by = (-boxes.half_width - oy) / uy, (boxes.half_width - oy) / uy
-    enter_x, enter_y = np.minimum(ax, bx), np.minimum(ay, by)
-    t_in = np.maximum(enter_x, enter_y)
-    t_out = np.minimum(np.maximum(ax, bx), np.maximum(ay, by))
-    facing = np.where(enter_x >= enter_y, np.abs(ux), np.abs(uy))
-    t_in = np.maximum(t_in, _TINY)  # a mount inside a box sees that box's inside immediately
-    hit = (t_out >= t_in) & (t_in <= ranges[:, None])
-    t_in = np.where(hit, t_in, np.inf)
-    depth = int(hit.sum(axis=1).max(initial=0))
-    order = np.argsort(t_in, axis=1, kind="stable")[:, :depth]
-    take = lambda a: np.take_along_axis(a, order, axis=1)  # noqa: E731
-    return ColumnHits(order, take(t_in), take(t_out), take(facing))
+def _ragged_arange(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """Concatenation of arange(start, start + count) for each pair, without a Python loop."""
+    total = int(counts.sum())
+    offsets = np.repeat(np.cumsum(counts) - counts, counts)
+    return np.repeat(starts, counts) + (np.arange(total) - offsets)
+
+
+class HorizontalRays:
+    """R horizontal rays (origins, unit directions (R, 2), max ranges (R,)), constant per sensor config.
+
+    `cast` first finds, per box, the rays whose azimuth falls inside the box's angular span as seen from
+    their origin (binary search in the rays sorted by azimuth, per distinct origin), then runs the exact slab
+    test only on those (ray, box) pairs. Work scales with the pixels boxes cover, not rays x boxes.
+    """
+
+    def __init__(self, origins: np.ndarray, directions: np.ndarray, ranges: np.ndarray) -> None:
+        self.origins, self.directions, self.ranges = origins, directions, ranges
+        self.count = origins.shape[0]
+        unique_origins, group = np.unique(origins, axis=0, return_inverse=True)
+        azimuth = np.arctan2(directions[:, 1], directions[:, 0])  # in [-pi, pi]
+        self.groups = []  # per distinct origin: (origin, ray ids by azimuth, sorted azimuths, max range)
+        for g, origin in enumerate(unique_origins):
+            ids = np.flatnonzero(group.ravel() == g)
+            ids = ids[np.argsort(azimuth[ids], kind="stable")]
+            self.groups.append((origin, ids, azimuth[ids], float(ranges[ids].max())))
+
+    def _candidates(self, boxes: EgoBoxes) -> tuple[np.ndarray, np.ndarray]:
+        """(ray, box) pairs whose ray may cross the box: angular span test per origin."""
+        corners = np.stack(  # (M, 4, 2) footprint corners in the ego frame
+            [boxes.centre + np.stack([sl * boxes.half_length * boxes.cos - sw * boxes.half_width * boxes.sin,
+                                      sl * boxes.half_length * boxes.sin + sw * boxes.half_width * boxes.cos], -1)
+             for sl, sw in ((1, 1), (-1, 1), (-1, -1), (1, -1))],
+            axis=1,
+        )
+        reach = np.hypot(boxes.half_length, boxes.half_width)
+        rays, hit_boxes = [], []
+        for origin, ids, azimuth, max_range in self.groups:
+            offset = boxes.centre - origin
+            distance = np.hypot(offset[:, 0], offset[:, 1])
+            heading = np.arctan2(offset[:, 1], offset[:, 0])
+            rel = corners - origin
+            delta = np.arctan2(rel[..., 1], rel[..., 0]) - heading[:, None]
+            delta = (delta + np.pi) % (2 * np.pi) - np.pi  # corners lie within +-pi/2 of the centre direction
+            low = heading + delta.min(axis=1) - 1e-9
+            width = delta.max(axis=1) - delta.min(axis=1) + 2e-9
+            surrounds = distance <= reach  # the origin may be inside: every ray is a candidate
+            low = np.where(surrounds, -np.pi, (low + np.pi) % (2 * np.pi) - np.pi)
+            high = np.where(surrounds, np.pi, low + width)
+            near = distance - reach <= max_range
+            # [low, high] within [-pi, pi + 2 pi): the part past pi wraps around to [-pi, high - 2 pi].
+            first = np.searchsorted(azimuth, low, side="left")
+            last = np.searchsorted(azimuth, np.minimum(high, np.pi), side="right")
+            wrap_last = np.searchsorted(azimuth, high - 2 * np.pi, side="right")
+            box_ids = np.arange(len(boxes))
+            for starts, stops in ((first, last), (np.zeros_like(first), np.where(high > np.pi, wrap_last, 0))):
+                counts = np.where(near, np.maximum(stops - starts, 0), 0)
+                rays.append(ids[_ragged_arange(starts, counts)])
+                hit_boxes.append(np.repeat(box_ids, counts))
+        return np.concatenate(rays), np.concatenate(hit_boxes)
+
+    def cast(self, boxes: EgoBoxes) -> ColumnHits:
+        """Per ray, the boxes it crosses within its range, nearest first (exact slab test per pair)."""
+        if len(boxes) == 0:
+            empty = np.zeros((self.count, 0))
+            return ColumnHits(empty.astype(np.int64), empty, empty, empty)
+        ray, box = self._candidates(boxes)
+        cos, sin = boxes.cos[box], boxes.sin[box]
+        # Ray origin and direction in the box's own frame.
+        dx = self.origins[ray, 0] - boxes.centre[box, 0]
+        dy = self.origins[ray, 1] - boxes.centre[box, 1]
+        ox, oy = dx * cos + dy * sin, -dx * sin + dy * cos
+        ux = self.directions[ray, 0] * cos + self.directions[ray, 1] * sin
+        uy = -self.directions[ray, 0] * sin + self.directions[ray, 1] * cos
+        ux = np.where(np.abs(ux) < _TINY, _TINY, ux)  # rays parallel to a face: slab bounds become +-huge
+        uy = np.where(np.abs(uy) < _TINY, _TINY, uy)
+        half_length, half_width = boxes.half_length[box], boxes.half_width[box]
+        ax, bx = (-half_length - ox) / ux, (half_length - ox) / ux
+        ay, by = (-half_width - oy) / uy, (half_width - oy) / uy
+        enter_x, enter_y = np.minimum(ax, bx), np.minimum(ay, by)
+        t_in = np.maximum(np.maximum(enter_x, enter_y), _TINY)  # a mount inside a box sees it at once
+        t_out = np.minimum(np.maximum(ax, bx), np.maximum(ay, by))
+        facing = np.where(enter_x >= enter_y, np.abs(ux), np.abs(uy))
+        hit = (t_out >= t_in) & (t_in <= self.ranges[ray])
+        ray, box, t_in, t_out, facing = ray[hit], box[hit], t_in[hit], t_out[hit], facing[hit]
+
+        order = np.lexsort((t_in, ray))  # by ray, then near to far
+        ray, box, t_in, t_out, facing = ray[order], box[order], t_in[order], t_out[order], facing[order]
+        first_of_ray = np.searchsorted(ray, ray, side="left")
+        layer = np.arange(ray.size) - first_of_ray
+        depth = int(layer.max(initial=-1)) + 1
+        dense = lambda values, fill: _scatter(self.count, depth, ray, layer, values, fill)  # noqa: E731
+        return ColumnHits(dense(box, 0), dense(t_in, np.inf), dense(t_out, np.inf), dense(facing, 0.0))
+
+
+def _scatter(rows: int, depth: int, ray: np.ndarray, layer: np.ndarray, values: np.ndarray, fill) -> np.ndarray:
+    out = np.full((rows, depth), fill, dtype=values.dtype)
+    out[ray, layer] = values
+    return out

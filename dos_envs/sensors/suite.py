@@ -1,6 +1,6 @@
 """`SensorSuite`: the agent's cameras and LiDAR, built from one config dict, plus the ego-visibility flags.
 
-All enabled sensors' horizontal rays go through one `cast_columns` call per observation; each sensor then
+All enabled sensors' horizontal rays go through one `HorizontalRays.cast` call per observation; each sensor then
 resolves its own pixels/beams from its slice. The `visible` flag of an actor is True exactly when some
 camera pixel or LiDAR return of an enabled sensor lands on it, so an actor flagged hidden leaves no trace.
 """
@@ -16,7 +16,7 @@ from dos_envs.sensors.camera import Camera
 from dos_envs.sensors.config import CAMERA_NAMES, LIDAR_NAME, resolve_config
 from dos_envs.sensors.lidar import Lidar
 from dos_envs.sensors.palette import actor_looks
-from dos_envs.sensors.raycast import PixelHits, boxes_in_ego_frame, cast_columns
+from dos_envs.sensors.raycast import HorizontalRays, PixelHits, boxes_in_ego_frame
 
 Sensor = Union[Camera, Lidar]
 
@@ -28,16 +28,18 @@ class _RayBundle:
         self.sensors = sensors
         sizes = [len(s.directions) for s in sensors.values()]
         self.bounds = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
-        self.origins = np.concatenate([s.origins for s in sensors.values()])
-        self.directions = np.concatenate([s.directions for s in sensors.values()])
-        self.ranges = np.concatenate([np.full(n, s.range) for n, s in zip(sizes, sensors.values())])
+        self.rays = HorizontalRays(
+            np.concatenate([s.origins for s in sensors.values()]),
+            np.concatenate([s.directions for s in sensors.values()]),
+            np.concatenate([np.full(n, s.range) for n, s in zip(sizes, sensors.values())]),
+        )
         # Cull distance around the ego centre: sensor range plus how far the mount sits from the centre.
         self.reach = float(max(s.range + np.hypot(*s.origins[0]) for s in sensors.values()))
 
     def cast(self, scene: Scene):
         """Boxes near the ego and each sensor's pixel hits."""
         boxes = boxes_in_ego_frame(scene, self.reach)
-        columns = cast_columns(self.origins, self.directions, self.ranges, boxes)
+        columns = self.rays.cast(boxes)
         hits: dict[str, PixelHits] = {}
         for (name, sensor), start, stop in zip(self.sensors.items(), self.bounds[:-1], self.bounds[1:]):
             hits[name] = columns.rays(start, stop).resolve(sensor.slopes, sensor.mount_height, boxes.height)
