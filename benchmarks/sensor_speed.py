@@ -7,6 +7,7 @@ the visibility-only query. The ego drives through the intersection so the scene 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -61,15 +62,16 @@ def urban_actors(count: int, rng: np.random.Generator) -> Actors:
     return Actors.from_rows(rows)
 
 
-def time_ms(fn, scenes: list[Scene], repeats: int) -> float:
-    """Median wall time of one call in ms (the median resists other processes sharing the CPU)."""
+def time_ms(fn, scenes: list[Scene], repeats: int) -> str:
+    """Median wall and CPU time of one call in ms; on a shared machine CPU time is the steadier of the two."""
     fn(scenes[0])  # warm-up
-    times = []
+    wall, cpu = [], []
     for i in range(repeats):
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), time.process_time()
         fn(scenes[i % len(scenes)])
-        times.append(time.perf_counter() - start)
-    return float(np.median(times)) * 1e3
+        wall.append(time.perf_counter() - start)
+        cpu.append(time.process_time() - start_cpu)
+    return f"{np.median(wall) * 1e3:8.2f}{np.median(cpu) * 1e3:8.2f}"
 
 
 def main() -> None:
@@ -84,16 +86,17 @@ def main() -> None:
               for i in range(20)]
     off = {name: {"enabled": False} for name in SENSOR_NAMES}
 
-    print(f"{len(actors)} actors, median ms per observation over {args.repeats}")
+    print(f"{len(actors)} actors, median ms per observation over {args.repeats}; load {os.getloadavg()[0]:.1f}")
+    print(f"  {'':<22s}{'wall':>8s}{'cpu':>8s}")
     for name in SENSOR_NAMES:
         single = SensorSuite({**off, name: {"enabled": True}})
-        print(f"  {name:<22s}{time_ms(lambda s: single.observe(s, roadmap), scenes, args.repeats):7.2f}")
+        print(f"  {name:<22s}{time_ms(lambda s: single.observe(s, roadmap), scenes, args.repeats)}")
     full = SensorSuite()
     camera_only = SensorSuite({"lidar": {"enabled": False}})
-    print(f"  {'all 5 cameras':<22s}{time_ms(lambda s: camera_only.observe(s, roadmap), scenes, args.repeats):7.2f}")
+    print(f"  {'all 5 cameras':<22s}{time_ms(lambda s: camera_only.observe(s, roadmap), scenes, args.repeats)}")
     full_ms = time_ms(lambda s: full.observe_with_visibility(s, roadmap), scenes, args.repeats)
-    print(f"  {'full suite + visible':<22s}{full_ms:7.2f}")
-    print(f"  {'visible() only':<22s}{time_ms(full.visible, scenes, args.repeats):7.2f}")
+    print(f"  {'full suite + visible':<22s}{full_ms}")
+    print(f"  {'visible() only':<22s}{time_ms(full.visible, scenes, args.repeats)}")
     assert set(CAMERA_NAMES) <= set(full.observation_space.spaces)
 
 

@@ -74,7 +74,7 @@ class Camera:
         self.background = np.where(self.slopes >= 0, _SKY_CODE, _HAZE_CODE).astype(np.int32).ravel()
 
     def boxes_seen(self, hits: PixelHits) -> np.ndarray:
-        """Indices into EgoBoxes of boxes at least one pixel shows."""
+        """Indices into EgoBoxes of boxes at least one pixel shows (with repeats)."""
         return hits.boxes_seen()
 
     def render(self, hits: PixelHits, looks: ActorLooks, scene: Scene, roadmap: RoadMap) -> np.ndarray:

@@ -33,8 +33,11 @@ class Lidar:
 
         with np.errstate(divide="ignore"):
             ground_distance = np.where(self.slopes < 0, -self.mount_height / self.slopes, np.inf)
-        self.ground_returns = np.hypot(ground_distance, self.mount_height) <= self.range  # (C, A)
-        self.ground_points = self.origins[None] + np.where(self.ground_returns, ground_distance, 0)[..., None] * self.directions[None]
+        self.ground_returns = (np.hypot(ground_distance, self.mount_height) <= self.range).ravel()  # (C*A,)
+        ground_points = self.origins[None] + np.where(self.slopes < 0, ground_distance, 0)[..., None] * self.directions[None]
+        # Every beam's flat-ground return (x, y, z=0, intensity=0), copied then overwritten per scan.
+        self.ground_cloud = np.zeros((self.slopes.size, 4), dtype=np.float32)
+        self.ground_cloud[:, :2] = ground_points.reshape(-1, 2)
 
     def returns_from_boxes(self, hits: PixelHits) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Beams that hit a box within range: flat beam index, (ray, layer) gather index, distance, height."""
@@ -44,22 +47,17 @@ class Lidar:
         return flat[in_range], gather[in_range], distance[in_range], z[in_range]
 
     def boxes_seen(self, hits: PixelHits) -> np.ndarray:
-        """Indices into EgoBoxes of boxes that return at least one point."""
+        """Indices into EgoBoxes of boxes that return at least one point (with repeats)."""
         _, gather, _, _ = self.returns_from_boxes(hits)
-        return np.unique(hits.columns.box.ravel()[gather])
+        return hits.columns.box.ravel()[gather]
 
     def scan(self, hits: PixelHits, looks: ActorLooks, scene: Scene, roadmap: RoadMap) -> tuple[np.ndarray, np.ndarray]:
         """(P, 4) float32 points and (P,) int8 mask."""
-        n_beams = hits.layer.size
-        cloud = np.zeros((n_beams, 4), dtype=np.float32)
-        valid = np.zeros(n_beams, dtype=bool)
-
-        ground = np.flatnonzero(self.ground_returns.ravel() & (hits.layer.ravel() < 0))
+        cloud = self.ground_cloud.copy()
+        valid = self.ground_returns & (hits.layer.ravel() < 0)
+        ground = np.flatnonzero(valid)
         if ground.size:
-            p = self.ground_points.reshape(-1, 2)[ground]
-            cloud[ground, :2] = p
-            cloud[ground, 3] = palette.GROUND_REFLECTIVITY[ground_under(scene, roadmap, p[:, 0], p[:, 1])]
-            valid[ground] = True
+            cloud[ground, 3] = palette.GROUND_REFLECTIVITY[ground_under(scene, roadmap, cloud[ground, 0], cloud[ground, 1])]
 
         flat, gather, distance, z = self.returns_from_boxes(hits)
         if flat.size:
