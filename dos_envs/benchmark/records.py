@@ -78,7 +78,7 @@ def episode_record(
         "seed": episode.seed,
         "metrics": metrics,
         "steps": steps,
-        "wall_time_s": round(wall_time_s, 3),
+        "wall_time_s": wall_time_s,
         "error": error,
     }
 

@@ -18,7 +18,7 @@ from typing import Any
 from tqdm import tqdm
 
 import dos_envs
-from dos_envs.benchmark.agents import AGENTS, AgentError, resolve_agent
+from dos_envs.benchmark.agents import AGENTS, AgentError, AgentRecipe, resolve_agent
 from dos_envs.benchmark.pool import run_episodes
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
 from dos_envs.benchmark.summary import Summary, table_row
@@ -131,46 +131,56 @@ def run_benchmark(spec: RunSpec) -> Summary:
     store.check_owner(identity)
     episodes = spec.episodes()
     pending = [episode for episode in episodes if not store.is_done(episode, identity)]
-
     if pending:
-        errors = 0
-        with tqdm(total=len(pending), desc=f"dos-bench {spec.agent}", unit="episode") as progress:
+        _run_with_progress(pending, recipe, identity, store, spec)
+    summary = _summarise(spec, identity.privileged, store, episodes, ran=len(pending))
+    summary.write()
+    return summary
 
-            def on_done(episode: Episode, errored: bool) -> None:
-                nonlocal errors
-                errors += errored
-                progress.set_postfix_str(f"{episode.name}, errors={errors}")
-                progress.update()
 
-            run_episodes(pending, recipe, identity, store, spec.workers, on_done)
+def _run_with_progress(
+    pending: list[Episode], recipe: AgentRecipe, identity: AgentIdentity, store: RecordStore, spec: RunSpec
+) -> None:
+    errors = 0
+    with tqdm(total=len(pending), desc=f"dos-bench {spec.agent}", unit="episode") as progress:
 
+        def on_done(episode: Episode, errored: bool) -> None:
+            nonlocal errors
+            errors += errored
+            progress.set_postfix_str(f"last={episode.name}, errors={errors}")
+            progress.update()
+
+        run_episodes(pending, recipe, identity, store, spec.workers, on_done)
+
+
+def _summarise(spec: RunSpec, privileged: bool, store: RecordStore, episodes: list[Episode], ran: int) -> Summary:
+    """The summary of every episode of `spec` as recorded on disk, this call's and earlier ones."""
     records = {episode: store.read(episode) for episode in episodes}
+    finished = {episode: record for episode, record in records.items() if record is not None}
     rows = [
-        table_row(scenario_label(scenario), scenario, [r for e, r in records.items() if e.scenario == scenario and r])
+        table_row(scenario_label(scenario), scenario, [r for e, r in finished.items() if e.scenario == scenario])
         for scenario in spec.scenarios
     ]
-    rows.append(table_row(ALL, ALL, [r for r in records.values() if r]))
+    rows.append(table_row(ALL, ALL, list(finished.values())))
     errors = [
         {
             "episode": episode.name,
             "record": str(store.record_path(episode)),
-            "error": record["error"].strip().splitlines()[-1] if record else "no record was written",
+            "error": record["error"].strip().splitlines()[-1] if record else "no readable record",
         }
         for episode, record in records.items()
         if record is None or record.get("error") is not None
     ]
-    summary = Summary(
+    return Summary(
         agent=spec.agent,
-        privileged=identity.privileged,
+        privileged=privileged,
         rows=rows,
         errors=errors,
-        out_dir=spec.out,
-        ran=len(pending),
-        skipped=len(episodes) - len(pending),
+        out_dir=Path(store.out_dir),
+        ran=ran,
+        skipped=len(episodes) - ran,
         spec={**asdict(spec), "out": str(spec.out)},
     )
-    summary.write()
-    return summary
 
 
 def build_parser() -> argparse.ArgumentParser:
