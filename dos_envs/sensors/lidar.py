@@ -29,7 +29,7 @@ class Lidar:
         azimuth = np.arange(cfg["azimuth_steps"]) * (2 * np.pi / cfg["azimuth_steps"])
         self.directions = np.stack([np.cos(azimuth), np.sin(azimuth)], axis=-1)  # (A, 2)
         self.origins = np.broadcast_to(np.array([mount_x, mount_y]), self.directions.shape)
-        self.slopes = np.broadcast_to(np.tan(elevation)[:, None], (elevation.size, azimuth.size))  # (C, A)
+        self.slopes = np.repeat(np.tan(elevation)[:, None], azimuth.size, axis=1)  # (C, A)
 
         with np.errstate(divide="ignore"):
             ground_distance = np.where(self.slopes < 0, -self.mount_height / self.slopes, np.inf)
