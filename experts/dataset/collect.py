@@ -56,7 +56,7 @@ class Args:
     workers: int = field(default=1, metadata={"help": "parallel episode workers"})
     backend: str = field(default="local", metadata={"help": f"one of {BACKENDS}"})
     ray_address: str | None = field(default=None, metadata={"help": "Ray cluster address (default: local)"})
-    noise_rate: float = field(default=0.02, metadata={"help": "probability per step that a noise burst starts"})
+    noise_rate: float = field(default=0.01, metadata={"help": "probability per step that a noise burst starts"})
     noise_duration: float = field(default=1.5, metadata={"help": "longest noise burst (s)"})
     noise_steer: float = field(default=0.4, metadata={"help": "std of a burst's peak steering offset"})
     noise_accel: float = field(default=0.4, metadata={"help": "std of a burst's peak acceleration offset"})
