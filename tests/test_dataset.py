@@ -141,6 +141,10 @@ def test_collected_dataset_index_and_stats(toy_root):
     assert not np.array_equal(shard.arrays["expert_action"][noisy], shard.arrays["executed_action"][noisy])
     np.testing.assert_array_equal(shard.arrays["expert_action"][~noisy], shard.arrays["executed_action"][~noisy])
     assert shard.roadmap.grid.any()
+    visible = shard.arrays["actor_visible"]
+    assert visible.shape == shard.arrays["actor_id"].shape
+    ped_visible = visible[shard.arrays["actor_kind"] == ActorKind.PEDESTRIAN]
+    assert ped_visible.any() and not ped_visible.all()
 
 
 def test_settings_mismatch_is_refused(toy_root):

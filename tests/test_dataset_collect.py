@@ -97,3 +97,21 @@ def test_ray_backend_gives_the_identical_dataset(reference, tmp_path):
     finally:
         ray.shutdown()
     assert_same_dataset(tmp_path, reference)
+
+
+@pytest.mark.slow
+def test_real_parked_cars_episode_with_the_privileged_expert(tmp_path):
+    """Integration with the DOS simulator and the expert (skipped until both import)."""
+    import gymnasium as gym
+
+    pytest.importorskip("experts.expert", reason="experts.expert (PrivilegedExpert) does not exist yet")
+    try:
+        gym.make("dos/ParkedCars-v0").close()
+    except Exception as e:  # the environments are being written concurrently
+        pytest.skip(f"dos/ParkedCars-v0 cannot be built: {e!r}")
+    index = collect(Args(out=str(tmp_path), scenarios="parked_cars", episodes=1, cases="0"))
+    assert len(index) == 2 and all(e["frames"] > 10 for e in index.values())
+    from experts.dataset.torch_dataset import ClipDataset
+
+    item = ClipDataset(tmp_path)[0]
+    assert item["bev_map"][:, 0].amax() == 1.0  # parked cars are in view

@@ -60,6 +60,8 @@ class Args:
     noise_duration: float = field(default=1.5, metadata={"help": "longest noise burst (s)"})
     noise_steer: float = field(default=0.4, metadata={"help": "std of a burst's peak steering offset"})
     noise_accel: float = field(default=0.4, metadata={"help": "std of a burst's peak acceleration offset"})
+    record_visibility: bool = field(default=True, metadata={
+        "help": "store each actor's visible-to-ego flag (info['privileged']['visible'], one ray cast per frame)"})
     max_steps: int = field(default=1000, metadata={"help": "safety cap on steps per episode"})
     env_config: str = field(default="{}", metadata={"help": "JSON merged into every environment config"})
     env_factory: str = field(default="experts.dataset.collect:make_dos_env",
@@ -68,8 +70,8 @@ class Args:
 
 
 # The settings that change what an episode contains; a dataset root holds one setting (dataset.json).
-CONTENT_SETTINGS = ("seed", "noise_rate", "noise_duration", "noise_steer", "noise_accel", "max_steps",
-                    "env_config", "env_factory", "expert")
+CONTENT_SETTINGS = ("seed", "noise_rate", "noise_duration", "noise_steer", "noise_accel", "record_visibility",
+                    "max_steps", "env_config", "env_factory", "expert")
 
 
 @dataclass(frozen=True)
@@ -170,7 +172,7 @@ def run_episode(job: Job) -> dict[str, Any]:
     options = {"case": spec.number} if spec.source == "case" else None
     obs, info = env.reset(seed=env_seed, options=options)
     expert.reset()
-    recorder = EpisodeRecorder(frame_rate)
+    recorder = EpisodeRecorder(frame_rate, s["record_visibility"])
     terminated = truncated = False
     while not (terminated or truncated) and len(recorder) < s["max_steps"]:
         clean = np.asarray(expert.act(obs, info), dtype=np.float32)

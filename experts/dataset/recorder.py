@@ -8,6 +8,7 @@ Per-frame arrays the recorder adds to the shard layout of `shard.py` (T frames):
     noise_active (T,) bool: noise was added to the executed action at this frame
     bev_map (T, 7, 50, 50), occupancy (T, 4, 50, 50) float32, future_valid (T, 4) bool,
     waypoints (T, 4, 2) float32                                                            - `dos_envs.labels`
+    actor_visible (M,) bool, rows aligned with the packed actors: visible to the ego's sensors (when recorded)
     label_clean (T,) bool: no noise was executed from t until the last waypoint, so the waypoints of
         frame t are the expert's own intention (mask the waypoint loss with it; the action label is always clean)
 """
@@ -32,9 +33,10 @@ FRAME_FIELDS = {  # per-frame values recorded at each step -> dtype
 class EpisodeRecorder:
     """`add` one frame per policy step, then `finish(roadmap)` for the shard arrays."""
 
-    def __init__(self, frame_rate: float = 10.0):
-        self.frame_rate = frame_rate
+    def __init__(self, frame_rate: float = 10.0, record_visibility: bool = False):
+        self.frame_rate, self.record_visibility = frame_rate, record_visibility
         self.scenes: list[Scene] = []
+        self.visible: list[np.ndarray] = []
         self.rows: dict[str, list] = {k: [] for k in FRAME_FIELDS}
 
     def __len__(self) -> int:
@@ -45,6 +47,8 @@ class EpisodeRecorder:
         """Record the frame described by `info["privileged"]` and the actions taken from it."""
         scene: Scene = privileged["scene"]
         self.scenes.append(scene)
+        if self.record_visibility:
+            self.visible.append(np.asarray(privileged["visible"], dtype=bool).reshape(len(scene.actors)))
         values = {
             "speed": scene.ego_speed,
             "command": int(privileged["command"]),
@@ -66,6 +70,8 @@ class EpisodeRecorder:
         out.update({k: np.array(v, dtype=FRAME_FIELDS[k]) for k, v in self.rows.items()})
         per_frame = [labels.build_labels(self.scenes, t, self.frame_rate) for t in range(len(self.scenes))]
         out.update({k: np.stack([f[k] for f in per_frame]) for k in LABEL_KEYS})
+        if self.record_visibility:
+            out["actor_visible"] = np.concatenate(self.visible)
         out["label_clean"] = clean_horizon(out["noise_active"], self.frame_rate)
         return out
 

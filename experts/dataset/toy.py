@@ -69,7 +69,9 @@ class ToyStreetEnv(gym.Env):
         scene = Scene(self.steps * DT, np.array([x, y]), float(h), v * np.array([np.cos(h), np.sin(h)]),
                       actors=Actors.from_rows([*cars, ped, light]))
         target = scene.to_ego_frame(np.array([x + 30.0, 0.0]))
-        return {"privileged": {"scene": scene, "light_state": int(phase), "stop_sign": False,
+        visible = np.ones(len(scene.actors), dtype=bool)
+        visible[2] = self.ped[1] < 3.5  # the pedestrian is hidden while it is behind the (imaginary) parked cars
+        return {"privileged": {"scene": scene, "visible": visible, "light_state": int(phase), "stop_sign": False,
                                "command": 3 if x < 60 else 0, "target_point": target}}
 
 
