@@ -1,0 +1,88 @@
+"""A drivable (or walkable) path: a dense polyline with arc length, sampled from highway-env lanes."""
+from __future__ import annotations
+
+from bisect import bisect_right
+from typing import Sequence
+
+import numpy as np
+from highway_env.road.lane import AbstractLane
+
+SAMPLE_STEP = 1.0  # [m] polyline resolution; lanes are straight or gently curved
+
+
+class Path:
+    """Polyline with cumulative arc length `s`; positions/headings interpolated, projection vectorised."""
+
+    def __init__(self, points: np.ndarray):
+        pts = np.asarray(points, dtype=np.float64)
+        keep = np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-6]
+        self.points = pts[keep]  # (K, 2)
+        seg = np.diff(self.points, axis=0)  # (K-1, 2)
+        self.seg_len = np.linalg.norm(seg, axis=1)
+        self.seg_dir = seg / self.seg_len[:, None]
+        self.s = np.r_[0.0, np.cumsum(self.seg_len)]  # (K,)
+        self.length = float(self.s[-1])
+        self.seg_heading = np.arctan2(self.seg_dir[:, 1], self.seg_dir[:, 0])
+        self._s_list = self.s.tolist()  # scalar look-ups via bisect are much cheaper than numpy calls
+
+    @classmethod
+    def from_lanes(cls, lanes: Sequence[AbstractLane]) -> "Path":
+        pts = []
+        for lane in lanes:
+            n = max(int(np.ceil(lane.length / SAMPLE_STEP)), 1)
+            pts.extend(lane.position(s, 0.0) for s in np.linspace(0.0, lane.length, n + 1))
+        return cls(np.array(pts))
+
+    @classmethod
+    def through(cls, waypoints: Sequence[Sequence[float]]) -> "Path":
+        """A piecewise-straight path through waypoints (used for pedestrians), densified."""
+        wp = np.asarray(waypoints, dtype=np.float64)
+        pts = [wp[0]]
+        for a, b in zip(wp[:-1], wp[1:]):
+            n = max(int(np.ceil(np.linalg.norm(b - a) / SAMPLE_STEP)), 1)
+            pts.extend(a + (b - a) * t for t in np.linspace(0, 1, n + 1)[1:])
+        return cls(np.array(pts))
+
+    def _segment(self, s: float) -> int:
+        return min(max(bisect_right(self._s_list, s) - 1, 0), len(self.seg_len) - 1)
+
+    def position(self, s: float) -> np.ndarray:
+        """Point at arc length s; beyond the ends the path extends straight."""
+        i = self._segment(s)
+        return self.points[i] + self.seg_dir[i] * (s - self.s[i])
+
+    def heading_at(self, s: float) -> float:
+        return float(self.seg_heading[self._segment(s)])
+
+    def poses(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Vectorised `position` and `heading_at` for an array of arc lengths: ((..., 2), (...))."""
+        s = np.asarray(s, dtype=np.float64)
+        i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.seg_len) - 1)
+        return self.points[i] + self.seg_dir[i] * (s - self.s[i])[..., None], self.seg_heading[i]
+
+    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Arc length and signed lateral offset (left +) of world points (M, 2) on the path."""
+        s, lateral, _ = self.project_full(points)
+        return s, lateral
+
+    def project_full(self, points: np.ndarray, s_from: float | None = None,
+                     s_to: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Like `project`, plus the path heading at each projection; optionally only onto [s_from, s_to]
+        (a window around a vehicle keeps the per-step cost independent of the path's length)."""
+        i0 = 0 if s_from is None else self._segment(s_from)
+        i1 = len(self.seg_len) if s_to is None else self._segment(s_to) + 1
+        seg_dir, seg_len = self.seg_dir[i0:i1], self.seg_len[i0:i1]
+        p = np.atleast_2d(points)[:, None, :] - self.points[None, i0:i1, :]  # (M, K, 2)
+        t = p[..., 0] * seg_dir[:, 0] + p[..., 1] * seg_dir[:, 1]
+        t_c = np.clip(t, 0.0, seg_len)
+        # before the path's first / after its last segment it extends straight, so do not clip there
+        if i0 == 0:
+            t_c[:, 0] = np.minimum(t[:, 0], seg_len[0])
+        if i1 == len(self.seg_len):
+            t_c[:, -1] = np.maximum(t[:, -1], 0.0)
+        dx = p[..., 0] - t_c * seg_dir[:, 0]
+        dy = p[..., 1] - t_c * seg_dir[:, 1]
+        k = np.argmin(dx * dx + dy * dy, axis=1)
+        rows = np.arange(len(k))
+        lateral = seg_dir[k, 0] * p[rows, k, 1] - seg_dir[k, 1] * p[rows, k, 0]
+        return self.s[i0 + k] + t_c[rows, k], lateral, self.seg_heading[i0 + k]

@@ -1,0 +1,329 @@
+"""The DOS world: actors on a highway-env road network, stepped at the simulation frequency.
+
+Background and scripted vehicles follow fixed paths (sequences of highway-env lanes) with IDM longitudinal
+control whose gaps are bumper-to-bumper (they use both vehicles' real lengths), stop at red lights and
+stop signs and yield to anything in, or about to enter, their corridor. Pedestrians walk paths and may wait
+at a point until a trigger fires. The ego uses highway-env's kinematic bicycle `Vehicle`.
+Scripted actors start on a `Trigger`, as DOS's scenario_runner scenarios do.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from highway_env.road.road import Road
+from highway_env.vehicle.kinematics import Vehicle
+
+from dos_envs.common.geometry import box_corners, boxes_overlap
+from dos_envs.common.layout import Layout
+from dos_envs.common.path import Path
+from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
+
+# Actor sizes: (length, width, height) [m]
+CAR_SIZE = (4.6, 1.9, 1.5)
+VAN_SIZE = (5.2, 2.0, 2.2)
+TRUCK_SIZE = (10.0, 2.5, 3.6)
+PEDESTRIAN_SIZE = (0.5, 0.5, 1.75)
+CHILD_SIZE = (0.4, 0.4, 1.2)
+LIGHT_POLE_SIZE = (0.5, 0.5, 4.5)
+STOP_SIGN_SIZE = (0.3, 0.3, 2.2)
+LOOKAHEAD = 50.0  # [m] how far ahead vehicles look for obstacles
+
+
+@dataclass
+class Trigger:
+    """Fires once the ego's time to reach `route_s` along its route (at its current speed) drops below
+    `time`, or its distance below `distance` (so a cautious ego that slows down still meets its scenario)."""
+
+    route_s: float
+    time: float
+    distance: float = 8.0
+    fired_at: float | None = None
+
+    def update(self, ego_s: float, ego_speed: float, now: float) -> bool:
+        if self.fired_at is None:
+            gap = self.route_s - ego_s
+            if gap <= self.distance or gap / max(ego_speed, 0.1) <= self.time:
+                self.fired_at = now
+        return self.fired_at is not None
+
+
+@dataclass
+class StaticActor:
+    id: int
+    kind: ActorKind
+    position: np.ndarray
+    heading: float
+    size: tuple[float, float, float]
+    parked: bool = False
+    approach: str | None = None  # traffic lights: the approach they control
+
+
+@dataclass
+class MovingActor:
+    """A vehicle or pedestrian moving along `path` (arc length `s`)."""
+
+    id: int
+    kind: ActorKind
+    path: Path
+    s: float
+    speed: float
+    size: tuple[float, float, float]
+    target_speed: float
+    hazard: bool = False
+    obeys_lights: bool = True
+    yields: bool = True
+    start: Trigger | None = None  # stands still at `wait_s` until this fires
+    wait_s: float | None = None  # where to wait for `start` (None: where placed)
+    appears_on_start: bool = False  # not in the world (e.g. indoors, in a garage) until `start` fires
+    launch_speed: float | None = None  # speed set when the trigger fires (scripted actors start "rolling")
+    stop_points: list[tuple[float, str]] = field(default_factory=list)  # (path s of stop line, approach)
+    max_accel: float = 2.0
+    comfort_decel: float = 3.0
+    max_decel: float = 8.0
+    headway: float = 1.2
+    min_gap: float = 2.0
+    crashed: bool = False
+    stopped_at_sign: set = field(default_factory=set)
+
+    @property
+    def position(self) -> np.ndarray:
+        return self.path.position(self.s)
+
+    @property
+    def heading(self) -> float:
+        return self.path.heading_at(self.s)
+
+
+class EgoVehicle(Vehicle):
+    """highway-env's kinematic bicycle; the lane lookup over the whole network is skipped (the env tracks
+    route progress itself), which is where stock highway-env spends most of a step."""
+
+    LENGTH, WIDTH = CAR_SIZE[0], CAR_SIZE[1]
+    MIN_SPEED = 0.0
+
+    def on_state_update(self) -> None:
+        pass
+
+
+@dataclass
+class TrafficSignal:
+    """Fixed-time plan shared by one signal group: list of (state, duration) for each approach, cyclic."""
+
+    plans: dict[str, list[tuple[LightState, float]]]
+    offset: float = 0.0
+
+    def state(self, approach: str, t: float) -> LightState:
+        plan = self.plans.get(approach)
+        if not plan:
+            return LightState.NONE
+        cycle = sum(d for _, d in plan)
+        tau = (t + self.offset) % cycle
+        for state, d in plan:
+            if tau < d:
+                return state
+            tau -= d
+        return plan[-1][0]
+
+
+class World:
+    """All actors and the clock. `step(acceleration, steering)` advances one simulation step."""
+
+    def __init__(self, layout: Layout, route: Path, ego_s: float, ego_speed: float, dt: float,
+                 signal: TrafficSignal | None = None, ego_approaches: list[tuple[float, str]] | None = None,
+                 stop_sign_approaches: set[str] | None = None):
+        self.layout, self.route, self.dt, self.time = layout, route, dt, 0.0
+        self.signal = signal or TrafficSignal({})
+        self.stop_sign_approaches = stop_sign_approaches or set()
+        self.ego_stop_points = ego_approaches or []  # (route s of stop line, approach)
+        self.road = Road(layout.network)
+        pos, heading = route.position(ego_s), route.heading_at(ego_s)
+        self.ego = EgoVehicle(self.road, pos, heading, ego_speed)
+        self.moving: list[MovingActor] = []
+        self.static: list[StaticActor] = []
+        self._next_id = 1
+        self.ego_s = ego_s
+
+    # -- building -----------------------------------------------------------------------------------
+    def new_id(self) -> int:
+        self._next_id += 1
+        return self._next_id - 1
+
+    def add_moving(self, **kwargs) -> MovingActor:
+        actor = MovingActor(id=self.new_id(), **kwargs)
+        self.moving.append(actor)
+        return actor
+
+    def add_static(self, **kwargs) -> StaticActor:
+        actor = StaticActor(id=self.new_id(), **kwargs)
+        self.static.append(actor)
+        return actor
+
+    def add_signal_poles(self) -> None:
+        for approach, (position, heading) in self.layout.light_poles.items():
+            if approach in self.signal.plans:
+                self.add_static(kind=ActorKind.TRAFFIC_LIGHT, position=position, heading=heading + np.pi,
+                                size=LIGHT_POLE_SIZE, approach=approach)
+
+    def add_stop_signs(self) -> None:
+        for approach in self.stop_sign_approaches:
+            line = self.layout.stop_lines[approach]
+            h = line.heading
+            right = np.array([np.sin(h), -np.cos(h)])
+            self.add_static(kind=ActorKind.STOP_SIGN, position=line.position + right * (line.half_width + 1.5),
+                            heading=h + np.pi, size=STOP_SIGN_SIZE, approach=approach)
+
+    def stop_points_on(self, path: Path) -> list[tuple[float, str]]:
+        """Stop lines a path crosses heading the same way: (path s, approach)."""
+        out = []
+        for approach, line in self.layout.stop_lines.items():
+            s, lat = path.project(line.position[None])
+            if abs(lat[0]) <= line.half_width + 0.5 and 0 < s[0] < path.length:
+                if abs(np.cos(path.heading_at(s[0]) - line.heading)) > 0.9:
+                    out.append((float(s[0]), approach))
+        return sorted(out)
+
+    # -- state --------------------------------------------------------------------------------------
+    def light_state(self, approach: str) -> LightState:
+        return self.signal.state(approach, self.time)
+
+    def present(self) -> list[MovingActor]:
+        """Moving actors that exist now (scripted ones that appear on a trigger are absent before it)."""
+        return [a for a in self.moving if not (a.appears_on_start and a.start.fired_at is None)]
+
+    def scene(self) -> Scene:
+        rows = []
+        for a in self.present():
+            h = a.heading
+            rows.append(dict(id=a.id, kind=a.kind, position=a.position, heading=h,
+                             velocity=a.speed * np.array([np.cos(h), np.sin(h)]), length=a.size[0],
+                             width=a.size[1], height=a.size[2], hazard=a.hazard))
+        for a in self.static:
+            light = self.light_state(a.approach) if a.kind == ActorKind.TRAFFIC_LIGHT else LightState.NONE
+            rows.append(dict(id=a.id, kind=a.kind, position=a.position, heading=a.heading, length=a.size[0],
+                             width=a.size[1], height=a.size[2], parked=a.parked, light_state=light))
+        e = self.ego
+        vel = e.speed * np.array([np.cos(e.heading), np.sin(e.heading)])
+        return Scene(self.time, e.position.copy(), float(e.heading), vel, (*CAR_SIZE,), Actors.from_rows(rows))
+
+    # -- dynamics -----------------------------------------------------------------------------------
+    def _boxes(self):
+        """Positions, headings, velocities, sizes of every actor that can block a vehicle: ego first."""
+        e = self.ego
+        present = self.present()
+        parked = [a for a in self.static if a.parked]
+        pos = [e.position] + [a.position for a in present] + [a.position for a in parked]
+        hd = [e.heading] + [a.heading for a in present] + [a.heading for a in parked]
+        sp = [e.speed] + [a.speed for a in present] + [0.0] * len(parked)
+        size = [CAR_SIZE] + [a.size for a in present] + [a.size for a in parked]
+        return present, np.array(pos), np.array(hd), np.array(sp), np.array(size)
+
+    def _leader_gap(self, idx: int, actor: MovingActor, pos, hd, sp, size) -> tuple[float, float]:
+        """Bumper-to-bumper gap and speed of the nearest obstacle in (or predicted to enter within 2 s)
+        this vehicle's corridor ahead. Index idx is the actor's row in the arrays (ego is row 0)."""
+        own = actor.position
+        near = np.hypot(*(pos - own).T) < LOOKAHEAD
+        near[idx] = False
+        if not actor.yields or not near.any():
+            return np.inf, 0.0
+        cand = np.nonzero(near)[0]
+        vel = sp[cand, None] * np.stack([np.cos(hd[cand]), np.sin(hd[cand])], -1)
+        horizons = (0.0, 1.0, 2.0)
+        pts = np.concatenate([pos[cand] + vel * t for t in horizons])  # (3M, 2)
+        s, lat, path_heading = actor.path.project_full(pts, actor.s - 10.0, actor.s + LOOKAHEAD)
+        m = len(cand)
+        rel = hd[np.tile(cand, len(horizons))] - path_heading
+        L, W = size[np.tile(cand, len(horizons)), 0], size[np.tile(cand, len(horizons)), 1]
+        half_across = np.abs(L / 2 * np.sin(rel)) + np.abs(W / 2 * np.cos(rel))
+        half_along = np.abs(L / 2 * np.cos(rel)) + np.abs(W / 2 * np.sin(rel))
+        inside = np.abs(lat) < actor.size[1] / 2 + half_across + 0.3
+        gap = s - actor.s - actor.size[0] / 2 - half_along
+        # a predicted intrusion only matters if we would be there by then: compare with our own travel
+        t_idx = np.repeat(np.arange(len(horizons)), m)
+        reach = actor.speed * np.array(horizons)[t_idx] + 5.0
+        ok = inside & (gap > -actor.size[0] / 2) & ((t_idx == 0) | (gap < reach))
+        if not ok.any():
+            return np.inf, 0.0
+        k = int(np.argmin(np.where(ok, gap, np.inf)))
+        along_speed = sp[cand[k % m]] * np.cos(rel[k]) if t_idx[k] == 0 else 0.0
+        return float(max(gap[k], 0.0)), float(max(along_speed, 0.0))
+
+    def _stop_gap(self, actor: MovingActor) -> float:
+        """Gap to the first stop line this vehicle must stop at (red, catchable yellow, unserved stop sign)."""
+        front = actor.s + actor.size[0] / 2
+        for s_line, approach in actor.stop_points:
+            d = s_line - front
+            if d < -1.0:
+                continue
+            if approach in self.stop_sign_approaches and approach not in actor.stopped_at_sign:
+                if actor.speed < 0.3 and d < 3.0:
+                    actor.stopped_at_sign.add(approach)
+                    continue
+                return max(d, 0.0)
+            if not actor.obeys_lights:
+                continue
+            state = self.light_state(approach)
+            if state == LightState.RED or (state == LightState.YELLOW and d > actor.speed**2 / (2 * actor.comfort_decel)):
+                return max(d, 0.0)
+        return np.inf
+
+    def _idm(self, actor: MovingActor, gap: float, leader_speed: float) -> float:
+        v, v0 = actor.speed, actor.target_speed
+        acc = actor.max_accel * (1 - (v / max(v0, 0.1)) ** 4)
+        if np.isfinite(gap):
+            dv = v - leader_speed
+            s_star = actor.min_gap + v * actor.headway + v * dv / (2 * np.sqrt(actor.max_accel * actor.comfort_decel))
+            acc -= actor.max_accel * (max(s_star, actor.min_gap) / max(gap, 0.1)) ** 2
+        return float(max(acc, -actor.max_decel))
+
+    def step(self, acceleration: float, steering: float) -> None:
+        dt = self.dt
+        present, pos, hd, sp, size = self._boxes()
+        row = {a.id: i for i, a in enumerate(present, start=1)}
+        ego_speed = self.ego.speed
+        for a in self.moving:
+            if a.crashed:
+                a.speed = 0.0
+                continue
+            if a.start is not None and not a.start.update(self.ego_s, ego_speed, self.time):
+                if a.wait_s is None or a.s >= a.wait_s:
+                    a.speed = 0.0
+                    continue
+            elif a.start is not None and a.launch_speed is not None and a.start.fired_at == self.time:
+                a.speed = max(a.speed, a.launch_speed)
+            if a.kind == ActorKind.PEDESTRIAN:
+                a.speed = a.target_speed
+            else:
+                gap, lead_v = self._leader_gap(row[a.id], a, pos, hd, sp, size) if a.id in row else (np.inf, 0.0)
+                stop = self._stop_gap(a)
+                if stop < gap:
+                    gap, lead_v = stop, 0.0
+                a.speed = max(a.speed + self._idm(a, gap, lead_v) * dt, 0.0)
+            a.s += a.speed * dt
+        self.ego.act({"acceleration": float(acceleration), "steering": float(steering)})
+        self.ego.step(dt)
+        if self.ego.speed < 0:
+            self.ego.speed = 0.0
+        self.time += dt
+
+    def ego_contacts(self) -> list[tuple[int, ActorKind, bool]]:
+        """Actors whose box overlaps the ego's now: (id, kind, parked)."""
+        actors = [(a.id, a.kind, a.position, a.heading, a.size, False) for a in self.present()] + \
+                 [(a.id, a.kind, a.position, a.heading, a.size, a.parked) for a in self.static]
+        if not actors:
+            return []
+        pos = np.array([a[2] for a in actors])
+        near = np.hypot(*(pos - self.ego.position).T) < 12.0
+        if not near.any():
+            return []
+        idx = np.nonzero(near)[0]
+        corners = box_corners(pos[idx], np.array([actors[i][3] for i in idx]),
+                              np.array([actors[i][4][0] for i in idx]), np.array([actors[i][4][1] for i in idx]))
+        ego = box_corners(self.ego.position, self.ego.heading, CAR_SIZE[0], CAR_SIZE[1])
+        hit = boxes_overlap(np.repeat(ego, len(idx), 0), corners)
+        return [(actors[i][0], actors[i][1], actors[i][5]) for i, h in zip(idx, hit) if h]
+
+    def crash(self, actor_id: int) -> None:
+        for a in self.moving:
+            if a.id == actor_id:
+                a.crashed = True

@@ -1,0 +1,363 @@
+"""`DOSEnv`: what the four scenarios share — config, cases, stepping, scoring, observation, rendering.
+
+A scenario subclass only says how to sample its parameters (`sample_params`) and how to build the world
+from them (`build`). Fixed benchmark cases and procedural variants come from the same sampler with
+separate random streams, so they are the same family but never the same scene.
+"""
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from dos_envs.common.metrics import Event, score_episode
+from dos_envs.common.path import Path
+from dos_envs.common.render import render_top_down
+from dos_envs.common.scene import ActorKind, Ground, LightState
+from dos_envs.common.world import World
+
+NUM_CASES = 25
+COMMANDS = ("follow", "left", "right", "straight")  # navigation command index = position here
+
+
+@dataclass
+class Episode:
+    """What a scenario builds for one episode: the world plus the route bookkeeping the env needs."""
+
+    world: World
+    free_speed: float  # the route's free-flow speed [m/s], sets the timeout and the expert's cruise speed
+    turn: str = "follow"  # command given near the route's junction: "left", "right", "straight" or "follow"
+    junction_s: float | None = None  # route s where the junction starts (None on a plain street)
+    conflict: bool = True  # whether this episode's hazard forces the ego to yield
+    notes: dict[str, Any] = field(default_factory=dict)
+
+
+def _merge(base: dict, override: dict, where: str = "config") -> dict:
+    out = copy.deepcopy(base)
+    for key, value in override.items():
+        if key not in base:
+            raise ValueError(f"unknown {where} key {key!r}; valid keys: {sorted(base)}")
+        if isinstance(base[key], dict) and isinstance(value, dict) and key != "sensors":
+            out[key] = _merge(base[key], value, f"{where}.{key}")
+        else:
+            out[key] = value
+    return out
+
+
+class PrivilegedInfo(dict):
+    """`info["privileged"]`: ground truth for privileged agents and labels. The per-actor `visible` flags
+    cost a full ray cast, so they are computed on first access (`privileged["visible"]`)."""
+
+    def __init__(self, *args, visibility=None, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._visibility = visibility
+
+    def __missing__(self, key):
+        if key == "visible" and self._visibility is not None:
+            self["visible"] = self._visibility()
+            return self["visible"]
+        raise KeyError(key)
+
+
+class DOSEnv(gym.Env):
+    """Base class of the DOS scenarios. Subclasses set `scenario`, `sample_params` and `build`."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    scenario: str = ""
+    scenario_index: int = 0  # the paper's number (#1..#4), also seeds the case streams
+
+    @classmethod
+    def default_config(cls) -> dict:
+        return {
+            "simulation_frequency": 20,  # [Hz]
+            "policy_frequency": 10,  # [Hz], the paper records at 10 Hz
+            "sensors": {},  # overrides of dos_envs.sensors.DEFAULT_SENSOR_CONFIG; {"enabled": False} turns all off
+            "max_acceleration": 4.0,  # [m/s^2] at action[0] = +1
+            "max_deceleration": 8.0,  # [m/s^2] at action[0] = -1
+            "max_steering": 0.6,  # [rad] front wheel angle at action[1] = ±1
+            "collision_terminates": False,  # CARLA continues the route after a collision
+            "blocked_speed": 0.1,  # [m/s] below this the ego counts as standing
+            "blocked_time": 25.0,  # [s] standing this long ends the route as blocked
+            "timeout_factor": 2.5,  # route timeout = factor × free-flow time + 10 s
+            "off_route_distance": 3.0,  # [m] lateral distance from the route counted as off-route driving
+            "max_route_deviation": 12.0,  # [m] beyond this the route ends ("far off route")
+            "target_lookahead": 15.0,  # [m] the target point lies this far ahead along the route
+            "command_distance": 25.0,  # [m] the turn command is given this far before the junction
+            "render": {"size": 480, "meters": 64.0},
+        }
+
+    def __init__(self, config: dict | None = None, render_mode: str | None = None):
+        super().__init__()
+        self.config = _merge(self.default_config(), config or {})
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        sim_hz, pol_hz = self.config["simulation_frequency"], self.config["policy_frequency"]
+        if pol_hz <= 0 or sim_hz < pol_hz or sim_hz % pol_hz:
+            raise ValueError(f"simulation_frequency ({sim_hz}) must be a positive multiple of policy_frequency ({pol_hz})")
+        from dos_envs.sensors import SensorSuite  # noqa: PLC0415 (heavy import kept local to construction)
+
+        sensor_cfg = self.config["sensors"]
+        if sensor_cfg.get("enabled", True) is False:
+            sensor_cfg = {k: v for k, v in sensor_cfg.items() if k != "enabled"}
+            from dos_envs.sensors import SENSOR_NAMES  # noqa: PLC0415
+
+            sensor_cfg = {**{n: {"enabled": False} for n in SENSOR_NAMES}, **sensor_cfg}
+        self.sensors = SensorSuite(sensor_cfg)
+        self.observation_space = spaces.Dict({
+            **self.sensors.observation_space.spaces,
+            "speed": spaces.Box(0.0, 50.0, (1,), np.float32),
+            "command": spaces.Discrete(len(COMMANDS)),
+            "target_point": spaces.Box(-200.0, 200.0, (2,), np.float32),
+        })
+        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        self.episode: Episode | None = None
+
+    # -- cases ---------------------------------------------------------------------------------------
+    def sample_params(self, rng: np.random.Generator, case: int | None) -> dict:
+        raise NotImplementedError
+
+    def build(self, params: dict) -> Episode:
+        raise NotImplementedError
+
+    def case_params(self, case: int) -> dict:
+        """Parameters of fixed case `case` (0-24): a reserved random stream, stratified by the case index."""
+        if not isinstance(case, (int, np.integer)) or not 0 <= case < NUM_CASES:
+            raise ValueError(f"case must be an integer in 0..{NUM_CASES - 1} (0-4 train, 5-24 eval), got {case!r}")
+        return self.sample_params(np.random.default_rng([self.scenario_index, 0xCA5E, int(case)]), int(case))
+
+    def procedural_params(self, seed: int) -> dict:
+        """A procedural variant; resampled in the (measure-zero) event that it equals a fixed case."""
+        fixed = {_params_key(self.case_params(k)) for k in range(NUM_CASES)}
+        rng = np.random.default_rng([self.scenario_index, 0x5EED, seed])
+        while True:
+            params = self.sample_params(rng, None)
+            if _params_key(params) not in fixed:
+                return params
+
+    # -- gym API --------------------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        case = options.pop("case", None)
+        if options:
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; valid: ['case']")
+        if case is not None:
+            self.params = self.case_params(case)
+        else:
+            self.params = self.procedural_params(int(self.np_random.integers(2**31)) if seed is None else seed)
+        self.case = case
+        self.episode = self.build(self.params)
+        world = self.episode.world
+        self.route: Path = world.route
+        self.roadmap = world.layout.roadmap
+        self.events: list[Event] = []
+        self._contact: dict[int, float] = {}  # actor id -> last time in contact
+        self._progress = world.ego_s
+        self._start_s = world.ego_s
+        self._distance = 0.0
+        self._off_route = 0.0
+        self._standing = 0.0
+        self._stop_served: set[str] = set()
+        self._min_speed_near_stop: dict[str, float] = {}
+        self._steps = 0
+        self._done_reason = ""
+        self.timeout_s = self.config["timeout_factor"] * self.route_length / self.episode.free_speed + 10.0
+        return self._observe()
+
+    @property
+    def route_length(self) -> float:
+        return self.route.length - self._start_s
+
+    def step(self, action):
+        if self.episode is None:
+            raise RuntimeError("call reset() before step()")
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (2,):
+            raise ValueError(f"action must have shape (2,) = (acceleration/brake, steering), got shape {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action contains NaN or inf: {action.tolist()}")
+        action = np.clip(action, -1.0, 1.0)
+        cfg = self.config
+        accel = action[0] * (cfg["max_acceleration"] if action[0] >= 0 else cfg["max_deceleration"])
+        steer = action[1] * cfg["max_steering"]
+        world = self.episode.world
+        dt = 1.0 / cfg["simulation_frequency"]
+        terminated = False
+        for _ in range(cfg["simulation_frequency"] // cfg["policy_frequency"]):
+            prev = world.ego.position.copy()
+            world.step(accel, steer)
+            self._distance += float(np.linalg.norm(world.ego.position - prev))
+            terminated = self._update_progress(prev) or terminated
+            if terminated:
+                break
+        self._steps += 1
+        truncated = False
+        if not terminated and world.time >= self.timeout_s:
+            truncated, self._done_reason = True, "timeout"
+        obs, info = self._observe()
+        if terminated or truncated:
+            info["metrics"] = self.metrics()
+        return obs, 0.0, terminated, truncated, info
+
+    # -- bookkeeping per simulation step ----------------------------------------------------------------
+    def _update_progress(self, prev_position: np.ndarray) -> bool:
+        world, cfg = self.episode.world, self.config
+        ego = world.ego
+        s_arr, lat_arr = self.route.project(ego.position[None])
+        s, lat = float(s_arr[0]), float(lat_arr[0])
+        step_len = float(np.linalg.norm(ego.position - prev_position))
+        if abs(lat) > cfg["off_route_distance"]:
+            self._off_route += step_len
+        elif s <= self._progress + 5.0:  # progress only counts along the route, without shortcuts
+            self._progress = max(self._progress, min(s, self.route.length))
+        front_prev = world.ego_s + ego.LENGTH / 2
+        world.ego_s = max(world.ego_s, s) if abs(lat) < cfg["max_route_deviation"] else world.ego_s
+        front = world.ego_s + ego.LENGTH / 2
+        now = world.time
+        # stop lines: red light and stop-sign infractions when the ego's front crosses the line
+        for s_line, approach in world.ego_stop_points:
+            if approach in world.stop_sign_approaches and s_line - 8.0 < front <= s_line + 1.0:
+                self._min_speed_near_stop[approach] = min(self._min_speed_near_stop.get(approach, np.inf), ego.speed)
+            if front_prev < s_line <= front and approach not in self._stop_served:
+                self._stop_served.add(approach)
+                if world.light_state(approach) == LightState.RED:
+                    self.events.append(Event("red_light", now, self._light_id(approach)))
+                if approach in world.stop_sign_approaches and self._min_speed_near_stop.get(approach, np.inf) > 0.5:
+                    self.events.append(Event("stop_sign", now, None))
+        # collisions, counted at contact onset; a vehicle or pedestrian hit stops where it is
+        contacts = world.ego_contacts()
+        for actor_id, kind, parked in contacts:
+            if now - self._contact.get(actor_id, -np.inf) > world.dt * 1.5:
+                kind_name = {ActorKind.PEDESTRIAN: "collision_pedestrian", ActorKind.CAR: "collision_vehicle",
+                             ActorKind.TRUCK: "collision_vehicle"}.get(kind, "collision_layout")
+                self.events.append(Event(kind_name, now, actor_id))
+                world.crash(actor_id)
+            self._contact[actor_id] = now
+        if self._ego_on_building():
+            if now - self._contact.get(-1, -np.inf) > world.dt * 1.5:
+                self.events.append(Event("collision_layout", now, None))
+            self._contact[-1] = now
+        # terminations
+        self._standing = self._standing + world.dt if ego.speed < cfg["blocked_speed"] else 0.0
+        if self._progress >= self.route.length - 1.0:
+            self._progress = self.route.length
+            self._done_reason = "route_completed"
+        elif contacts and cfg["collision_terminates"]:
+            self._done_reason = "collision"
+        elif self._standing >= cfg["blocked_time"]:
+            self._done_reason = "blocked"
+        elif abs(lat) > cfg["max_route_deviation"]:
+            self._done_reason = "off_route"
+        else:
+            return False
+        return True
+
+    def _ego_on_building(self) -> bool:
+        """Layout collision: the ego's front corners over a building lot (OFFROAD beyond the sidewalk)."""
+        from dos_envs.common.geometry import box_corners  # noqa: PLC0415
+
+        ego = self.episode.world.ego
+        corners = box_corners(ego.position, ego.heading, ego.LENGTH, ego.WIDTH)[0]
+        return bool((self.roadmap.lookup(corners[[0, 3]]) == Ground.OFFROAD).any())
+
+    def _light_id(self, approach: str) -> int | None:
+        for a in self.episode.world.static:
+            if a.kind == ActorKind.TRAFFIC_LIGHT and a.approach == approach:
+                return a.id
+        return None
+
+    def metrics(self) -> dict:
+        """The route's metrics so far (final at the episode's end)."""
+        m = score_episode(
+            self.events, self.route_length, self._progress - self._start_s, self._distance, self._off_route,
+            self.episode.world.time, blocked=self._done_reason == "blocked", timeout=self._done_reason == "timeout",
+            termination=self._done_reason or "running",
+        )
+        m.update(scenario=self.scenario, case=self.case)
+        return m
+
+    # -- observation ------------------------------------------------------------------------------------
+    def _navigation(self) -> tuple[int, np.ndarray, float]:
+        """Command index, target point in the ego frame, distance to the junction along the route."""
+        world, ep = self.episode.world, self.episode
+        s = world.ego_s
+        to_junction = np.inf if ep.junction_s is None else ep.junction_s - s
+        command = "follow"
+        if ep.turn != "follow" and -30.0 < to_junction < self.config["command_distance"]:
+            command = ep.turn
+        target = self.route.position(min(s + self.config["target_lookahead"], self.route.length + 5.0))
+        scene_target = _to_ego(target, world.ego.position, world.ego.heading)
+        return COMMANDS.index(command), scene_target, float(to_junction)
+
+    def _next_stop(self) -> tuple[float, str | None]:
+        """Route distance from the ego's front to the next stop line not yet crossed, and its approach."""
+        world = self.episode.world
+        front = world.ego_s + world.ego.LENGTH / 2
+        for s_line, approach in world.ego_stop_points:
+            if approach not in self._stop_served and s_line >= front - 0.5:
+                return s_line - front, approach
+        return np.inf, None
+
+    def _observe(self):
+        world = self.episode.world
+        scene = world.scene()
+        if self.sensors.observation_space.spaces:
+            sensor_obs, visible = self.sensors.observe_with_visibility(scene, self.roadmap)
+        else:  # privileged-only runs: no images; visibility only if someone asks for it
+            sensor_obs, visible = {}, None
+        command, target, to_junction = self._navigation()
+        obs = {
+            **sensor_obs,
+            "speed": np.array([world.ego.speed], np.float32),
+            "command": command,
+            "target_point": target.astype(np.float32),
+        }
+        stop_d, approach = self._next_stop()
+        light = world.light_state(approach) if approach is not None else LightState.NONE
+        stop_sign = approach in world.stop_sign_approaches and approach is not None
+        privileged = PrivilegedInfo({
+            "scene": scene,
+            "ego_speed": float(world.ego.speed),
+            "route": self.route,
+            "route_s": float(world.ego_s),
+            "target_point": target,
+            "command": command,
+            "junction_distance": to_junction,
+            "stop_line_distance": stop_d,
+            "light_state": int(light) if stop_d < 60.0 else int(LightState.NONE),
+            "stop_sign": bool(stop_sign and stop_d < 30.0),
+            "free_speed": self.episode.free_speed,
+        }, visibility=lambda: self.sensors.visible(scene))
+        if visible is not None:
+            privileged["visible"] = visible
+        info = {
+            "privileged": privileged,
+            "route_completion": 100.0 * (self._progress - self._start_s) / self.route_length,
+            "light_state": privileged["light_state"],
+            "infractions": [{"type": e.type, "time": e.time, "actor_id": e.actor_id} for e in self.events],
+            "time": world.time,
+        }
+        return obs, info
+
+    def render(self):
+        if self.render_mode != "rgb_array" or self.episode is None:
+            return None
+        world = self.episode.world
+        visible = self.sensors.visible(world.scene())
+        return render_top_down(world.scene(), self.roadmap, self.route, visible, **self.config["render"])
+
+
+def _to_ego(point, ego_position, ego_heading) -> np.ndarray:
+    c, s = np.cos(ego_heading), np.sin(ego_heading)
+    d = np.asarray(point) - ego_position
+    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+
+
+def _params_key(params: dict) -> tuple:
+    return tuple(sorted((k, round(float(v), 6) if isinstance(v, (int, float, np.floating)) else repr(v))
+                        for k, v in params.items()))

@@ -1,0 +1,68 @@
+"""#1 ParkedCars: a pedestrian seen on the sidewalk walks behind parked vans and steps out between them.
+
+Intermittent occlusion: the pedestrian is visible while it walks past a driveway, hidden behind the vans
+while it waits and starts crossing, and visible again only about half a second before it is in the ego's
+lane. The crossing starts on a trigger: when the ego's time to reach the crossing matches the
+pedestrian's walk time into the lane, so an agent that keeps its speed meets it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from dos_envs.common.layout import SIDEWALK_WIDTH, street
+from dos_envs.common.path import Path
+from dos_envs.common.scene import ActorKind
+from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, VAN_SIZE, Trigger, World
+from dos_envs.envs.base import DOSEnv, Episode
+from dos_envs.envs.traffic import add_lane_traffic, park_vehicles
+
+
+class ParkedCarsEnv(DOSEnv):
+    scenario = "parked_cars"
+    scenario_index = 1
+
+    def sample_params(self, rng: np.random.Generator, case: int | None) -> dict:
+        return {
+            "lane_width": float(rng.uniform(3.2, 3.8)),
+            "parking_width": float(rng.uniform(2.2, 2.6)),
+            "free_speed": float(rng.uniform(8.5, 11.0)),
+            "crossing_x": float(rng.uniform(95.0, 115.0)),
+            "crossing_gap": float(rng.uniform(1.2, 2.0)),
+            "vans_before": int(rng.integers(2, 4)) if case is None else 2 + case % 2,
+            "walk_time": float(rng.uniform(2.0, 5.0)),  # [s] on the sidewalk before reaching the crossing
+            "ped_speed": float(rng.uniform(1.3, 1.9)),
+            "trigger_slack": float(rng.uniform(-0.3, 0.2)),  # [s] added to the matched trigger time
+            "oncoming": int(rng.integers(1, 5)),
+            "oncoming_speed": float(rng.uniform(7.0, 10.0)),
+            "parked_seed": int(rng.integers(2**31)),
+        }
+
+    def build(self, p: dict) -> Episode:
+        layout = street(length=p["crossing_x"] + 80.0, lane_width=p["lane_width"], parking_width=p["parking_width"])
+        route = layout.path(("w", "e", 0))
+        route = Path(route.points[route.points[:, 0] <= p["crossing_x"] + 45.0])
+        world = World(layout, route, ego_s=5.0, ego_speed=p["free_speed"], dt=1.0 / self.config["simulation_frequency"])
+        lane_right = -p["lane_width"]
+        park_y = lane_right - p["parking_width"] / 2
+        walk_y = lane_right - p["parking_width"] - SIDEWALK_WIDTH / 2
+        xc, gap = p["crossing_x"], p["crossing_gap"]
+        rng = np.random.default_rng(p["parked_seed"])
+        # Sedans along the curb let an adult's head show over them; a block of vans before the crossing gap
+        # hides the sidewalk behind it once the ego is within about twice the block's length.
+        van_block = p["vans_before"] * (VAN_SIZE[0] + 1.0)
+        park_vehicles(world, rng, park_y, 0.0, xc - gap / 2 - van_block, CAR_SIZE)
+        park_vehicles(world, rng, park_y, xc - gap / 2 - van_block, xc - gap / 2, VAN_SIZE, tight=True)
+        park_vehicles(world, rng, park_y, xc + gap / 2, xc + gap / 2 + VAN_SIZE[0] + 0.5, VAN_SIZE, tight=True)
+        park_vehicles(world, rng, park_y, xc + gap / 2 + VAN_SIZE[0] + 1.5, xc + 80.0, CAR_SIZE)
+
+        walk_before = p["walk_time"] * p["ped_speed"]
+        far_side = p["lane_width"] + SIDEWALK_WIDTH / 2
+        ped_path = Path.through([[xc - walk_before, walk_y], [xc, walk_y], [xc, far_side]])
+        into_lane = abs(walk_y + p["lane_width"] / 2)  # from the sidewalk to the ego lane's centre
+        ego_conflict_s = float(route.project(np.array([[xc, -p["lane_width"] / 2]]))[0][0])
+        trigger_time = into_lane / p["ped_speed"] + p["trigger_slack"]
+        world.add_moving(kind=ActorKind.PEDESTRIAN, path=ped_path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
+                         target_speed=p["ped_speed"], hazard=True, wait_s=walk_before,
+                         start=Trigger(ego_conflict_s - CAR_SIZE[0] / 2, trigger_time, distance=6.0))
+        add_lane_traffic(world, layout.path(("e", "w", 0)), p["oncoming"], p["oncoming_speed"], rng, first_s=10.0)
+        return Episode(world, free_speed=p["free_speed"])

@@ -1,0 +1,50 @@
+"""Placement helpers the scenarios share: curbside parking and background traffic along a path."""
+from __future__ import annotations
+
+import numpy as np
+
+from dos_envs.common.path import Path
+from dos_envs.common.scene import ActorKind
+from dos_envs.common.world import CAR_SIZE, TRUCK_SIZE, World
+
+
+def park_vehicles(world: World, rng: np.random.Generator, y: float, x_start: float, x_end: float,
+                  size: tuple[float, float, float], tight: bool = False) -> None:
+    """Fill the curb y between x_start and x_end with parked vehicles facing +x.
+
+    Gaps are 0.6-1.2 m when `tight` (a solid wall, e.g. the vans that hide a crossing), else 0.8-6 m.
+    """
+    x = x_start + 0.3
+    while x + size[0] <= x_end:
+        world.add_static(kind=ActorKind.CAR, position=np.array([x + size[0] / 2, y + rng.uniform(-0.1, 0.1)]),
+                         heading=float(rng.uniform(-0.02, 0.02)), size=size, parked=True)
+        x += size[0] + (rng.uniform(0.6, 1.0) if tight else rng.uniform(0.8, 6.0))
+
+
+def add_lane_traffic(world: World, path: Path, count: int, speed: float, rng: np.random.Generator,
+                     first_s: float = 0.0, truck_share: float = 0.2, gap_range=(12.0, 30.0)) -> None:
+    """`count` background vehicles along `path`, starting at `first_s`, with real-length gaps between them."""
+    s = first_s
+    for _ in range(count):
+        truck = rng.random() < truck_share
+        size = TRUCK_SIZE if truck else CAR_SIZE
+        s += size[0] / 2
+        if s > path.length - 5:
+            return
+        v = speed * rng.uniform(0.9, 1.05)
+        world.add_moving(kind=ActorKind.TRUCK if truck else ActorKind.CAR, path=path, s=s, speed=v, size=size,
+                         target_speed=v, stop_points=world.stop_points_on(path))
+        s += size[0] / 2 + rng.uniform(*gap_range)
+
+
+def add_pacing_trucks(world: World, lane: Path, first_s: float, count: int, speed: float,
+                      rng: np.random.Generator) -> None:
+    """A platoon of trucks in the lane beside the ego, at the ego's speed, starting at `first_s` (rear).
+
+    They stay between the ego and the hazard and brake for it through the ordinary yielding rule.
+    """
+    s = first_s + TRUCK_SIZE[0] / 2
+    for _ in range(count):
+        world.add_moving(kind=ActorKind.TRUCK, path=lane, s=s, speed=speed, size=TRUCK_SIZE, target_speed=speed,
+                         max_decel=7.0, stop_points=world.stop_points_on(lane))
+        s += TRUCK_SIZE[0] + rng.uniform(4.0, 7.0)

@@ -1,0 +1,135 @@
+"""The privileged rule-based expert: it reads the true state of every actor, hidden ones included.
+
+Lateral: pure pursuit on the route. Longitudinal: the highest acceleration among a few candidates whose
+roll-out along the route (4 s) keeps the ego's safety box clear of every actor's constant-velocity
+prediction, capped by the route's curvature speed, red lights and stop signs (IDM-style stopping at the
+line). This yields to pedestrians, oncoming traffic on the unprotected left turn and red-light runners
+with one rule, and drives at the free-flow speed otherwise.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from dos_envs.agent import Agent
+from dos_envs.common.geometry import box_corners, boxes_overlap
+from dos_envs.common.path import Path
+from dos_envs.common.scene import ActorKind, LightState, Scene
+
+HORIZON = np.arange(0.0, 4.01, 0.25)  # roll-out times [s]
+CANDIDATE_ACCELS = np.array([2.0, 1.0, 0.0, -1.0, -2.0, -3.0, -4.5, -6.0, -8.0])  # [m/s^2]
+MAX_ACCEL, MAX_DECEL = 4.0, 8.0  # the env's action scaling (DOSEnv.default_config)
+MAX_STEERING = 0.6
+EGO_LENGTH, EGO_WIDTH = 4.6, 1.9
+LATERAL_ACCEL = 2.5  # [m/s^2] comfortable cornering
+COMFORT_DECEL = 3.0
+
+
+class PrivilegedExpert(Agent):
+    """Rule-based expert on `info["privileged"]` (ground truth); needs no sensors."""
+
+    privileged = True
+    env_config = {"sensors": {"enabled": False}}
+
+    def __init__(self, lookahead: float = 6.0, margin: float = 0.6):
+        self.lookahead = lookahead
+        self.margin = margin
+        self.reset()
+
+    def reset(self) -> None:
+        self._stopped_at_sign = False
+
+    def act(self, obs: dict, info: dict[str, Any]) -> np.ndarray:
+        p = info["privileged"]
+        accel, steer = self.plan(p)
+        a = accel / MAX_ACCEL if accel >= 0 else accel / MAX_DECEL
+        return np.array([np.clip(a, -1, 1), np.clip(steer / MAX_STEERING, -1, 1)], dtype=np.float32)
+
+    # -- planning -------------------------------------------------------------------------------------
+    def plan(self, p: dict) -> tuple[float, float]:
+        scene: Scene = p["scene"]
+        route: Path = p["route"]
+        s, v = p["route_s"], p["ego_speed"]
+        steer = self._pursuit(scene, route, s, v)
+        v_ref = self._speed_limit(route, s, p["free_speed"])
+        a_max = float(np.clip(2.0 * (v_ref - v), -COMFORT_DECEL, 2.0))
+        a_max = min(a_max, self._stop_line_accel(p, v))
+        return self._safe_accel(scene, route, s, v, v_ref, a_max), steer
+
+    def _pursuit(self, scene: Scene, route: Path, s: float, v: float) -> float:
+        ld = max(self.lookahead, 0.9 * v)
+        x, y = scene.to_ego_frame(route.position(s + ld))
+        curvature = 2.0 * y / (x * x + y * y + 1e-6)
+        return float(np.arctan(curvature * EGO_LENGTH))
+
+    @staticmethod
+    def _speed_limit(route: Path, s: float, free_speed: float) -> float:
+        """Free-flow speed, lowered ahead of curves so that the ego can brake comfortably into them."""
+        ds = np.arange(0.0, 40.0, 2.0)
+        _, h = route.poses(s + ds)
+        curvature = np.abs(np.angle(np.exp(1j * np.diff(h)))) / 2.0
+        v_curve = np.sqrt(LATERAL_ACCEL / np.maximum(curvature, 1e-4))
+        v_ok = np.sqrt(v_curve**2 + 2 * COMFORT_DECEL * ds[1:])
+        return float(min(free_speed, v_ok.min()))
+
+    def _stop_line_accel(self, p: dict, v: float) -> float:
+        """Acceleration cap that stops the ego's front at the next stop line when it must stop there."""
+        d = p["stop_line_distance"] - 0.5
+        if not np.isfinite(d):
+            return np.inf
+        light = p["light_state"]
+        must_stop = light == LightState.RED or (light == LightState.YELLOW and d > v * v / (2 * COMFORT_DECEL))
+        if p["stop_sign"]:
+            if v < 0.2 and d < 4.0:
+                self._stopped_at_sign = True
+            must_stop = must_stop or not self._stopped_at_sign
+        if not must_stop or d < -0.5 or d > v * v / 2.0 + 10.0:  # no stop needed, passed, or still far
+            return np.inf
+        if d <= 0.3:
+            return -MAX_DECEL
+        if v < 1.0 and d > 2.0:  # stopped short of the line: creep up to it
+            return 0.5
+        return float(max(-v * v / (2 * d), -MAX_DECEL))  # constant deceleration that ends at the line
+
+    def _safe_accel(self, scene: Scene, route: Path, s: float, v: float, v_ref: float, a_max: float) -> float:
+        """Highest candidate acceleration (<= a_max) whose roll-out stays clear of every predicted actor."""
+        cands = np.unique(np.r_[np.minimum(CANDIDATE_ACCELS, a_max), a_max])[::-1]
+        cands = cands[np.isfinite(cands)]
+        cands = cands[cands >= -MAX_DECEL]
+        t = HORIZON
+        # ego roll-out along the route: s(t), v(t) with 0 <= v <= max(v_ref, v)
+        v_cap = max(v_ref, v)
+        vt = np.clip(v + cands[:, None] * t[None], 0.0, v_cap)  # (A, T)
+        st = s + np.concatenate([np.zeros((len(cands), 1)), np.cumsum((vt[:, 1:] + vt[:, :-1]) / 2 * np.diff(t), 1)], 1)
+        actors = scene.actors
+        relevant = (actors.kind != ActorKind.TRAFFIC_LIGHT) & (actors.kind != ActorKind.STOP_SIGN)
+        near = np.hypot(*(actors.position - scene.ego_position).T) < 15.0 + v_cap * t[-1] + 20.0
+        idx = np.nonzero(relevant & near)[0]
+        if len(idx) == 0:
+            return float(cands[0])
+        a = actors.subset(idx)
+        # predicted actor boxes (T, N), pedestrians grown for their unpredictability
+        grow = np.where(a.kind == ActorKind.PEDESTRIAN, 0.8, 0.3)
+        pos_t = a.position[None] + a.velocity[None] * t[:, None, None]  # (T, N, 2)
+        corners_actor = box_corners(pos_t.reshape(-1, 2), np.tile(a.heading, len(t)),
+                                    np.tile(a.length + grow, len(t)), np.tile(a.width + grow, len(t))).reshape(len(t), len(idx), 4, 2)
+        # ego boxes along the roll-out, lengthened ahead by a speed-dependent safety distance
+        flat_s = st.reshape(-1)
+        centres, heads = route.poses(flat_s)
+        front_extra = 1.0 + 0.35 * vt.reshape(-1)
+        fwd = np.stack([np.cos(heads), np.sin(heads)], -1)
+        centres = centres + fwd * (front_extra / 2)[:, None]
+        corners_ego = box_corners(centres, heads, EGO_LENGTH + front_extra, np.full(len(flat_s), EGO_WIDTH + self.margin))
+        corners_ego = corners_ego.reshape(len(cands), len(t), 4, 2)
+        A, T, N = len(cands), len(t), len(idx)
+        ego_pairs = np.broadcast_to(corners_ego[:, :, None], (A, T, N, 4, 2)).reshape(-1, 4, 2)
+        act_pairs = np.broadcast_to(corners_actor[None], (A, T, N, 4, 2)).reshape(-1, 4, 2)
+        hit = boxes_overlap(ego_pairs, act_pairs).reshape(A, T, N)
+        # only actors ahead can be avoided by braking; one beside or behind us must not freeze the plan
+        ahead = scene.to_ego_frame(a.position)[:, 0] > EGO_LENGTH / 2 - 0.5
+        hit &= ahead[None, None, :]
+        safe = ~hit.any(axis=(1, 2))
+        if safe.any():
+            return float(cands[np.argmax(safe)])
+        return -MAX_DECEL
