@@ -30,7 +30,7 @@ class LeftTurnEnv(DOSEnv):
             "hazard_start": float(rng.uniform(55.0, 75.0)),  # [m] up the opposite arm from its stop line
             "hazard_platoon": int(rng.integers(2, 4)),  # oncoming cars launched together
             "platoon_gap": float(rng.uniform(8.0, 14.0)),  # [m] bumper to bumper
-            "trigger_slack": float(rng.uniform(-0.4, 0.3)),
+            "trigger_slack": float(rng.uniform(0.6, 1.4)),  # [s] platoon head early; its followers cover later egos
             "truck_gap": float(rng.uniform(0.5, 2.0)),  # [m] waiting truck's front to the stop line
             "oncoming_before": int(rng.integers(0, 3)),
             "oncoming_speed": float(rng.uniform(9.0, 12.0)),
