@@ -1,2 +1,3 @@
-"""Agents that drive the DOS scenarios without learning: the privileged expert (`experts.expert`) and simple
-baselines (`experts.baselines`). Each module is imported on demand by the benchmark's agent registry."""
+"""Agents that drive the DOS scenarios without learning, and the data they produce: the privileged expert
+(`experts.expert`), simple baselines (`experts.baselines`) and the dataset collector (`experts.dataset`).
+Submodules are imported on demand, e.g. by the benchmark's agent registry."""

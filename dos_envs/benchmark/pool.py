@@ -87,29 +87,32 @@ def run_episodes(
 
     started: list[_Worker] = []
     busy: list[_Worker] = []
+
+    def launch() -> None:
+        worker = start_worker()
+        started.append(worker)
+        if dispatch(worker):
+            busy.append(worker)
+
     try:
         for _ in range(min(workers, len(episodes))):
-            worker = start_worker()
-            started.append(worker)
-            if dispatch(worker):
-                busy.append(worker)
+            launch()
         while busy:
             ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy]))
             for worker in [w for w in busy if w.conn in ready or w.process.sentinel in ready]:
+                busy.remove(worker)
                 episode = worker.episode
                 assert episode is not None
                 try:
-                    errored = worker.conn.recv()
+                    errored, alive = worker.conn.recv(), True
                 except (EOFError, ConnectionError):
-                    errored = True
                     _record_worker_death(worker, episode, identity, store)
-                    busy.remove(worker)
-                    worker = start_worker()
-                    started.append(worker)
-                    busy.append(worker)
+                    errored, alive = True, False
                 on_done(episode, errored)
-                if not dispatch(worker):
-                    busy.remove(worker)
+                if alive and dispatch(worker):
+                    busy.append(worker)
+                elif not alive and pending:
+                    launch()
     finally:
         for worker in busy:  # only when interrupted: the others were told to stop
             worker.process.terminate()

@@ -249,6 +249,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (AgentError, RunError) as err:
         print(f"dos-bench: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"\ndos-bench: interrupted; rerun the same command to resume in {spec.out}", file=sys.stderr)
+        return 130
     print(f"\nAgent {summary.agent}: {summary.ran} episodes run, {summary.skipped} kept from earlier runs.")
     print(summary.table())
     print(f"\nRecords in {summary.out_dir / 'episodes'}; summary in {summary.out_dir / 'summary.csv'} and .json")
