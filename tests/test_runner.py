@@ -19,7 +19,8 @@ from PIL import Image
 
 import dos_envs
 from dos_envs.benchmark import RunSpec, run_benchmark
-from dos_envs.benchmark.records import RunError
+from dos_envs.benchmark.pool import _Queue
+from dos_envs.benchmark.records import Episode, RunError
 from dos_envs.benchmark.runner import main
 from experts.baselines import ConstantSpeedAgent
 
@@ -97,7 +98,7 @@ class FakeDOSEnv(gym.Env):
             "blocked": False,
             "timeout": timeout,
             "termination": "timeout" if timeout else "route_completed",
-            "infractions": [{"type": "collision_vehicle", "time": 0.5, "actor_id": 7, "penalty": 0.6}] if collided else [],
+            "infractions": [{"type": "collision_vehicle", "time": 0.5, "actor_id": 7, "penalty": 0.6}] * collided,
         }
 
 
@@ -196,7 +197,8 @@ def test_rerun_skips_recorded_episodes(events: Path, tmp_path: Path) -> None:
 
 def test_crashing_agent_is_recorded_and_retried(events: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     out = tmp_path / "out"
-    argv = ["--agent", CRASHING_AGENT, "--scenarios", "parked_cars", "--cases", "4,5,6", "--workers", "2", "--out", str(out)]
+    argv = ["--agent", CRASHING_AGENT, "--scenarios", "parked_cars", "--cases", "4,5,6", "--workers", "2"]
+    argv += ["--out", str(out)]
     monkeypatch.setenv(CRASH, "raise:5")
     assert main(argv) == 1
     failed = _record(out, "parked_cars", 5)
@@ -249,3 +251,16 @@ def test_bad_arguments_are_named(events: Path, argv: list[str], message: str, ca
 def test_unknown_agent_lists_registered_names(events: Path, capsys: pytest.CaptureFixture) -> None:
     assert main(["--agent", "nobody", "--out", "unused"]) == 2
     assert "unknown agent 'nobody'; registered agents: constant-speed, expert" in capsys.readouterr().err
+
+
+def test_workers_keep_their_scenario_while_it_lasts() -> None:
+    def episode(scenario: str, case: int) -> Episode:
+        return Episode(scenario, "unused", case, repeat=0, seed=0)
+
+    queue = _Queue([episode("a", 0), episode("a", 1), episode("b", 0), episode("b", 1), episode("b", 2)])
+    assert queue.pop(None) == episode("b", 0)  # no env yet: the scenario with most left
+    assert queue.pop("a") == episode("a", 0)
+    assert queue.pop("a") == episode("a", 1)
+    assert queue.pop("a") == episode("b", 1)  # "a" is used up: switch
+    assert queue.pop("b") == episode("b", 2)
+    assert not queue and queue.pop("b") is None

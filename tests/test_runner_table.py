@@ -61,7 +61,8 @@ def test_rates_without_distance() -> None:
 
 
 def test_table_and_files(tmp_path: Path) -> None:
-    rows = [table_row("#1 ParkedCars", "parked_cars", PARKED), table_row("all", "all", PARKED), table_row("#2 X", "x", [])]
+    rows = [table_row("#1 ParkedCars", "parked_cars", PARKED), table_row("all", "all", PARKED)]
+    rows.append(table_row("#2 X", "x", []))
     summary = Summary(agent="expert", privileged=True, rows=rows, errors=[], out_dir=tmp_path)
     lines = summary.table().splitlines()
     assert lines[0].split() == ["Scenario", "DS", "RC", "IS", "CR", "Red", "Blocked", "SR", "Privileged"]

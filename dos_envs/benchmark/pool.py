@@ -33,12 +33,36 @@ def _worker_main(conn: Connection, recipe: AgentRecipe, identity: AgentIdentity,
         runner.close()
 
 
+class _Queue:
+    """Pending episodes by scenario. A worker gets more of its env's scenario while any is left (its env is
+    reused), else the scenario with most left (so workers spread over scenarios and finish together)."""
+
+    def __init__(self, episodes: list[Episode]) -> None:
+        self.by_scenario: dict[str, deque[Episode]] = {}
+        for episode in episodes:
+            self.by_scenario.setdefault(episode.scenario, deque()).append(episode)
+
+    def __bool__(self) -> bool:
+        return bool(self.by_scenario)
+
+    def pop(self, preferred_scenario: str | None) -> Episode | None:
+        if preferred_scenario in self.by_scenario:
+            scenario = preferred_scenario
+        else:
+            scenario = max(self.by_scenario, key=lambda name: len(self.by_scenario[name]), default=None)
+        if scenario is None:
+            return None
+        episode = self.by_scenario[scenario].popleft()
+        if not self.by_scenario[scenario]:
+            del self.by_scenario[scenario]
+        return episode
+
+
 @dataclass
 class _Worker:
     process: BaseProcess
     conn: Connection
-    episode: Episode | None = None  # the episode it is running, None while idle
-    scenario: str | None = None  # the scenario of its env
+    episode: Episode | None = None  # the episode it is running, None once told to stop
 
 
 def run_episodes(
@@ -50,49 +74,27 @@ def run_episodes(
     on_done: Callable[[Episode, bool], None],
 ) -> None:
     """Run every episode in up to `workers` processes; call `on_done(episode, errored)` as each is recorded."""
-    pending: dict[str, deque[Episode]] = {}
-    for episode in episodes:
-        pending.setdefault(episode.scenario, deque()).append(episode)
+    queue = _Queue(episodes)
     context = mp.get_context(START_METHOD)
+    started: list[_Worker] = []
+    busy: list[_Worker] = []
 
-    def start_worker() -> _Worker:
+    def dispatch(worker: _Worker) -> None:
+        """Send the worker its next episode, or None (stop) when none is left."""
+        worker.episode = queue.pop(worker.episode.scenario if worker.episode else None)
+        worker.conn.send(worker.episode)
+        if worker.episode is not None:
+            busy.append(worker)
+
+    def launch() -> None:
         parent_conn, child_conn = context.Pipe()
         process = context.Process(
             target=_worker_main, args=(child_conn, recipe, identity, store), name="dos-bench-worker", daemon=True
         )
         process.start()
         child_conn.close()  # so that the parent's end reads EOF when the worker dies
-        return _Worker(process, parent_conn)
-
-    def next_episode(worker: _Worker) -> Episode | None:
-        """Prefer the worker's current scenario (its env is reused), else the scenario with most left."""
-        scenario = worker.scenario if pending.get(worker.scenario or "") else None
-        if scenario is None:
-            scenario = max(pending, key=lambda name: len(pending[name]), default=None)
-        if scenario is None:
-            return None
-        episode = pending[scenario].popleft()
-        if not pending[scenario]:
-            del pending[scenario]
-        return episode
-
-    def dispatch(worker: _Worker) -> bool:
-        """Give the worker its next episode; False (and the worker told to stop) when none is left."""
-        worker.episode = next_episode(worker)
-        worker.conn.send(worker.episode)
-        if worker.episode is None:
-            return False
-        worker.scenario = worker.episode.scenario
-        return True
-
-    started: list[_Worker] = []
-    busy: list[_Worker] = []
-
-    def launch() -> None:
-        worker = start_worker()
-        started.append(worker)
-        if dispatch(worker):
-            busy.append(worker)
+        started.append(worker := _Worker(process, parent_conn))
+        dispatch(worker)
 
     try:
         for _ in range(min(workers, len(episodes))):
@@ -104,15 +106,15 @@ def run_episodes(
                 episode = worker.episode
                 assert episode is not None
                 try:
-                    errored, alive = worker.conn.recv(), True
+                    errored = worker.conn.recv()
                 except (EOFError, ConnectionError):
                     _record_worker_death(worker, episode, identity, store)
-                    errored, alive = True, False
+                    on_done(episode, True)
+                    if queue:
+                        launch()
+                    continue
                 on_done(episode, errored)
-                if alive and dispatch(worker):
-                    busy.append(worker)
-                elif not alive and pending:
-                    launch()
+                dispatch(worker)
     finally:
         for worker in busy:  # only when interrupted: the others were told to stop
             worker.process.terminate()

@@ -50,7 +50,9 @@ class RunSpec:
     agent_kwargs: dict[str, Any] = _option(help="JSON object of agent constructor arguments", default_factory=dict)
     scenarios: Sequence[str] = _option((ALL,), f"comma-separated: {', '.join(dos_envs.SCENARIOS)}; or all")
     split: str = _option("eval", "case split: train (0-4), eval (5-24) or all (0-24)")
-    cases: Sequence[int] | None = _option(None, f"comma-separated cases 0..{dos_envs.NUM_CASES - 1} (overrides --split)")
+    cases: Sequence[int] | None = _option(
+        None, f"comma-separated cases 0..{dos_envs.NUM_CASES - 1} (overrides --split)"
+    )
     repeats: int = _option(1, "runs of every case")
     seed: int = _option(0, "base seed; repeat r uses seed + r")
     workers: int = _option(help="parallel worker processes", default_factory=default_workers)
