@@ -111,21 +111,24 @@ class PrivilegedExpert(Agent):
         a = actors.subset(idx)
         # predicted actor boxes (T, N), pedestrians grown for their unpredictability
         grow = np.where(a.kind == ActorKind.PEDESTRIAN, 0.8, 0.3)
+        length, width = a.length + grow, a.width + grow
         pos_t = a.position[None] + a.velocity[None] * t[:, None, None]  # (T, N, 2)
-        corners_actor = box_corners(pos_t.reshape(-1, 2), np.tile(a.heading, len(t)),
-                                    np.tile(a.length + grow, len(t)), np.tile(a.width + grow, len(t))).reshape(len(t), len(idx), 4, 2)
-        # ego boxes along the roll-out, lengthened ahead by a speed-dependent safety distance
-        flat_s = st.reshape(-1)
-        centres, heads = route.poses(flat_s)
-        front_extra = 1.0 + 0.35 * vt.reshape(-1)
-        fwd = np.stack([np.cos(heads), np.sin(heads)], -1)
-        centres = centres + fwd * (front_extra / 2)[:, None]
-        corners_ego = box_corners(centres, heads, EGO_LENGTH + front_extra, np.full(len(flat_s), EGO_WIDTH + self.margin))
-        corners_ego = corners_ego.reshape(len(cands), len(t), 4, 2)
-        A, T, N = len(cands), len(t), len(idx)
-        ego_pairs = np.broadcast_to(corners_ego[:, :, None], (A, T, N, 4, 2)).reshape(-1, 4, 2)
-        act_pairs = np.broadcast_to(corners_actor[None], (A, T, N, 4, 2)).reshape(-1, 4, 2)
-        hit = boxes_overlap(ego_pairs, act_pairs).reshape(A, T, N)
+        # ego boxes along the roll-out (A, T), lengthened ahead by a speed-dependent safety distance
+        centres, heads = route.poses(st)
+        front_extra = 1.0 + 0.35 * vt
+        centres = centres + np.stack([np.cos(heads), np.sin(heads)], -1) * (front_extra / 2)[..., None]
+        ego_len, ego_wid = EGO_LENGTH + front_extra, EGO_WIDTH + self.margin
+        # broad phase on bounding circles, exact oriented-box test only for the pairs that may touch
+        r_ego = np.hypot(ego_len, ego_wid) / 2  # (A, T)
+        r_act = np.hypot(length, width) / 2  # (N,)
+        dist = np.linalg.norm(centres[:, :, None] - pos_t[None], axis=-1)  # (A, T, N)
+        close = dist < r_ego[..., None] + r_act[None, None]
+        hit = np.zeros_like(close)
+        if close.any():
+            ai, ti, ni = np.nonzero(close)
+            ego_c = box_corners(centres[ai, ti], heads[ai, ti], ego_len[ai, ti], np.full(len(ai), ego_wid))
+            act_c = box_corners(pos_t[ti, ni], a.heading[ni], length[ni], width[ni])
+            hit[ai, ti, ni] = boxes_overlap(ego_c, act_c)
         # only actors ahead can be avoided by braking; one beside or behind us must not freeze the plan
         ahead = scene.to_ego_frame(a.position)[:, 0] > EGO_LENGTH / 2 - 0.5
         hit &= ahead[None, None, :]

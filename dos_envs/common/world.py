@@ -218,35 +218,46 @@ class World:
         size = [CAR_SIZE] + [a.size for a in present] + [a.size for a in parked]
         return present, np.array(pos), np.array(hd), np.array(sp), np.array(size)
 
-    def _leader_gap(self, idx: int, actor: MovingActor, pos, hd, sp, size) -> tuple[float, float]:
-        """Bumper-to-bumper gap and speed of the nearest obstacle in (or predicted to enter within 2 s)
-        this vehicle's corridor ahead. Index idx is the actor's row in the arrays (ego is row 0)."""
-        own = actor.position
-        near = np.hypot(*(pos - own).T) < LOOKAHEAD
-        near[idx] = False
-        if not actor.yields or not near.any():
-            return np.inf, 0.0
-        cand = np.nonzero(near)[0]
-        vel = sp[cand, None] * np.stack([np.cos(hd[cand]), np.sin(hd[cand])], -1)
-        horizons = (0.0, 1.0, 2.0)
-        pts = np.concatenate([pos[cand] + vel * t for t in horizons])  # (3M, 2)
-        s, lat, path_heading = actor.path.project_full(pts, actor.s - 10.0, actor.s + LOOKAHEAD)
-        m = len(cand)
-        rel = hd[np.tile(cand, len(horizons))] - path_heading
-        L, W = size[np.tile(cand, len(horizons)), 0], size[np.tile(cand, len(horizons)), 1]
+    def _leader_gaps(self, drivers: list[MovingActor], rows: list[int], pos, hd, sp, size):
+        """Bumper-to-bumper gap and along-path speed of the nearest obstacle in each driver's corridor ahead,
+        now or predicted (constant velocity) within 2 s. Batched over drivers: each corridor is its path
+        sampled every metre over the next LOOKAHEAD metres; `rows` are the drivers' rows in the arrays."""
+        offsets = np.arange(-2.0, LOOKAHEAD, 1.0)  # (K,)
+        samples = [d.path.poses(d.s + offsets) for d in drivers]
+        P = np.stack([p for p, _ in samples])  # (D, K, 2) corridor centre line
+        H = np.stack([h for _, h in samples])  # (D, K)
+        horizons = np.array([0.0, 1.0, 2.0])
+        vel = sp[:, None] * np.stack([np.cos(hd), np.sin(hd)], -1)
+        Q = (pos[None] + vel[None] * horizons[:, None, None]).reshape(-1, 2)  # (3M, 2), horizon-major
+        m = len(pos)
+        owner = np.tile(np.arange(m), len(horizons))  # row of each candidate point
+        t_q = np.repeat(horizons, m)
+        diff = Q[None, :, None, :] - P[:, None, :, :]  # (D, 3M, K, 2)
+        k = np.argmin((diff**2).sum(-1), axis=2)  # (D, 3M) nearest corridor sample
+        d_idx = np.arange(len(drivers))[:, None]
+        dk = diff[d_idx, np.arange(len(Q))[None], k]  # (D, 3M, 2)
+        hk = H[d_idx, k]
+        along = dk[..., 0] * np.cos(hk) + dk[..., 1] * np.sin(hk)
+        lat = -dk[..., 0] * np.sin(hk) + dk[..., 1] * np.cos(hk)
+        rel = hd[owner][None] - hk
+        L, W = size[owner, 0][None], size[owner, 1][None]
         half_across = np.abs(L / 2 * np.sin(rel)) + np.abs(W / 2 * np.cos(rel))
         half_along = np.abs(L / 2 * np.cos(rel)) + np.abs(W / 2 * np.sin(rel))
-        inside = np.abs(lat) < actor.size[1] / 2 + half_across + 0.3
-        gap = s - actor.s - actor.size[0] / 2 - half_along
+        own_len = np.array([d.size[0] for d in drivers])[:, None]
+        own_half_w = np.array([d.size[1] / 2 for d in drivers])[:, None]
+        own_speed = np.array([d.speed for d in drivers])[:, None]
+        gap = offsets[k] + along - own_len / 2 - half_along
+        inside = (np.abs(lat) < own_half_w + half_across + 0.3) & (np.abs(along) <= 0.75)
         # a predicted intrusion only matters if we would be there by then: compare with our own travel
-        t_idx = np.repeat(np.arange(len(horizons)), m)
-        reach = actor.speed * np.array(horizons)[t_idx] + 5.0
-        ok = inside & (gap > -actor.size[0] / 2) & ((t_idx == 0) | (gap < reach))
-        if not ok.any():
-            return np.inf, 0.0
-        k = int(np.argmin(np.where(ok, gap, np.inf)))
-        along_speed = sp[cand[k % m]] * np.cos(rel[k]) if t_idx[k] == 0 else 0.0
-        return float(max(gap[k], 0.0)), float(max(along_speed, 0.0))
+        reach = own_speed * t_q[None] + 5.0
+        ok = inside & (gap > -own_len / 2) & ((t_q[None] == 0) | (gap < reach))
+        ok &= owner[None] != np.asarray(rows)[:, None]
+        ok &= np.array([d.yields for d in drivers])[:, None]
+        gap = np.where(ok, gap, np.inf)
+        best = np.argmin(gap, axis=1)
+        best_gap = gap[np.arange(len(drivers)), best]
+        lead_speed = np.where(t_q[best] == 0, sp[owner[best]] * np.cos(rel[np.arange(len(drivers)), best]), 0.0)
+        return np.maximum(best_gap, 0.0), np.maximum(lead_speed, 0.0)
 
     def _stop_gap(self, actor: MovingActor) -> float:
         """Gap to the first stop line this vehicle must stop at (red, catchable yellow, unserved stop sign)."""
@@ -281,6 +292,7 @@ class World:
         present, pos, hd, sp, size = self._boxes()
         row = {a.id: i for i, a in enumerate(present, start=1)}
         ego_speed = self.ego.speed
+        drivers = []
         for a in self.moving:
             if a.crashed:
                 a.speed = 0.0
@@ -293,13 +305,18 @@ class World:
                 a.speed = max(a.speed, a.launch_speed)
             if a.kind == ActorKind.PEDESTRIAN:
                 a.speed = a.target_speed
-            else:
-                gap, lead_v = self._leader_gap(row[a.id], a, pos, hd, sp, size) if a.id in row else (np.inf, 0.0)
+            elif a.id in row:  # (one that appeared this very step starts looking next step)
+                drivers.append(a)
+        if drivers:
+            gaps, lead_speeds = self._leader_gaps(drivers, [row[a.id] for a in drivers], pos, hd, sp, size)
+            for a, gap, lead_v in zip(drivers, gaps, lead_speeds):
                 stop = self._stop_gap(a)
                 if stop < gap:
                     gap, lead_v = stop, 0.0
                 a.speed = max(a.speed + self._idm(a, gap, lead_v) * dt, 0.0)
-            a.s += a.speed * dt
+        for a in self.moving:
+            if not a.crashed:
+                a.s += a.speed * dt
         self.ego.act({"acceleration": float(acceleration), "steering": float(steering)})
         self.ego.step(dt)
         if self.ego.speed < 0:
