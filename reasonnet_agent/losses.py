@@ -1,0 +1,108 @@
+"""ReasonNet training losses (paper §3.3 consistency loss, §3.5 loss terms, weights of DESIGN §7).
+
+Every function accepts any leading dims (B or B x T); predictions are probabilities (the model's
+outputs), clamped before the logarithm as in CenterNet.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from .bev_grid import ego_to_sample_grid
+from .config import ReasonNetConfig
+
+EPS = 1e-4
+PEAK = 0.99  # heat-map cells at least this hot are object centres (CenterPoint's regression cells)
+
+
+def focal_loss(prob: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, beta: float = 4.0, positive: float = PEAK) -> torch.Tensor:
+    """Penalty-reduced focal loss of CenterNet/CenterPoint, normalised by the number of positives.
+
+    Cells with target >= `positive` are positives; negatives are down-weighted by (1 - target)^beta
+    near a Gaussian peak. beta = 0 with a binary target is the plain binary focal loss.
+    """
+    p = prob.clamp(EPS, 1 - EPS)
+    pos = target >= positive
+    pos_term = (1 - p).pow(alpha) * p.log() * pos
+    neg_term = (1 - target).pow(beta) * p.pow(alpha) * (1 - p).log() * ~pos
+    return -(pos_term + neg_term).sum() / pos.sum().clamp(min=1)
+
+
+def bev_map_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """pred, target: (..., 7, H, W). Focal loss on the heat map + L1 on the 6 box channels at centres."""
+    heat = focal_loss(pred[..., 0, :, :], target[..., 0, :, :])
+    centres = (target[..., :1, :, :] >= PEAK).expand_as(target[..., 1:, :, :])
+    box_error = (pred[..., 1:, :, :] - target[..., 1:, :, :]).abs() * centres
+    return heat + box_error.sum() / centres.sum().clamp(min=1)
+
+
+def occupancy_loss(pred: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
+    """pred, target: (..., T_f, H, W); kind "bce" or "focal" (binary, alpha 2)."""
+    if kind == "focal":
+        return focal_loss(pred, target, beta=0.0, positive=0.5)
+    return nn.functional.binary_cross_entropy(pred.clamp(EPS, 1 - EPS), target)
+
+
+def sign_loss(light_logits: torch.Tensor, stop_logit: torch.Tensor, light: torch.Tensor, stop: torch.Tensor) -> torch.Tensor:
+    """Cross-entropy on the light state + binary cross-entropy on the stop sign."""
+    ce = nn.functional.cross_entropy(light_logits.reshape(-1, light_logits.shape[-1]), light.reshape(-1).long())
+    return ce + nn.functional.binary_cross_entropy_with_logits(stop_logit.reshape(-1), stop.reshape(-1).float())
+
+
+def footprint_points(waypoints: torch.Tensor, cfg: ReasonNetConfig) -> torch.Tensor:
+    """Sample points covering the ego box at each waypoint, heading along the trajectory.
+
+    waypoints: (N, T_f, 2) -> (N, T_f, S, 2) with S = footprint_samples^2. The heading is taken from
+    the detached segment direction: it only decides where to look, and atan2 of a zero-length
+    segment has no gradient.
+    """
+    n = cfg.footprint_samples
+    along = torch.linspace(-cfg.ego_length / 2, cfg.ego_length / 2, n, device=waypoints.device)
+    across = torch.linspace(-cfg.ego_width / 2, cfg.ego_width / 2, n, device=waypoints.device)
+    offsets = torch.stack(torch.meshgrid(along, across, indexing="ij"), dim=-1).view(-1, 2)  # (S, 2)
+    previous = torch.cat([torch.zeros_like(waypoints[:, :1]), waypoints[:, :-1]], dim=1)
+    segment = (waypoints - previous).detach()
+    length = segment.norm(dim=-1, keepdim=True)
+    forward = torch.where(length > 1e-3, segment / length.clamp(min=1e-3), torch.tensor([1.0, 0.0], device=waypoints.device))
+    left = torch.stack([-forward[..., 1], forward[..., 0]], dim=-1)
+    return waypoints[:, :, None] + offsets[:, 0, None] * forward[:, :, None] + offsets[:, 1, None] * left[:, :, None]
+
+
+def consistency_loss(waypoints: torch.Tensor, occupancy: torch.Tensor, cfg: ReasonNetConfig) -> torch.Tensor:
+    """Paper Eq. 3: mean occupancy probability under the ego footprint at each predicted waypoint
+    (bilinear, so differentiable in the waypoints) minus lambda x trajectory length, over T_f.
+
+    The equation writes the length term as sum_t ||w_t||_1; the text asks for the l2 length of the
+    trajectory, which is what we use (sum of segment lengths from the ego origin).
+    waypoints: (..., T_f, 2); occupancy: (..., T_f, H, W).
+    """
+    steps, h, w = occupancy.shape[-3:]
+    wp = waypoints.reshape(-1, steps, 2)
+    points = footprint_points(wp, cfg)  # (N, T_f, S, 2)
+    grid = ego_to_sample_grid(points, cfg.bev_back, h * cfg.bev_resolution, w * cfg.bev_resolution)
+    occ = occupancy.reshape(-1, 1, h, w)  # one map per (sample, step)
+    covered = nn.functional.grid_sample(occ, grid.reshape(occ.shape[0], 1, -1, 2), align_corners=False)
+    covered = covered.view(wp.shape[0], steps, -1).mean(-1)  # (N, T_f) average over the covered area
+    previous = torch.cat([torch.zeros_like(wp[:, :1]), wp[:, :-1]], dim=1)
+    length = (wp - previous).norm(dim=-1).sum(-1)  # (N,)
+    return ((covered.sum(-1) - cfg.consistency_lambda * length) / steps).mean()
+
+
+def reasonnet_loss(outputs: dict[str, torch.Tensor], labels: dict[str, torch.Tensor], cfg: ReasonNetConfig) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Weighted total loss and its terms. Occupancy and consistency terms apply when the outputs
+    carry an occupancy map (stage 2 with global reasoning); the consistency term can be switched off."""
+    terms = {
+        "waypoints": (outputs["waypoints"] - labels["waypoints"]).abs().mean(),
+        "bev": bev_map_loss(outputs["bev_map"], labels["bev_map"]),
+        "sign": sign_loss(outputs["light_logits"], outputs["stop_logit"], labels["light_state"], labels["stop_sign"]),
+    }
+    weights = {"waypoints": cfg.weight_waypoints, "bev": cfg.weight_bev, "sign": cfg.weight_sign}
+    if "occupancy" in outputs:
+        terms["occupancy"] = occupancy_loss(outputs["occupancy"], labels["occupancy"], cfg.occupancy_loss)
+        weights["occupancy"] = cfg.weight_occupancy
+        if cfg.use_consistency_loss:
+            terms["consistency"] = consistency_loss(outputs["waypoints"], outputs["occupancy"], cfg)
+            weights["consistency"] = cfg.weight_consistency
+    total = sum(weights[k] * v for k, v in terms.items())
+    return total, terms

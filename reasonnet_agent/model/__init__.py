@@ -1,0 +1,1 @@
+"""ReasonNet modules: perception, temporal reasoning, global reasoning and the top-level model."""

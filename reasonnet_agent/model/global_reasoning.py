@@ -1,0 +1,93 @@
+"""Global reasoning module (paper §3.3): object/environment graph, GAT, occupancy decoder."""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from ..config import ReasonNetConfig
+from .common import grid_encoding, grid_positions, sinusoidal_2d, transformer_decoder
+from .heads import GridHead
+
+
+class GATLayer(nn.Module):
+    """Multi-head graph attention layer (Velickovic et al., ICLR 2018), heads concatenated.
+
+    e_ij = LeakyReLU(a^T [W h_i || W h_j]), alpha_ij = softmax over the neighbours j of i,
+    h'_i = ||_heads sum_j alpha_ij W h_j. The nonlinearity is left to the caller.
+    """
+
+    def __init__(self, in_dim: int, out_dim: int, heads: int, negative_slope: float = 0.2) -> None:
+        super().__init__()
+        if out_dim % heads:
+            raise ValueError("out_dim must be divisible by heads")
+        self.heads, self.head_dim = heads, out_dim // heads
+        self.proj = nn.Linear(in_dim, out_dim, bias=False)  # W, all heads at once
+        # a = [a_dst || a_src]: a^T [W h_i || W h_j] = a_dst . W h_i + a_src . W h_j
+        self.att_dst = nn.Parameter(torch.randn(heads, self.head_dim) * self.head_dim**-0.5)
+        self.att_src = nn.Parameter(torch.randn(heads, self.head_dim) * self.head_dim**-0.5)
+        self.leaky_relu = nn.LeakyReLU(negative_slope)
+
+    def forward(self, x: torch.Tensor, adjacency: torch.Tensor) -> torch.Tensor:
+        """x: (B, N, in_dim); adjacency: (B, N, N) bool, [b, i, j] = j is a neighbour of i (each node
+        needs at least one, e.g. itself). Returns (B, N, out_dim)."""
+        b, n, _ = x.shape
+        h = self.proj(x).view(b, n, self.heads, self.head_dim)
+        e_dst = (h * self.att_dst).sum(-1)  # (B, N, heads)
+        e_src = (h * self.att_src).sum(-1)
+        scores = self.leaky_relu(e_dst[:, :, None] + e_src[:, None, :])  # (B, N_i, N_j, heads)
+        scores = scores.masked_fill(~adjacency[..., None], float("-inf"))
+        alpha = torch.softmax(scores, dim=2)
+        return torch.einsum("bijh,bjhd->bihd", alpha, h).reshape(b, n, -1)
+
+
+class GlobalReasoning(nn.Module):
+    """Graph of object nodes (M_fused at likely-object cells) and environment nodes (pooled M_fused),
+    GAT interaction modelling, then an occupancy decoder whose learnable positional queries attend to
+    the GAT outputs -> occupancy O (B, T_f, H, W) in [0, 1] and a traffic-sign feature (B, C)."""
+
+    def __init__(self, cfg: ReasonNetConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.node_type = nn.Parameter(torch.randn(2, cfg.dim) * 0.02)  # 0: object, 1: environment
+        self.gat = nn.ModuleList(GATLayer(cfg.dim, cfg.dim, cfg.gat_heads) for _ in range(cfg.gat_layers))
+        self.norm = nn.LayerNorm(cfg.dim)
+        # Queries: one per feature-grid cell (occupancy) + one traffic-sign query.
+        self.queries = nn.Parameter(torch.randn(cfg.grid_h * cfg.grid_w + 1, cfg.dim) * 0.02)
+        self.decoder = transformer_decoder(cfg, cfg.occupancy_decoder_layers)
+        self.occupancy_head = GridHead(cfg.dim, cfg.future_steps, cfg.feature_stride, prior_channels=cfg.future_steps)
+
+    def graph_nodes(self, m_fused: torch.Tensor, objectness: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """m_fused: (B, C, h, w); objectness: (B, h*w). Returns nodes (B, K + E, C) and valid (B, K + E).
+
+        Object nodes are the max_objects most probable cells, valid where the probability exceeds
+        object_threshold (a fixed K keeps the batch rectangular). Positions enter as sinusoidal
+        encodings so the graph and the occupancy queries know where each node is.
+        """
+        cfg = self.cfg
+        b, c, h, w = m_fused.shape
+        cells = m_fused.flatten(2).transpose(1, 2) + grid_encoding(h, w, c, m_fused.device)  # (B, h*w, C)
+        prob, idx = objectness.topk(min(cfg.max_objects, h * w), dim=1)
+        objects = cells.gather(1, idx[..., None].expand(-1, -1, c)) + self.node_type[0]
+
+        p = cfg.env_pool
+        env = nn.functional.avg_pool2d(m_fused, p).flatten(2).transpose(1, 2)
+        rows, cols = grid_positions(h // p, w // p, m_fused.device)
+        env = env + sinusoidal_2d(rows * p + (p - 1) / 2, cols * p + (p - 1) / 2, c) + self.node_type[1]
+
+        valid = torch.cat([prob > cfg.object_threshold, torch.ones(env.shape[:2], dtype=torch.bool, device=env.device)], dim=1)
+        return torch.cat([objects, env], dim=1), valid
+
+    def forward(self, m_fused: torch.Tensor, objectness: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        b, c, h, w = m_fused.shape
+        x, valid = self.graph_nodes(m_fused, objectness)
+        # Fully connected graph over the valid nodes (object-object, object-environment, environment-
+        # environment); self-loops keep every row of the attention non-empty.
+        eye = torch.eye(x.shape[1], dtype=torch.bool, device=x.device)
+        adjacency = (valid[:, :, None] & valid[:, None, :]) | eye
+        for layer in self.gat:
+            x = x + nn.functional.elu(layer(x, adjacency))  # residual, so stacked layers stay trainable
+        x = self.norm(x)
+        out = self.decoder(self.queries.expand(b, -1, -1), x, memory_key_padding_mask=~valid)
+        occupancy_feat = out[:, :-1].transpose(1, 2).reshape(b, c, h, w)
+        return torch.sigmoid(self.occupancy_head(occupancy_feat)), out[:, -1]

@@ -1,0 +1,82 @@
+"""Prediction heads: CenterPoint-style BEV map, dense grid maps, traffic signs, GRU waypoints."""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import nn
+
+from ..config import ReasonNetConfig
+from .common import mlp
+
+BEV_CHANNELS = 7  # heat, offset_x, offset_y, length, width, heading, speed (DESIGN §5)
+
+
+class GridHead(nn.Module):
+    """Conv head on the (h, w) feature grid that predicts `out_channels` maps at the full (H, W) grid.
+
+    With feature_stride s > 1 each feature cell predicts its s x s sub-cells (pixel shuffle), so the
+    head is exact at s = 1 and adds no interpolation otherwise.
+    """
+
+    def __init__(self, dim: int, out_channels: int, stride: int, prior_channels: int = 0, prior: float = 0.1) -> None:
+        super().__init__()
+        out = nn.Conv2d(dim, out_channels * stride**2, 1)
+        # Probability maps (the first `prior_channels`) start at a low prior, as in CenterNet, so
+        # the sparse targets do not produce a huge initial loss. Pixel shuffle reads output map c
+        # from conv channels [c * s^2, (c + 1) * s^2).
+        nn.init.constant_(out.bias[: prior_channels * stride**2], math.log(prior / (1 - prior)))
+        self.net = nn.Sequential(nn.Conv2d(dim, dim, 3, padding=1), nn.ReLU(inplace=True), out)
+        self.shuffle = nn.PixelShuffle(stride)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.shuffle(self.net(x))
+
+
+class BEVMapHead(GridHead):
+    """One-stage CenterPoint head: (B, C, h, w) -> (B, 7, H, W) with channel 0 an object probability."""
+
+    def __init__(self, cfg: ReasonNetConfig) -> None:
+        super().__init__(cfg.dim, BEV_CHANNELS, cfg.feature_stride, prior_channels=1)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        raw = super().forward(x)
+        return torch.cat([torch.sigmoid(raw[:, :1]), raw[:, 1:]], dim=1)
+
+
+class SignHead(nn.Module):
+    """2-layer MLP traffic-sign classifier: light-state logits (B, 4) and stop-sign logit (B,)."""
+
+    def __init__(self, cfg: ReasonNetConfig, in_dim: int) -> None:
+        super().__init__()
+        self.net = mlp([in_dim, cfg.dim, cfg.num_light_states + 1])
+
+    def forward(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        out = self.net(feat)
+        return out[:, :-1], out[:, -1]
+
+
+class WaypointGRU(nn.Module):
+    """Single-layer GRU that auto-regressively emits T_f waypoints conditioned on the target point.
+
+    Step t reads its waypoint-query feature, the previous waypoint and the target point and predicts
+    the displacement to the next waypoint (so waypoints accumulate from the ego origin).
+    """
+
+    def __init__(self, cfg: ReasonNetConfig) -> None:
+        super().__init__()
+        self.cell = nn.GRUCell(cfg.dim + 4, cfg.dim)
+        self.delta = nn.Linear(cfg.dim, 2)
+
+    def forward(self, feats: torch.Tensor, target_point: torch.Tensor) -> torch.Tensor:
+        """feats: (B, T_f, C); target_point: (B, 2) -> waypoints (B, T_f, 2) in the ego frame."""
+        b, steps, c = feats.shape
+        h = feats.new_zeros(b, c)
+        wp = feats.new_zeros(b, 2)
+        out = []
+        for t in range(steps):
+            h = self.cell(torch.cat([feats[:, t], wp, target_point], dim=1), h)
+            wp = wp + self.delta(h)
+            out.append(wp)
+        return torch.stack(out, dim=1)

@@ -1,0 +1,185 @@
+"""Perception module (paper §3.1): 2D image backbone + encoder, PointPillars 3D backbone, BEV decoder.
+
+Takes the raw observation dict of DESIGN §4 (batched) and returns BEV features on the feature grid
+(cfg.grid_h x cfg.grid_w), a traffic-sign feature and T_f waypoint features.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from ..bev_grid import cell_centre, ego_to_cell
+from ..config import ReasonNetConfig
+from .common import conv_bn_relu, grid_encoding, transformer_decoder, transformer_encoder
+
+CAMERAS = ("front", "left", "right", "rear", "focus")
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class ResidualBlock(nn.Module):
+    """ResNet basic block (two 3x3 convs) or bottleneck block (1x1, 3x3, 1x1 with 4x expansion)."""
+
+    def __init__(self, c_in: int, width: int, stride: int, bottleneck: bool) -> None:
+        super().__init__()
+        c_out = width * (4 if bottleneck else 1)
+        if bottleneck:
+            convs = [(c_in, width, 1, 1), (width, width, 3, stride), (width, c_out, 1, 1)]
+        else:
+            convs = [(c_in, width, 3, stride), (width, c_out, 3, 1)]
+        layers: list[nn.Module] = []
+        for a, b, k, s in convs:
+            layers += [nn.Conv2d(a, b, k, s, k // 2, bias=False), nn.BatchNorm2d(b), nn.ReLU(inplace=True)]
+        self.body = nn.Sequential(*layers[:-1])  # the last ReLU comes after the residual sum
+        self.shortcut = (
+            nn.Identity()
+            if stride == 1 and c_in == c_out
+            else nn.Sequential(nn.Conv2d(c_in, c_out, 1, stride, bias=False), nn.BatchNorm2d(c_out))
+        )
+        self.out_channels = c_out
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.relu(self.body(x) + self.shortcut(x))
+
+
+class ResNet(nn.Module):
+    """ResNet trunk (stem + len(blocks) stages); returns the last stage (the paper's 5th, stride 32)."""
+
+    def __init__(self, blocks: tuple[int, ...], width: int, bottleneck: bool) -> None:
+        super().__init__()
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, width, 7, 2, 3, bias=False), nn.BatchNorm2d(width), nn.ReLU(inplace=True), nn.MaxPool2d(3, 2, 1)
+        )
+        stages, c = [], width
+        for i, n in enumerate(blocks):
+            stage = []
+            for j in range(n):
+                block = ResidualBlock(c, width * 2**i, stride=2 if (i > 0 and j == 0) else 1, bottleneck=bottleneck)
+                stage.append(block)
+                c = block.out_channels
+            stages.append(nn.Sequential(*stage))
+        self.stages = nn.Sequential(*stages)
+        self.out_channels = c
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.stages(self.stem(x))
+
+
+class PointPillars(nn.Module):
+    """PointPillars 3D backbone with a simplified PointNet (FC + BN + ReLU, max over each pillar).
+
+    Points in x in [-H_b, H - H_b), y in [-W/2, W/2) are binned into pillar_size pillars, the pillar
+    features are scattered to a BEV canvas and downsampled by stride-2 convs to dim x grid_h x grid_w.
+    """
+
+    def __init__(self, cfg: ReasonNetConfig) -> None:
+        super().__init__()
+        self.back = cfg.bev_back
+        self.width_m = cfg.bev_w * cfg.bev_resolution
+        self.pillar = cfg.pillar_size
+        self.gx = round(cfg.bev_h * cfg.bev_resolution / cfg.pillar_size)
+        self.gy = round(self.width_m / cfg.pillar_size)
+        # 9 point features as in PointPillars: x, y, z, intensity, offset to the pillar's point mean (3),
+        # offset to the pillar centre (2).
+        self.pointnet = nn.Sequential(nn.Linear(9, cfg.pillar_channels, bias=False), nn.BatchNorm1d(cfg.pillar_channels), nn.ReLU())
+        layers, c = [], cfg.pillar_channels
+        for _ in range(round(math.log2(cfg.pillar_downsample))):
+            layers.append(conv_bn_relu(c, cfg.dim, stride=2))
+            c = cfg.dim
+        layers.append(conv_bn_relu(c, cfg.dim))
+        self.downsample = nn.Sequential(*layers)
+
+    def forward(self, points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+        """points: (B, P, 4) ego-frame (x, y, z, intensity); mask: (B, P) -> (B, dim, grid_h, grid_w)."""
+        b, p, _ = points.shape
+        row, col = ego_to_cell(points[..., 0], points[..., 1], self.back, self.width_m, self.pillar)
+        keep = (mask > 0) & (row >= 0) & (row < self.gx) & (col >= 0) & (col < self.gy)
+        batch_idx = torch.arange(b, device=points.device)[:, None].expand(b, p)
+        pillar = ((batch_idx * self.gx + row) * self.gy + col)[keep]  # (N,) flat pillar index per kept point
+        pts, row, col = points[keep], row[keep], col[keep]
+
+        n_pillars = b * self.gx * self.gy
+        count = torch.bincount(pillar, minlength=n_pillars).clamp(min=1).float()
+        mean = torch.zeros(n_pillars, 3, device=points.device).index_add_(0, pillar, pts[:, :3]) / count[:, None]
+        cx, cy = cell_centre(row, col, self.back, self.width_m, self.pillar)
+        feats = torch.cat([pts, pts[:, :3] - mean[pillar], (pts[:, 0] - cx)[:, None], (pts[:, 1] - cy)[:, None]], dim=1)
+        feats = self.pointnet(feats)  # (N, C_p), >= 0 after the ReLU, so a zero canvas is a valid max identity
+
+        canvas = feats.new_zeros(n_pillars, feats.shape[1])
+        canvas = canvas.scatter_reduce(0, pillar[:, None].expand_as(feats), feats, "amax")
+        canvas = canvas.view(b, self.gx, self.gy, -1).permute(0, 3, 1, 2)
+        return self.downsample(canvas)
+
+
+@dataclass
+class PerceptionFeatures:
+    lidar: torch.Tensor  # F: (B, C, h, w) 3D-backbone features (input of the temporal query encoder)
+    bev: torch.Tensor  # (B, C, h, w) BEV decoder output (the current-frame value of the temporal module)
+    sign: torch.Tensor  # (B, C) traffic-sign query output
+    waypoints: torch.Tensor  # (B, T_f, C) waypoint query outputs
+
+
+def images_to_tensor(image: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
+    """uint8 (B, H, W, 3) -> ImageNet-normalised float (B, 3, H, W)."""
+    x = image.permute(0, 3, 1, 2).float() / 255.0
+    return (x - mean) / std
+
+
+class Perception(nn.Module):
+    """Image tokens (keys/values) + LiDAR BEV queries -> BEV decoder (paper §3.1)."""
+
+    def __init__(self, cfg: ReasonNetConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.register_buffer("img_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("img_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self.image_backbone = ResNet(cfg.resnet_blocks, cfg.resnet_width, cfg.resnet_bottleneck)
+        self.image_proj = nn.Conv2d(self.image_backbone.out_channels, cfg.dim, 1)
+        self.sensor_embed = nn.Parameter(torch.randn(len(CAMERAS), cfg.dim) * 0.02)
+        # Speed and command enter as one extra token the BEV decoder can attend to.
+        self.measurement_embed = nn.Linear(1 + cfg.num_commands, cfg.dim)
+        self.encoder = transformer_encoder(cfg, cfg.encoder_layers)
+        self.lidar_backbone = PointPillars(cfg)
+        self.sign_query = nn.Parameter(torch.randn(1, cfg.dim) * 0.02)
+        self.waypoint_queries = nn.Parameter(torch.randn(cfg.future_steps, cfg.dim) * 0.02)
+        self.bev_decoder = transformer_decoder(cfg, cfg.bev_decoder_layers)
+
+    def image_tokens(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """Encode all cameras: (B, N_tokens, C). Cameras of equal size share one backbone call."""
+        by_size: dict[tuple[int, int], list[int]] = {}
+        for i, name in enumerate(CAMERAS):
+            by_size.setdefault(tuple(obs[name].shape[1:3]), []).append(i)
+        tokens: list[torch.Tensor | None] = [None] * len(CAMERAS)
+        for views in by_size.values():
+            x = torch.cat([images_to_tensor(obs[CAMERAS[i]], self.img_mean, self.img_std) for i in views])
+            f = self.image_proj(self.image_backbone(x))  # (V*B, C, h, w)
+            _, c, h, w = f.shape
+            f = f.flatten(2).transpose(1, 2) + grid_encoding(h, w, c, f.device)  # (V*B, h*w, C)
+            for view, chunk in zip(views, f.chunk(len(views))):
+                tokens[view] = chunk + self.sensor_embed[view]
+        return torch.cat(tokens, dim=1)
+
+    def forward(self, obs: dict[str, torch.Tensor]) -> PerceptionFeatures:
+        cfg = self.cfg
+        command = nn.functional.one_hot(obs["command"].long().view(-1), cfg.num_commands).float()
+        measurement = self.measurement_embed(torch.cat([obs["speed"].view(-1, 1).float(), command], dim=1))
+        memory = self.encoder(torch.cat([self.image_tokens(obs), measurement[:, None]], dim=1))
+
+        lidar = self.lidar_backbone(obs["lidar"].float(), obs["lidar_mask"])  # (B, C, h, w)
+        b, c, h, w = lidar.shape
+        bev_queries = lidar.flatten(2).transpose(1, 2) + grid_encoding(h, w, c, lidar.device)
+        queries = torch.cat(
+            [bev_queries, self.sign_query.expand(b, -1, -1), self.waypoint_queries.expand(b, -1, -1)], dim=1
+        )
+        out = self.bev_decoder(queries, memory)
+        n = h * w
+        return PerceptionFeatures(
+            lidar=lidar,
+            bev=out[:, :n].transpose(1, 2).reshape(b, c, h, w),
+            sign=out[:, n],
+            waypoints=out[:, n + 1 :],
+        )

@@ -1,0 +1,187 @@
+"""Temporal reasoning module (paper §3.2): L2 memory readout, GRU fusion and the memory bank.
+
+Relation to the paper's Eq. 1. Eq. 1 normalises the squared L2 distance between the current query
+q_{h,w} and each memory key k_{t,i,j} by its sum over the H x W keys of frame t. Read literally that
+gives the *farthest* key the largest weight; the text says the similarity is STCN's L2 similarity.
+We therefore implement STCN: S = softmax_{i,j}( -||k_{t,i,j} - q_{h,w}||^2 / sqrt(C_k) ). Like Eq. 1 it
+is a per-frame distribution over the H x W memory cells derived from the squared L2 distance (it sums
+to one over (i, j)); the exponential normalisation of the *negative* distance makes nearer keys weigh
+more. ||q||^2 is constant over (i, j) and cancels in the softmax, so the logits are
+(2 q.k - ||k||^2) / sqrt(C_k), one matrix product (STCN's formulation). Eq. 2 (the readout
+M_t = sum_{i,j} v_{t,i,j} S) is then a weighted sum of the frame's values.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from ..config import ReasonNetConfig
+from .heads import BEV_CHANNELS, BEVMapHead
+from .perception import PerceptionFeatures
+
+
+def l2_readout(
+    query: torch.Tensor, keys: torch.Tensor, values: torch.Tensor, mask: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Per-frame STCN L2 readout (Eq. 1-2).
+
+    query: (B, Nq, Ck); keys: (B, F, N, Ck); values: (B, F, N, Cv); mask: (B, F, N) bool, False for
+    empty long-term slots. Returns readout (B, F, Nq, Cv) and usage (B, F, N): the similarity each
+    memory cell received, summed over the queries.
+    """
+    b, f, n, ck = keys.shape
+    scale = 1.0 / math.sqrt(ck)
+    # Empty slots get a large negative (finite) bias, so they receive zero weight. Empty slots hold
+    # zero values, so a frame with no valid slot at all (uniform weights) reads out exactly zero.
+    bias = -keys.pow(2).sum(-1) * scale - (~mask).float() * 1e9  # (B, F, N)
+    q = (2 * scale * query).repeat_interleave(f, dim=0)  # (B*F, Nq, Ck)
+    logits = torch.baddbmm(bias.view(b * f, 1, n), q, keys.reshape(b * f, n, ck).transpose(1, 2))
+    weights = torch.softmax(logits, dim=-1)  # (B*F, Nq, N)
+    readout = torch.bmm(weights, values.reshape(b * f, n, -1))
+    return readout.view(b, f, -1, values.shape[-1]), weights.sum(dim=1).view(b, f, n)
+
+
+@dataclass
+class ShortTermEntry:
+    keys: torch.Tensor  # (B, N, Ck) the frame's query q, copied as memory key
+    values: torch.Tensor  # (B, N, Cv) value-encoder output
+    objectness: torch.Tensor  # (B, N) M_p object probability when written
+    usage: torch.Tensor  # (B, N) cumulative normalised similarity (no grad)
+
+
+def _topk_mask(scores: torch.Tensor, k: int) -> torch.Tensor:
+    mask = torch.zeros_like(scores, dtype=torch.bool)
+    return mask.scatter_(1, scores.topk(min(k, scores.shape[1]), dim=1).indices, True)
+
+
+def select_long_term(entry: ShortTermEntry, cfg: ReasonNetConfig) -> torch.Tensor:
+    """Cells of an entry leaving the short-term buffer that the long-term buffer keeps: (B, N) bool.
+
+    full: object criterion OR usage criterion (the paper); object / usage: one criterion (ablation);
+    random: K random cells (the ablation's baseline, with the usage criterion's budget).
+    """
+    strategy = cfg.long_term_selection
+    if strategy == "random":
+        return _topk_mask(torch.rand_like(entry.usage), cfg.long_term_topk)
+    keep = torch.zeros_like(entry.usage, dtype=torch.bool)
+    if strategy in ("object", "full"):
+        keep |= entry.objectness > cfg.object_threshold
+    if strategy in ("usage", "full"):
+        keep |= _topk_mask(entry.usage, cfg.long_term_topk)
+    return keep
+
+
+class MemoryBank:
+    """Short-term FIFO of T_s frames plus a long-term buffer of at most T_l packed frames.
+
+    Long-term features are stored per sample as a flat list of (key, value) cells in arrival order;
+    frame f is cells [f*N, (f+1)*N). Appending to the last frame until it is full, opening a new zero
+    frame and dropping the oldest frame beyond T_l is then: concatenate, then drop leading whole frames.
+    """
+
+    def __init__(self, cfg: ReasonNetConfig) -> None:
+        self.cfg = cfg
+        self.short: list[ShortTermEntry] = []
+        self.long_keys: list[torch.Tensor] = []  # per sample (n_b, Ck)
+        self.long_values: list[torch.Tensor] = []  # per sample (n_b, Cv)
+        self.cells = 0  # N, known after the first write
+
+    def long_term_frames(self) -> int:
+        """Frames in the long-term buffer (the largest over the batch)."""
+        n = max((k.shape[0] for k in self.long_keys), default=0)
+        return math.ceil(n / self.cells) if self.cells else 0
+
+    def num_frames(self) -> int:
+        return len(self.short) + self.long_term_frames()
+
+    def frames(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """All stored frames, oldest first (long-term, then short-term):
+        keys (B, F, N, Ck), values (B, F, N, Cv), mask (B, F, N)."""
+        keys, values, masks = [], [], []
+        n_long = self.long_term_frames() * self.cells
+        if n_long:
+            b = len(self.long_keys)
+
+            def pack(per_sample: list[torch.Tensor]) -> torch.Tensor:  # zero-pad to whole frames
+                padded = [nn.functional.pad(x, (0, 0, 0, n_long - x.shape[0])) for x in per_sample]
+                return torch.stack(padded).view(b, -1, self.cells, per_sample[0].shape[-1])
+
+            keys.append(pack(self.long_keys))
+            values.append(pack(self.long_values))
+            fill = torch.tensor([k.shape[0] for k in self.long_keys], device=keys[0].device)
+            masks.append((torch.arange(n_long, device=fill.device)[None] < fill[:, None]).view(b, -1, self.cells))
+        if self.short:
+            keys.append(torch.stack([e.keys for e in self.short], dim=1))
+            values.append(torch.stack([e.values for e in self.short], dim=1))
+            masks.append(torch.ones(keys[-1].shape[:3], dtype=torch.bool, device=keys[-1].device))
+        return torch.cat(keys, dim=1), torch.cat(values, dim=1), torch.cat(masks, dim=1)
+
+    def record_usage(self, usage: torch.Tensor) -> None:
+        """Accumulate the (B, F, N) usage of a readout of `frames()` into the short-term entries."""
+        for entry, u in zip(self.short, usage[:, usage.shape[1] - len(self.short) :].unbind(1)):
+            entry.usage = entry.usage + u.detach()
+
+    def write(self, keys: torch.Tensor, values: torch.Tensor, objectness: torch.Tensor) -> None:
+        """Append a frame (keys (B, N, Ck), values (B, N, Cv), objectness (B, N)); evict and select."""
+        b, self.cells = keys.shape[:2]
+        if not self.long_keys:
+            self.long_keys = [keys.new_zeros(0, keys.shape[-1]) for _ in range(b)]
+            self.long_values = [values.new_zeros(0, values.shape[-1]) for _ in range(b)]
+        self.short.append(ShortTermEntry(keys, values, objectness.detach(), keys.new_zeros(b, self.cells)))
+        while len(self.short) > self.cfg.short_term_frames:
+            self._to_long_term(self.short.pop(0))
+
+    def _to_long_term(self, entry: ShortTermEntry) -> None:
+        if self.cfg.long_term_frames == 0:
+            return
+        keep = select_long_term(entry, self.cfg)
+        capacity = self.cfg.long_term_frames * self.cells
+        for i in range(keep.shape[0]):
+            k = torch.cat([self.long_keys[i], entry.keys[i][keep[i]]])
+            v = torch.cat([self.long_values[i], entry.values[i][keep[i]]])
+            excess_frames = math.ceil(max(k.shape[0] - capacity, 0) / self.cells)
+            self.long_keys[i], self.long_values[i] = k[excess_frames * self.cells :], v[excess_frames * self.cells :]
+
+
+class TemporalReasoning(nn.Module):
+    """Reads the memory with the current query, fuses readouts and the current value with a GRU
+    (-> M_fused), predicts the BEV map M_p and, when asked, writes (q, value) to the memory."""
+
+    def __init__(self, cfg: ReasonNetConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.query_encoder = nn.Sequential(
+            nn.Conv2d(cfg.dim, cfg.dim, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(cfg.dim, cfg.key_dim, 1)
+        )
+        self.fuse = nn.GRU(cfg.dim, cfg.dim, batch_first=True)  # per BEV cell, over T_h + 1 steps
+        self.bev_head = BEVMapHead(cfg)  # M_p
+        s2 = cfg.feature_stride**2
+        self.value_encoder = nn.Sequential(
+            nn.Conv2d(cfg.dim + BEV_CHANNELS * s2, cfg.dim, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(cfg.dim, cfg.dim, 3, padding=1)
+        )
+
+    def forward(self, feats: PerceptionFeatures, memory: MemoryBank, write: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        """Returns M_fused (B, C, h, w) and M_p (B, 7, H, W); updates `memory` in place."""
+        b, c, h, w = feats.bev.shape
+        query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)  # (B, N, Ck)
+        steps = [feats.bev.flatten(2).transpose(1, 2)[:, None]]  # current value, (B, 1, N, C)
+        if memory.num_frames():
+            keys, values, mask = memory.frames()
+            readout, usage = l2_readout(query, keys, values, mask)  # (B, F, N, C)
+            memory.record_usage(usage)
+            steps.insert(0, readout)
+        seq = torch.cat(steps, dim=1)  # (B, F + 1, N, C), oldest first, current frame last
+        _, hidden = self.fuse(seq.permute(0, 2, 1, 3).reshape(b * h * w, -1, c))
+        m_fused = hidden[-1].view(b, h, w, c).permute(0, 3, 1, 2)
+        m_p = self.bev_head(m_fused)
+        if write:
+            s = self.cfg.feature_stride
+            # A feature cell is an object if any of its s x s BEV cells is.
+            objectness = nn.functional.max_pool2d(m_p[:, :1], s).flatten(1)
+            value = self.value_encoder(torch.cat([m_fused, nn.functional.pixel_unshuffle(m_p, s)], dim=1))
+            memory.write(query, value.flatten(2).transpose(1, 2), objectness)
+        return m_fused, m_p

@@ -1,0 +1,56 @@
+"""Synthetic observations and labels with the shapes of DESIGN §4-5, for tests and benchmarks."""
+
+from __future__ import annotations
+
+import torch
+
+from .config import ReasonNetConfig
+
+
+def synthetic_observation(
+    leading: tuple[int, ...], front: int = 224, side: int = 128, points: int = 16384, seed: int = 0
+) -> dict[str, torch.Tensor]:
+    """Random observation dict with leading dims `leading` (e.g. (B,) or (B, T))."""
+    g = torch.Generator().manual_seed(seed)
+
+    def image(size: int) -> torch.Tensor:
+        return torch.randint(0, 256, (*leading, size, size, 3), dtype=torch.uint8, generator=g)
+
+    lidar = torch.rand(*leading, points, 4, generator=g) * torch.tensor([60.0, 60.0, 4.0, 1.0]) - torch.tensor([25.0, 30.0, 2.0, 0.0])
+    return {
+        "front": image(front),
+        **{name: image(side) for name in ("left", "right", "rear", "focus")},
+        "lidar": lidar,
+        "lidar_mask": (torch.rand(*leading, points, generator=g) < 0.9).to(torch.int8),
+        "speed": torch.rand(*leading, 1, generator=g) * 8,
+        "command": torch.randint(0, 4, leading, generator=g),
+        "target_point": torch.rand(*leading, 2, generator=g) * torch.tensor([30.0, 10.0]) - torch.tensor([0.0, 5.0]),
+    }
+
+
+def synthetic_labels(cfg: ReasonNetConfig, leading: tuple[int, ...], objects: int = 3, seed: int = 0) -> dict[str, torch.Tensor]:
+    """Random labels: Gaussian heat peaks with box targets at their centres, blob occupancy,
+    straight-ish expert waypoints and random signs."""
+    g = torch.Generator().manual_seed(seed)
+    h, w, steps = cfg.bev_h, cfg.bev_w, cfg.future_steps
+    n = int(torch.tensor(leading).prod()) if leading else 1
+    rows, cols = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
+    bev = torch.zeros(n, 7, h, w)
+    occupancy = torch.zeros(n, steps, h, w)
+    for i in range(n):
+        centres = torch.stack([torch.randint(2, h - 2, (objects,), generator=g), torch.randint(2, w - 2, (objects,), generator=g)], 1)
+        for r, c in centres.tolist():
+            heat = torch.exp(-((rows - r) ** 2 + (cols - c) ** 2) / 2.0)
+            bev[i, 0] = torch.maximum(bev[i, 0], heat)
+            bev[i, 1:, r, c] = torch.rand(6, generator=g) * torch.tensor([1.0, 1.0, 5.0, 2.0, 3.14, 8.0])
+            for t in range(steps):
+                occupancy[i, t, max(r - 2 + t, 0) : r + 1 + t, max(c - 1, 0) : c + 2] = 1.0
+    speed = torch.rand(n, 1, generator=g) * 4 + 1
+    waypoints = torch.stack([speed * 0.5 * (t + 1) * torch.tensor([1.0, 0.05]) for t in range(steps)], dim=1)
+    return {
+        "bev_map": bev.view(*leading, 7, h, w),
+        "occupancy": occupancy.view(*leading, steps, h, w),
+        "waypoints": waypoints.view(*leading, steps, 2),
+        "light_state": torch.randint(0, cfg.num_light_states, leading, generator=g),
+        "stop_sign": torch.randint(0, 2, leading, generator=g),
+    }

@@ -1,0 +1,95 @@
+"""Losses: consistency loss behaviour, focal / regression terms, weights and switches."""
+
+import pytest
+import torch
+
+from reasonnet_agent import consistency_loss, get_config, reasonnet_loss
+from reasonnet_agent.bev_grid import ego_to_cell
+from reasonnet_agent.losses import bev_map_loss, focal_loss
+
+CFG = get_config("tiny")
+
+
+def occupied_at(x: float, y: float) -> torch.Tensor:
+    """Occupancy (1, T_f, H, W) with a 6 m x 4 m obstacle centred at ego (x, y) at every step."""
+    occ = torch.zeros(1, CFG.future_steps, CFG.bev_h, CFG.bev_w)
+    row, col = ego_to_cell(torch.tensor(x), torch.tensor(y), CFG.bev_back, CFG.bev_w, CFG.bev_resolution)
+    occ[..., row - 3 : row + 3, col - 2 : col + 2] = 1.0
+    return occ
+
+
+def test_consistency_loss_falls_when_a_waypoint_moves_off_an_occupied_cell():
+    occ = occupied_at(10.0, 0.0)
+    on = torch.tensor([[[2.5, 0.0], [5.0, 0.0], [7.5, 0.0], [10.0, 0.0]]])
+    off = on.clone()
+    off[0, 3] = torch.tensor([10.0, 6.0])  # same trajectory, last waypoint moved sideways off the obstacle
+    cfg = get_config("tiny", consistency_lambda=0.0)
+    assert consistency_loss(off, occ, cfg) < consistency_loss(on, occ, cfg) - 0.1
+
+    # The gradient pushes the waypoint off the obstacle, i.e. it is differentiable in the waypoints.
+    wp = on.clone()
+    wp[0, 3, 1] = 1.5  # on the obstacle's left half
+    wp.requires_grad_(True)
+    consistency_loss(wp, occ, cfg).backward()
+    assert wp.grad[0, 3, 1] < 0  # descending the loss increases y (moves left, off the obstacle)
+
+
+def test_consistency_loss_rewards_longer_trajectories():
+    occ = torch.zeros(1, CFG.future_steps, CFG.bev_h, CFG.bev_w)
+    short = torch.tensor([[[1.0, 0.0], [2.0, 0.0], [3.0, 0.0], [4.0, 0.0]]])
+    cfg = get_config("tiny", consistency_lambda=0.1)
+    assert consistency_loss(short, occ, cfg).item() == pytest.approx(-0.1 * 4.0 / 4)
+    assert consistency_loss(2 * short, occ, cfg) < consistency_loss(short, occ, cfg)
+
+
+def test_focal_loss_is_small_for_a_correct_heat_map_and_large_for_a_wrong_one():
+    target = torch.zeros(1, 10, 10)
+    target[0, 4, 4] = 1.0
+    target[0, 4, 5] = 0.6
+    good = target.clamp(1e-3, 1 - 1e-3)
+    bad = 1 - good
+    assert focal_loss(good, target) < 0.01 < 10 < focal_loss(bad, target)
+
+
+def test_bev_regression_counts_only_object_centres():
+    target = torch.zeros(1, 7, 5, 5)
+    target[0, 0, 2, 2] = 1.0
+    target[0, 1:, 2, 2] = 1.0
+    pred = target.clone()
+    pred[0, 0] = pred[0, 0].clamp(1e-4, 1 - 1e-4)
+    base = bev_map_loss(pred, target)
+    pred[0, 1:, 0, 0] = 5.0  # error away from any centre: ignored
+    assert bev_map_loss(pred, target) == base
+    pred[0, 1:, 2, 2] = 3.0  # error of 2 on each of the 6 box channels at the centre
+    assert (bev_map_loss(pred, target) - base).item() == pytest.approx(2.0)
+
+
+def test_total_loss_weights_and_switches():
+    torch.manual_seed(0)
+    lead = (2, 3)
+    h, w, tf = CFG.bev_h, CFG.bev_w, CFG.future_steps
+    outputs = {
+        "waypoints": torch.randn(*lead, tf, 2),
+        "bev_map": torch.rand(*lead, 7, h, w),
+        "light_logits": torch.randn(*lead, 4),
+        "stop_logit": torch.randn(lead),
+        "occupancy": torch.rand(*lead, tf, h, w),
+    }
+    labels = {
+        "waypoints": torch.randn(*lead, tf, 2),
+        "bev_map": torch.rand(*lead, 7, h, w),
+        "occupancy": (torch.rand(*lead, tf, h, w) > 0.9).float(),
+        "light_state": torch.randint(0, 4, lead),
+        "stop_sign": torch.randint(0, 2, lead),
+    }
+    total, terms = reasonnet_loss(outputs, labels, CFG)
+    assert set(terms) == {"waypoints", "bev", "sign", "occupancy", "consistency"}
+    expected = 0.4 * terms["waypoints"] + 0.4 * terms["bev"] + 0.2 * terms["sign"] + 0.2 * terms["occupancy"] + 0.05 * terms["consistency"]
+    assert total.item() == pytest.approx(expected.item())
+    _, terms = reasonnet_loss(outputs, labels, get_config("tiny", use_consistency_loss=False))
+    assert "consistency" not in terms
+    _, terms = reasonnet_loss(outputs, labels, get_config("tiny", occupancy_loss="focal"))
+    assert terms["occupancy"] > 0
+    del outputs["occupancy"]  # stage 1 / no global reasoning
+    _, terms = reasonnet_loss(outputs, labels, CFG)
+    assert set(terms) == {"waypoints", "bev", "sign"}

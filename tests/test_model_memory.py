@@ -1,0 +1,132 @@
+"""Memory bank: FIFO eviction, long-term selection criteria, packing, bounded size; L2 readout."""
+
+import pytest
+import torch
+
+from reasonnet_agent import MemoryBank, ReasonNet, get_config, l2_readout
+from reasonnet_agent.synthetic import synthetic_observation
+
+N, CK, CV = 6, 4, 3  # cells per frame and widths of the hand-built memories
+
+
+def frame(tag: float, objectness=None):
+    """A memory frame whose keys/values identify it: values[..., 0] = tag, values[..., 1] = cell."""
+    keys = torch.randn(1, N, CK)
+    values = torch.stack([torch.full((N,), tag), torch.arange(N).float(), torch.zeros(N)], dim=-1)[None]
+    return keys, values, torch.zeros(1, N) if objectness is None else objectness
+
+
+def long_term_cells(bank):
+    """(frame tag, cell) pairs stored in the long-term buffer of sample 0, in storage order."""
+    return [tuple(v[:2].int().tolist()) for v in bank.long_values[0]]
+
+
+def test_short_term_fifo_evicts_the_oldest():
+    bank = MemoryBank(get_config("tiny", short_term_frames=3, long_term_frames=0))
+    for tag in range(5):
+        bank.write(*frame(tag))
+    assert [int(e.values[0, 0, 0]) for e in bank.short] == [2, 3, 4]
+    assert bank.num_frames() == 3 and bank.long_term_frames() == 0
+
+
+def test_object_criterion_keeps_the_cells_where_mp_is_high():
+    bank = MemoryBank(get_config("tiny", short_term_frames=1, long_term_frames=2, long_term_selection="object"))
+    objectness = torch.tensor([[0.1, 0.9, 0.2, 0.0, 0.7, 0.4]])
+    bank.write(*frame(0, objectness))
+    assert long_term_cells(bank) == []  # still short-term
+    bank.write(*frame(1))
+    assert long_term_cells(bank) == [(0, 1), (0, 4)]
+
+
+def test_usage_criterion_keeps_the_most_read_cells():
+    bank = MemoryBank(get_config("tiny", short_term_frames=1, long_term_frames=2, long_term_selection="usage", long_term_topk=2))
+    keys, values, objectness = frame(0)
+    keys = torch.eye(N, CK * 2)[:, :CK][None] * 5  # distinct, well separated keys (cells 4, 5 are zero)
+    bank.write(keys, values, objectness)
+    for _ in range(3):  # queries sit on cells 2 and 0 -> those cells are read most
+        _, usage = l2_readout(keys[:, [2, 0, 2]], *bank.frames())
+        bank.record_usage(usage)
+    bank.write(*frame(1))
+    assert sorted(long_term_cells(bank)) == [(0, 0), (0, 2)]
+
+
+def test_full_strategy_is_the_union_and_random_keeps_k_cells():
+    cfg = get_config("tiny", short_term_frames=1, long_term_frames=2, long_term_selection="full", long_term_topk=1)
+    bank = MemoryBank(cfg)
+    keys, values, _ = frame(0)
+    bank.write(keys, values, torch.tensor([[0, 0, 0, 0.9, 0, 0]]))
+    _, usage = l2_readout(keys[:, [5]], *bank.frames())
+    bank.record_usage(usage)
+    bank.write(*frame(1))
+    assert sorted(long_term_cells(bank)) == [(0, 3), (0, 5)]
+
+    bank = MemoryBank(get_config("tiny", short_term_frames=1, long_term_frames=2, long_term_selection="random", long_term_topk=4))
+    bank.write(*frame(0))
+    bank.write(*frame(1))
+    assert len(set(long_term_cells(bank))) == 4
+
+
+def test_long_term_packs_frames_and_drops_the_oldest_frame():
+    cfg = get_config("tiny", short_term_frames=0, long_term_frames=2, long_term_selection="object")
+    bank = MemoryBank(cfg)
+    three = torch.tensor([[0.9, 0.9, 0.9, 0.0, 0.0, 0.0]])  # 3 of 6 cells selected per frame
+    for tag in range(3):
+        bank.write(*frame(tag, three))
+        assert bank.long_term_frames() == [1, 1, 2][tag]  # 3 cells fill half a frame; 6 one; 9 -> 2
+    # 9 cells = 2 frames (6 + 3 with 3 zero slots); another 3 open no new frame.
+    _, values, mask = bank.frames()
+    assert values.shape[:3] == (1, 2, N) and mask.tolist() == [[[True] * 6, [True] * 3 + [False] * 3]]
+    assert torch.all(values[0, 1, 3:] == 0)
+    bank.write(*frame(3, three))
+    bank.write(*frame(4, three))  # 15 cells -> 3 frames -> the oldest frame (tags 0, 1) is dropped
+    assert bank.long_term_frames() == 2
+    assert [tag for tag, _ in long_term_cells(bank)] == [2, 2, 2, 3, 3, 3, 4, 4, 4]
+
+
+def test_memory_never_exceeds_ts_plus_tl_over_1000_frames():
+    cfg = get_config("tiny", short_term_frames=3, long_term_frames=2, memory_every=1)
+    bank = MemoryBank(cfg)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(1000):
+        bank.write(torch.randn(2, N, CK, generator=g), torch.randn(2, N, CV, generator=g), torch.rand(2, N, generator=g))
+        assert len(bank.short) <= 3 and bank.long_term_frames() <= 2
+        assert all(k.shape[0] <= 2 * N for k in bank.long_keys)
+    assert bank.num_frames() == 5
+
+
+@pytest.mark.parametrize("frames", [100, pytest.param(1000, marks=pytest.mark.slow)])
+def test_streaming_model_memory_is_bounded(frames):
+    cfg = get_config("tiny", object_threshold=0.0)  # every cell selected: the long-term buffer fills fastest
+    model = ReasonNet(cfg).eval()
+    obs = synthetic_observation((1,), front=32, side=32, points=256)
+    model.reset()
+    sizes = []
+    for _ in range(frames):
+        model.step(obs)
+        sizes.append(model.memory.num_frames())
+    assert max(sizes) == cfg.short_term_frames + cfg.long_term_frames
+    model.reset()
+    assert model.memory is None
+
+
+@pytest.mark.parametrize("ts, tl", [(0, 0), (0, 1), (2, 0)])
+def test_zero_sized_buffers_are_allowed(ts, tl):
+    model = ReasonNet(get_config("tiny", short_term_frames=ts, long_term_frames=tl, object_threshold=0.0)).eval()
+    model.reset()
+    for _ in range(4):
+        out = model.step(synthetic_observation((1,), front=32, side=32, points=256))
+    assert model.memory.num_frames() == ts + tl and torch.isfinite(out["occupancy"]).all()
+
+
+def test_l2_readout_is_a_per_frame_distribution_favouring_near_keys():
+    keys = torch.tensor([[[[0.0, 0.0], [1.0, 0.0], [3.0, 0.0]], [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]]])  # (1, 2, 3, 2)
+    values = torch.tensor([[[[1.0], [2.0], [3.0]], [[0.0], [0.0], [0.0]]]])
+    mask = torch.tensor([[[True, True, True], [False, False, False]]])
+    query = torch.tensor([[[0.9, 0.0]]])
+    readout, usage = l2_readout(query, keys, values, mask)
+    weights = usage[0, 0]  # one query: usage = its weights
+    d2 = ((keys[0, 0] - query[0, 0]) ** 2).sum(-1)
+    assert torch.allclose(weights, torch.softmax(-d2 / 2**0.5, 0), atol=1e-6)  # STCN L2 similarity
+    assert weights.argmax() == 1 and weights.sum().item() == pytest.approx(1.0)
+    assert readout[0, 0, 0, 0].item() == pytest.approx((weights * values[0, 0, :, 0]).sum().item())
+    assert readout[0, 1].abs().sum() == 0  # an empty frame reads out zeros

@@ -1,0 +1,105 @@
+"""ReasonNet output shapes for every config, config registry behaviour, input handling."""
+
+import numpy as np
+import pytest
+import torch
+
+from reasonnet_agent import CONFIGS, ReasonNet, get_config
+from reasonnet_agent.synthetic import synthetic_observation
+
+# The CPU configs take the contract's full image sizes; the paper config runs once at small sizes
+# (sizes are read from the tensors, so this exercises the same code).
+SIZES = {"tiny": dict(front=64, side=32, points=2048), "small": dict(points=4096), "paper": dict(front=96, side=64, points=4096)}
+
+
+def expected_shapes(cfg, lead):
+    h, w, tf = cfg.bev_h, cfg.bev_w, cfg.future_steps
+    return {
+        "waypoints": (*lead, tf, 2),
+        "bev_map": (*lead, 7, h, w),
+        "occupancy": (*lead, tf, h, w),
+        "light_logits": (*lead, cfg.num_light_states),
+        "stop_logit": lead,
+    }
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_clip_output_shapes(name):
+    torch.manual_seed(0)
+    cfg = get_config(name)
+    model = ReasonNet(cfg).eval()
+    clip = (1, 2) if name == "paper" else (2, 3)
+    with torch.no_grad():
+        out = model.forward_clip(synthetic_observation(clip, **SIZES[name]))
+    assert {k: tuple(v.shape) for k, v in out.items()} == expected_shapes(cfg, clip)
+    assert out["bev_map"][:, :, 0].min() >= 0 and out["bev_map"][:, :, 0].max() <= 1
+    assert out["occupancy"].min() >= 0 and out["occupancy"].max() <= 1
+    assert all(torch.isfinite(v).all() for v in out.values())
+
+
+def test_stage1_outputs_and_no_global_switch():
+    cfg = get_config("tiny", use_global_reasoning=False)
+    model = ReasonNet(cfg).eval()
+    obs = synthetic_observation((2, 2), **SIZES["tiny"])
+    with torch.no_grad():
+        stage2 = model.forward_clip(obs)
+        model.set_stage(1)
+        stage1 = model.forward_clip(obs)
+    expected = expected_shapes(cfg, (2, 2))
+    del expected["occupancy"]
+    assert {k: tuple(v.shape) for k, v in stage2.items()} == expected
+    assert {k: tuple(v.shape) for k, v in stage1.items()} == expected
+    assert model.global_reasoning is None and model.sign_head.net[0].in_features == cfg.dim
+
+
+def test_sign_head_width_follows_global_sign_switch():
+    assert ReasonNet(get_config("tiny")).sign_head.net[0].in_features == 2 * get_config("tiny").dim
+    assert ReasonNet(get_config("tiny", use_global_sign_feature=False)).sign_head.net[0].in_features == get_config("tiny").dim
+
+
+def test_step_accepts_unbatched_numpy_observation():
+    model = ReasonNet(get_config("tiny")).eval()
+    obs = {k: v.numpy() for k, v in synthetic_observation((), **SIZES["tiny"]).items()}
+    assert obs["front"].shape == (64, 64, 3) and obs["command"].shape == ()
+    model.reset()
+    out = model.step(obs)
+    assert out["waypoints"].shape == (1, 4, 2) and out["occupancy"].shape == (1, 4, 50, 50)
+
+
+def test_get_config_rejects_unknown_names_and_keys():
+    with pytest.raises(KeyError, match="unknown ReasonNet config"):
+        get_config("huge")
+    with pytest.raises(TypeError, match="unknown ReasonNetConfig key"):
+        get_config("tiny", memory_size=3)
+    with pytest.raises(ValueError, match="long_term_selection"):
+        get_config("tiny", long_term_selection="lru")
+    assert get_config("tiny", short_term_frames=0, long_term_frames=0).max_memory_frames == 0
+
+
+def test_paper_config_matches_the_appendix():
+    cfg = CONFIGS["paper"]
+    assert (cfg.dim, cfg.key_dim, cfg.encoder_layers, cfg.bev_decoder_layers, cfg.occupancy_decoder_layers) == (256, 64, 1, 3, 3)
+    assert (cfg.short_term_frames, cfg.long_term_frames, cfg.memory_every, cfg.future_steps) == (4, 2, 2, 4)
+    assert (cfg.pillar_size, cfg.bev_h, cfg.bev_w, cfg.bev_back, cfg.feature_stride) == (0.25, 50, 50, 20.0, 1)
+    weights = (cfg.weight_sign, cfg.weight_waypoints, cfg.weight_bev, cfg.weight_occupancy, cfg.weight_consistency)
+    assert weights == (0.2, 0.4, 0.4, 0.2, 0.05)
+    assert cfg.resnet_blocks == (3, 4, 6, 3) and cfg.resnet_bottleneck  # ResNet-50
+
+
+def test_lidar_points_land_in_the_documented_cell():
+    """A single point lights exactly the pillar the bev_grid convention names (row = x, col = y)."""
+    cfg = get_config("tiny")
+    pillars = ReasonNet(cfg).perception.lidar_backbone.eval()
+    seen = []
+    pillars.downsample = torch.nn.Identity()  # look at the raw pillar canvas
+    with torch.no_grad():  # every point feature becomes 1 after FC + BN + ReLU
+        pillars.pointnet[0].weight.zero_()
+        pillars.pointnet[1].bias.fill_(1.0)
+    for x, y in [(-19.9, -24.9), (29.9, 24.9), (0.1, 0.1)]:
+        pts = torch.tensor([[[x, y, 0.5, 1.0]]])
+        with torch.no_grad():
+            canvas = pillars(pts, torch.ones(1, 1))
+        nonzero = canvas.abs().sum(1)[0].nonzero().tolist()
+        seen.append(nonzero)
+    g = round(50 / cfg.pillar_size)
+    assert seen == [[[0, 0]], [[g - 1, g - 1]], [[16, 20]]]  # (0.1 + 20) / 1.25 = 16, (0.1 + 25) / 1.25 = 20

@@ -1,0 +1,51 @@
+"""Gradients reach exactly the parameters each training stage trains."""
+
+import pytest
+import torch
+
+from reasonnet_agent import ReasonNet, get_config, reasonnet_loss
+from reasonnet_agent.synthetic import synthetic_labels, synthetic_observation
+
+
+def module_of(name):
+    return name.split(".")[0]
+
+
+@pytest.mark.parametrize(
+    "stage, trained",
+    [
+        (1, {"perception", "stage1_bev_head", "stage1_sign_head", "waypoint_decoder"}),
+        (2, {"temporal", "global_reasoning", "sign_head", "waypoint_decoder"}),
+    ],
+)
+def test_gradients_reach_exactly_the_stage_parameters(stage, trained):
+    torch.manual_seed(0)
+    # object_threshold 0 makes every object node valid so the object-node path is exercised too.
+    cfg = get_config("tiny", object_threshold=0.0)
+    model = ReasonNet(cfg, stage=stage).train()
+    obs = synthetic_observation((2, 3), front=64, side=32, points=2048)
+    loss, _ = reasonnet_loss(model.forward_clip(obs), synthetic_labels(cfg, (2, 3)), cfg)
+    loss.backward()
+    names = dict(model.named_parameters())
+    with_grad = {n for n, p in names.items() if p.grad is not None}
+    assert {module_of(n) for n in with_grad} == trained
+    # every parameter of a trained module gets a gradient, and a non-zero one
+    expected = {n for n in names if module_of(n) in trained}
+    assert with_grad == expected
+    zero = [n for n in with_grad if names[n].grad.abs().sum() == 0]
+    assert zero == []
+    assert {n for n, p in names.items() if p.requires_grad} == expected
+    assert sum(len(g["params"]) for g in model.param_groups()) == len(expected)
+
+
+def test_stage2_freezes_perception_statistics():
+    model = ReasonNet(get_config("tiny"), stage=2).train()
+    assert not model.perception.training and model.temporal.training
+    bn = model.perception.lidar_backbone.pointnet[1]
+    before = bn.running_mean.clone()
+    model.forward_clip(synthetic_observation((1, 2), front=64, side=32, points=2048))
+    assert torch.equal(before, bn.running_mean)
+    model.set_stage(1)
+    assert model.perception.training
+    model.forward_clip(synthetic_observation((1, 2), front=64, side=32, points=2048))
+    assert not torch.equal(before, bn.running_mean)

@@ -1,0 +1,30 @@
+"""The batched clip forward used in training equals stepping the same frames one by one."""
+
+import pytest
+import torch
+
+from reasonnet_agent import ReasonNet, get_config
+from reasonnet_agent.synthetic import synthetic_observation
+
+
+@pytest.mark.parametrize("overrides", [{}, {"long_term_selection": "usage", "memory_every": 2}, {"use_global_reasoning": False}])
+def test_clip_forward_equals_streaming(overrides):
+    torch.manual_seed(0)
+    # object_threshold 0.3 keeps some (not all) cells as objects, so selection and object nodes matter.
+    cfg = get_config("tiny", object_threshold=0.3, **overrides)
+    model = ReasonNet(cfg).eval()
+    clip_len = 7  # long enough to fill the short-term buffer and move frames to the long-term one
+    obs = synthetic_observation((2, clip_len), front=64, side=32, points=2048, seed=3)
+    with torch.no_grad():
+        clip = model.forward_clip(obs)
+    model.reset()
+    steps = [model.step({k: v[:, t] for k, v in obs.items()}) for t in range(clip_len)]
+    assert model.memory.long_term_frames() > 0
+    for key, value in clip.items():
+        streamed = torch.stack([s[key] for s in steps], dim=1)
+        torch.testing.assert_close(value, streamed, rtol=1e-4, atol=1e-5, msg=key)
+    # the memory changes the outputs: frame 0 and a later identical frame differ
+    model.reset()
+    first = model.step({k: v[:, 0] for k, v in obs.items()})
+    again = model.step({k: v[:, 0] for k, v in obs.items()})
+    assert not torch.allclose(first["bev_map"], again["bev_map"])
