@@ -49,3 +49,13 @@ def test_stage2_freezes_perception_statistics():
     assert model.perception.training
     model.forward_clip(synthetic_observation((1, 2), front=64, side=32, points=2048))
     assert not torch.equal(before, bn.running_mean)
+
+
+def test_stage1_backward_at_contract_image_sizes():
+    """224^2 / 128^2 camera batches train (a channels-last conv backward once aborted the process)."""
+    cfg = get_config("tiny")
+    model = ReasonNet(cfg, stage=1).train()
+    lead = (2, 2)
+    loss, _ = reasonnet_loss(model.forward_clip(synthetic_observation(lead, points=2048)), synthetic_labels(cfg, lead), cfg)
+    loss.backward()
+    assert model.perception.image_backbone.stem[0].weight.grad.abs().sum() > 0

@@ -125,7 +125,9 @@ class PerceptionFeatures:
 
 def images_to_tensor(image: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
     """uint8 (B, H, W, 3) -> ImageNet-normalised float (B, 3, H, W)."""
-    x = image.permute(0, 3, 1, 2).float() / 255.0
+    # contiguous(): the permuted view is channels-last, and this torch build's CPU conv backward
+    # aborts ("double free") on channels-last inputs of 224^2 images; NCHW is also faster here.
+    x = image.permute(0, 3, 1, 2).contiguous().float() / 255.0
     return (x - mean) / std
 
 
