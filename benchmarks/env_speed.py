@@ -1,0 +1,244 @@
+"""DOS environment speed: simulated seconds per wall-clock (and CPU) second on one core.
+
+Run: `python benchmarks/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor-cases 5 6]`.
+
+1. Sensors off, each scenario driven by the PrivilegedExpert (it needs no sensors), next to stock highway-env
+   `intersection-v1` with random actions (sim time = steps / policy_frequency). "env" rates count only the time
+   spent in reset()/step(); "+expert" adds the expert's planning.
+2. Sensors on (the paper rig, default config), same expert, plus milliseconds per step of each sensor alone
+   (a one-sensor SensorSuite replayed on scenes recorded from the episodes, as benchmarks/sensor_speed.py does)
+   and of the full suite's `observe_with_visibility` as called by the env.
+
+Everything runs in this one process with BLAS/OpenMP pinned to one thread. On a shared machine wall-clock
+rates are noisy; CPU-time (time.process_time) rates are less sensitive to load.
+"""
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+             "VECLIB_MAXIMUM_THREADS", "BLIS_NUM_THREADS"):
+    os.environ[_var] = "1"  # before numpy is imported
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+from dataclasses import dataclass, field, fields  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
+
+import gymnasium as gym  # noqa: E402
+
+import dos_envs  # noqa: E402
+from dos_envs.sensors import SENSOR_NAMES, SensorSuite  # noqa: E402
+from experts.expert import PrivilegedExpert  # noqa: E402
+
+TARGET_OFF = 20.0  # sim-s/s, median over scenarios, sensors off
+TARGET_RATIO = 3.0  # × intersection-v1, sensors off
+TARGET_ON = 10.0  # sim-s/s, sensors on
+
+
+@dataclass
+class Options:
+    cases: list[int] = field(default_factory=lambda: [5, 6, 7, 8, 9])  # fixed cases, sensors off
+    sensor_cases: list[int] = field(default_factory=lambda: [5, 6])  # fixed cases, sensors on
+    repeats: int = 1  # passes over the cases
+    intersection_steps: int = 150  # random-action steps of intersection-v1 (1 sim-s each at its 1 Hz policy)
+    replay_scenes: int = 30  # recorded scenes per scenario for the per-sensor breakdown
+    scenarios: list[str] = field(default_factory=lambda: list(dos_envs.SCENARIOS))
+
+
+@dataclass
+class Clock:
+    """Accumulated simulated, wall and CPU seconds."""
+
+    sim: float = 0.0
+    wall: float = 0.0
+    cpu: float = 0.0
+    steps: int = 0
+
+    def rate(self) -> tuple[float, float]:
+        return self.sim / max(self.wall, 1e-12), self.sim / max(self.cpu, 1e-12)
+
+
+class Timed:
+    """Context manager adding its wall and CPU time to a Clock."""
+
+    def __init__(self, clock: Clock):
+        self.clock = clock
+
+    def __enter__(self):
+        self.w, self.c = time.perf_counter(), time.process_time()
+
+    def __exit__(self, *exc):
+        self.clock.wall += time.perf_counter() - self.w
+        self.clock.cpu += time.process_time() - self.c
+
+
+def run_expert(env_id: str, config: dict, cases: list[int], repeats: int, record: int = 0):
+    """Expert episodes; returns (env clock, expert clock, episodes, successes, recorded scenes, sensor clock)."""
+    env = gym.make(env_id, config=config)
+    base = env.unwrapped
+    sensor_clock = Clock()
+    observe = base.sensors.observe_with_visibility
+
+    def timed_observe(scene, roadmap):
+        with Timed(sensor_clock):
+            return observe(scene, roadmap)
+
+    base.sensors.observe_with_visibility = timed_observe  # instance attribute: times the env's own calls
+    expert = PrivilegedExpert()
+    env_clock, expert_clock = Clock(), Clock()
+    scenes, episodes, successes = [], 0, 0
+    for _ in range(repeats):
+        for case in cases:
+            expert.reset()
+            with Timed(env_clock):
+                obs, info = env.reset(options={"case": case})
+            while True:
+                with Timed(expert_clock):
+                    action = expert.act(obs, info)
+                with Timed(env_clock):
+                    obs, _, terminated, truncated, info = env.step(action)
+                env_clock.steps += 1
+                if record and env_clock.steps % 5 == 0 and len(scenes) < record:
+                    scenes.append((info["privileged"]["scene"], base.roadmap))
+                if terminated or truncated:
+                    break
+            env_clock.sim += info["time"]
+            episodes += 1
+            successes += bool(info["metrics"]["success"])
+    sensor_clock.steps = env_clock.steps + episodes  # one observation per step and per reset
+    env.close()
+    return env_clock, expert_clock, episodes, successes, scenes, sensor_clock
+
+
+def run_intersection(steps: int) -> Clock:
+    import highway_env  # noqa: F401, PLC0415  (registers intersection-v1)
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # "intersection-v1 is out of date"
+        env = gym.make("intersection-v1")
+    policy_hz = env.unwrapped.config["policy_frequency"]
+    env.action_space.seed(0)
+    clock = Clock()
+    with Timed(clock):
+        env.reset(seed=0)
+    for _ in range(steps):
+        action = env.action_space.sample()
+        with Timed(clock):
+            _, _, terminated, truncated, _ = env.step(action)
+            if terminated or truncated:
+                env.reset()
+        clock.steps += 1
+    clock.sim = clock.steps / policy_hz
+    env.close()
+    return clock
+
+
+def sensor_breakdown(scenes: list) -> dict[str, float]:
+    """Median CPU ms of one observation per single-sensor suite, plus the visibility-only query."""
+    off = {name: {"enabled": False} for name in SENSOR_NAMES}
+    suites = {name: SensorSuite({**off, name: {"enabled": True}}) for name in SENSOR_NAMES}
+    out = {}
+    for name, suite in suites.items():
+        suite.observe(*scenes[0])  # warm-up
+        cpu = []
+        for scene, roadmap in scenes:
+            c = time.process_time()
+            suite.observe(scene, roadmap)
+            cpu.append(time.process_time() - c)
+        out[name] = 1e3 * float(np.median(cpu))
+    full = SensorSuite()
+    cpu = []
+    for scene, _ in scenes:
+        c = time.process_time()
+        full.visible(scene)
+        cpu.append(time.process_time() - c)
+    out["visible()"] = 1e3 * float(np.median(cpu))
+    return out
+
+
+def verdict(value: float, target: float) -> str:
+    return "ok" if value >= target else "BELOW"
+
+
+def parse_args(argv=None) -> Options:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    defaults = Options()
+    for f in fields(Options):
+        value = getattr(defaults, f.name)
+        flag = "--" + f.name.replace("_", "-")
+        if isinstance(value, list):
+            parser.add_argument(flag, nargs="+", type=type(value[0]), default=value)
+        else:
+            parser.add_argument(flag, type=type(value), default=value)
+    return Options(**vars(parser.parse_args(argv)))
+
+
+def main(argv=None) -> None:
+    opt = parse_args(argv)
+    ids = {name: dos_envs.SCENARIOS[name][0] for name in opt.scenarios}
+    print(f"DOS env speed, one core (OMP_NUM_THREADS=1); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
+    print(f"options: {opt}")
+
+    # -- 1. sensors off ---------------------------------------------------------------------------------
+    inter = run_intersection(opt.intersection_steps)
+    iw, ic = inter.rate()
+    print(f"\n[1] sensors off, PrivilegedExpert, cases {opt.cases} x {opt.repeats}; sim-s per second (wall | cpu)")
+    head = (f"  {'scenario':<18s}{'eps':>4s}{'SR':>5s}{'sim s':>7s}{'wall ms':>8s}   {'env wall':>8s}{'env cpu':>8s}"
+            f"   {'+exp wall':>9s}{'+exp cpu':>9s}   {'x inter wall':>12s}{'x inter cpu':>12s}")
+    print(head)
+    rows_off = {}
+    for name, env_id in ids.items():
+        env_c, exp_c, eps, ok, _, _ = run_expert(env_id, {"sensors": {"enabled": False}}, opt.cases, opt.repeats)
+        ew, ec = env_c.rate()
+        both = Clock(env_c.sim, env_c.wall + exp_c.wall, env_c.cpu + exp_c.cpu)
+        bw, bc = both.rate()
+        rows_off[name] = (ew, ec)
+        print(f"  {name:<18s}{eps:>4d}{100 * ok / eps:>4.0f}%{env_c.sim:>7.1f}{1e3 * env_c.wall / env_c.steps:>8.2f}"
+              f"   {ew:>8.1f}{ec:>8.1f}   {bw:>9.1f}{bc:>9.1f}   {ew / iw:>12.2f}{ec / ic:>12.2f}")
+    print(f"  {'intersection-v1':<18s}{'':>4s}{'':>5s}{inter.sim:>7.1f}{1e3 * inter.wall / inter.steps:>8.2f}"
+          f"   {iw:>8.1f}{ic:>8.1f}   {'(random actions, 1 Hz policy)':>30s}")
+    med_w = float(np.median([r[0] for r in rows_off.values()]))
+    med_c = float(np.median([r[1] for r in rows_off.values()]))
+    print(f"  {'median (DOS)':<18s}{'':>24s}   {med_w:>8.1f}{med_c:>8.1f}   {'':>18s}   "
+          f"{med_w / iw:>12.2f}{med_c / ic:>12.2f}")
+    print(f"  target: median >= {TARGET_OFF:.0f} sim-s/s -> wall {verdict(med_w, TARGET_OFF)}, cpu {verdict(med_c, TARGET_OFF)};"
+          f"  >= {TARGET_RATIO:.0f}x intersection-v1 -> wall {verdict(med_w / iw, TARGET_RATIO)}, "
+          f"cpu {verdict(med_c / ic, TARGET_RATIO)}")
+
+    # -- 2. sensors on -----------------------------------------------------------------------------------
+    print(f"\n[2] sensors on (default paper rig), PrivilegedExpert, cases {opt.sensor_cases} x {opt.repeats}")
+    print(f"  {'scenario':<18s}{'eps':>4s}{'sim s':>7s}{'wall ms':>8s}   {'env wall':>8s}{'env cpu':>8s}"
+          f"   {'suite ms (cpu)':>14s}{'share':>7s}")
+    breakdowns, rows_on = {}, {}
+    for name, env_id in ids.items():
+        env_c, _, eps, _, scenes, sens_c = run_expert(env_id, {}, opt.sensor_cases, opt.repeats, record=opt.replay_scenes)
+        ew, ec = env_c.rate()
+        rows_on[name] = (ew, ec)
+        suite_ms = 1e3 * sens_c.cpu / sens_c.steps
+        print(f"  {name:<18s}{eps:>4d}{env_c.sim:>7.1f}{1e3 * env_c.wall / env_c.steps:>8.2f}   {ew:>8.1f}{ec:>8.1f}"
+              f"   {suite_ms:>14.2f}{100 * sens_c.cpu / env_c.cpu:>6.0f}%")
+        breakdowns[name] = sensor_breakdown(scenes)
+    med_w = float(np.median([r[0] for r in rows_on.values()]))
+    med_c = float(np.median([r[1] for r in rows_on.values()]))
+    print(f"  {'median':<18s}{'':>19s}   {med_w:>8.1f}{med_c:>8.1f}")
+    worst = min(rows_on.items(), key=lambda kv: kv[1][1])
+    print(f"  target: >= {TARGET_ON:.0f} sim-s/s with sensors on -> median wall {verdict(med_w, TARGET_ON)}, "
+          f"cpu {verdict(med_c, TARGET_ON)}; slowest scenario {worst[0]} cpu {worst[1][1]:.1f} "
+          f"({verdict(worst[1][1], TARGET_ON)})")
+
+    cols = [*SENSOR_NAMES, "visible()"]
+    print(f"\n  per-sensor CPU ms per step (single-sensor suite on {opt.replay_scenes} recorded scenes, median)")
+    print(f"  {'scenario':<18s}" + "".join(f"{c:>10s}" for c in cols) + f"{'sum':>10s}")
+    for name, b in breakdowns.items():
+        print(f"  {name:<18s}" + "".join(f"{b[c]:>10.2f}" for c in cols) + f"{sum(b[c] for c in SENSOR_NAMES):>10.2f}")
+
+
+if __name__ == "__main__":
+    main()
