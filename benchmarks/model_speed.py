@@ -1,7 +1,7 @@
 """ReasonNet speed on this machine: parameter counts, training frames/s, streaming ms/frame.
 
     python benchmarks/model_speed.py                 # tiny and small, 2 threads
-    python benchmarks/model_speed.py --configs paper --frames 5
+    python benchmarks/model_speed.py --configs paper --batch 1 --clip 2 --iters 1 --frames 3  # ~11 GB RAM at batch 2 x 4
 
 Inputs are synthetic tensors with the observation shapes of DESIGN §4 (front 224^2, other cameras
 128^2, 16384 LiDAR points). Training is one AdamW step per clip of (batch x clip) frames.

@@ -93,3 +93,11 @@ def test_total_loss_weights_and_switches():
     del outputs["occupancy"]  # stage 1 / no global reasoning
     _, terms = reasonnet_loss(outputs, labels, CFG)
     assert set(terms) == {"waypoints", "bev", "sign"}
+
+
+def test_consistency_loss_gradient_is_finite_for_a_standing_vehicle():
+    """All-zero waypoints (ego stopped) have zero-length segments: no NaN may reach the model."""
+    wp = torch.zeros(2, CFG.future_steps, 2, requires_grad=True)
+    occ = torch.rand(2, CFG.future_steps, CFG.bev_h, CFG.bev_w, requires_grad=True)
+    consistency_loss(wp, occ, CFG).backward()
+    assert torch.isfinite(wp.grad).all() and torch.isfinite(occ.grad).all() and occ.grad.abs().sum() > 0

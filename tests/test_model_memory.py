@@ -130,3 +130,14 @@ def test_l2_readout_is_a_per_frame_distribution_favouring_near_keys():
     assert weights.argmax() == 1 and weights.sum().item() == pytest.approx(1.0)
     assert readout[0, 0, 0, 0].item() == pytest.approx((weights * values[0, 0, :, 0]).sum().item())
     assert readout[0, 1].abs().sum() == 0  # an empty frame reads out zeros
+
+
+def test_memory_is_written_every_tau_frames():
+    cfg = get_config("tiny", short_term_frames=4, long_term_frames=0, memory_every=2)
+    model = ReasonNet(cfg).eval()
+    model.reset()
+    written = []
+    for _ in range(7):
+        model.step(synthetic_observation((1,), front=32, side=32, points=256))
+        written.append(len(model.memory.short))
+    assert written == [1, 1, 2, 2, 3, 3, 4]  # frames 0, 2, 4, 6 write; each frame reads first

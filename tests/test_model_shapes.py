@@ -1,6 +1,5 @@
 """ReasonNet output shapes for every config, config registry behaviour, input handling."""
 
-import numpy as np
 import pytest
 import torch
 

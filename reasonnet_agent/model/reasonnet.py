@@ -14,7 +14,6 @@ from __future__ import annotations
 from dataclasses import fields
 from typing import Any
 
-import numpy as np
 import torch
 from torch import nn
 
@@ -26,9 +25,12 @@ from .temporal import MemoryBank, TemporalReasoning
 
 Batch = dict[str, Any]
 Outputs = dict[str, torch.Tensor]
-OBSERVATION_KEYS = ("front", "left", "right", "rear", "focus", "lidar", "lidar_mask", "speed", "command", "target_point")
-# Rank of each observation without batch/time dims, to tell an unbatched frame from a batched one.
-OBSERVATION_RANK = {"front": 3, "left": 3, "right": 3, "rear": 3, "focus": 3, "lidar": 2, "lidar_mask": 1, "speed": 1, "command": 0, "target_point": 1}
+# The observation keys the model reads (DESIGN §4) and their rank without batch/time dims, which
+# tells an unbatched frame from a batched one.
+OBSERVATION_RANK = {
+    "front": 3, "left": 3, "right": 3, "rear": 3, "focus": 3,
+    "lidar": 2, "lidar_mask": 1, "speed": 1, "command": 0, "target_point": 1,
+}  # fmt: skip
 
 
 class ReasonNet(nn.Module):
@@ -134,7 +136,8 @@ class ReasonNet(nn.Module):
     @torch.no_grad()
     def step(self, obs: Batch) -> Outputs:
         """One frame of streaming inference. `obs` is the raw observation dict (numpy or torch,
-        with or without a leading batch dim); outputs always have a leading batch dim."""
+        with or without a leading batch dim); outputs always have a leading batch dim. Call
+        `eval()` first, as for any inference."""
         obs = self.prepare(obs, leading_dims=1)
         feats = self.perception(obs)
         target = obs["target_point"].float()
@@ -151,10 +154,9 @@ class ReasonNet(nn.Module):
         (a single unbatched frame gets them added). Image and LiDAR preprocessing is in Perception."""
         device = next(self.parameters()).device
         out = {}
-        for key in OBSERVATION_KEYS:
-            value = obs[key]
-            x = torch.from_numpy(np.asarray(value)) if not isinstance(value, torch.Tensor) else value
-            while x.dim() < OBSERVATION_RANK[key] + leading_dims:
+        for key, rank in OBSERVATION_RANK.items():
+            x = torch.as_tensor(obs[key])  # numpy arrays, tensors and Python scalars alike
+            while x.dim() < rank + leading_dims:
                 x = x.unsqueeze(0)
             out[key] = x.to(device)
         return out
