@@ -45,6 +45,12 @@ class BEVMapHead(GridHead):
         return torch.cat([torch.sigmoid(raw[:, :1]), raw[:, 1:]], dim=1)
 
 
+def cell_objectness(bev_map: torch.Tensor, stride: int) -> torch.Tensor:
+    """Object probability per feature-grid cell: (B, 7, H, W) -> (B, h*w). A feature cell is an
+    object if any of its stride x stride BEV cells is."""
+    return nn.functional.max_pool2d(bev_map[:, :1], stride).flatten(1)
+
+
 class SignHead(nn.Module):
     """2-layer MLP traffic-sign classifier: light-state logits (B, 4) and stop-sign logit (B,)."""
 

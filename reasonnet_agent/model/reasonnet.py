@@ -19,7 +19,7 @@ from torch import nn
 
 from ..config import ReasonNetConfig
 from .global_reasoning import GlobalReasoning
-from .heads import BEVMapHead, SignHead, WaypointGRU
+from .heads import BEVMapHead, SignHead, WaypointGRU, cell_objectness
 from .perception import Perception, PerceptionFeatures
 from .temporal import MemoryBank, TemporalReasoning
 
@@ -103,8 +103,7 @@ class ReasonNet(nn.Module):
         out = {"waypoints": self.waypoint_decoder(feats.waypoints, target_point), "bev_map": m_p}
         sign_feat = feats.sign
         if self.global_reasoning is not None:
-            objectness = nn.functional.max_pool2d(m_p[:, :1], self.cfg.feature_stride).flatten(1)
-            out["occupancy"], global_sign = self.global_reasoning(m_fused, objectness)
+            out["occupancy"], global_sign = self.global_reasoning(m_fused, cell_objectness(m_p, self.cfg.feature_stride))
             if self.cfg.use_global_sign_feature:
                 sign_feat = torch.cat([sign_feat, global_sign], dim=1)
         out["light_logits"], out["stop_logit"] = self.sign_head(sign_feat)

@@ -20,7 +20,7 @@ import torch
 from torch import nn
 
 from ..config import ReasonNetConfig
-from .heads import BEV_CHANNELS, BEVMapHead
+from .heads import BEV_CHANNELS, BEVMapHead, cell_objectness
 from .perception import PerceptionFeatures
 
 
@@ -180,8 +180,7 @@ class TemporalReasoning(nn.Module):
         m_p = self.bev_head(m_fused)
         if write:
             s = self.cfg.feature_stride
-            # A feature cell is an object if any of its s x s BEV cells is.
-            objectness = nn.functional.max_pool2d(m_p[:, :1], s).flatten(1)
+            objectness = cell_objectness(m_p, s)
             value = self.value_encoder(torch.cat([m_fused, nn.functional.pixel_unshuffle(m_p, s)], dim=1))
             memory.write(query, value.flatten(2).transpose(1, 2), objectness)
         return m_fused, m_p
