@@ -7,6 +7,8 @@ from typing import Any
 import numpy as np
 
 from dos_envs.agent import Agent
+from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
+from experts.expert import PrivilegedExpert, pass_slowly
 
 
 def _measurement(name: str, obs: dict[str, Any], info: dict[str, Any], privileged_name: str) -> np.ndarray:
@@ -50,3 +52,143 @@ class ConstantSpeedAgent(Agent):
         curvature = 2.0 * y / distance_sq if distance_sq > 1e-6 else 0.0
         steer = math.atan(self.wheelbase_m * curvature) / self.max_steer_rad
         return np.clip(np.array([throttle, steer], dtype=np.float32), -1.0, 1.0)
+
+
+class VisibleRulesAgent(PrivilegedExpert):
+    """The expert's rules applied to what the ego's sensors see *now* (no memory, no inference).
+
+    Non-privileged in what it perceives: it reads only the actors whose `info["privileged"]["visible"]` flag
+    is set (the exact set the cameras and LiDAR see, from the same ray caster), and the traffic-light state
+    only while the light itself is visible. Route, speed and stop-line distance are navigation/ego
+    measurements. This is the `visible` baseline; `tracking` and `social` add one reasoning rule each.
+    """
+
+    privileged = False
+    env_config: dict[str, Any] = {"sensors": {"enabled": False}}  # visibility flags come from the same rig
+
+    def perceive(self, p: dict) -> tuple[Scene, int]:
+        scene = p["scene"]
+        seen = scene.actors.subset(p["visible"])
+        return _with_actors(scene, seen), _visible_light(seen, p["light_state"])
+
+
+class TrackingAgent(VisibleRulesAgent):
+    """`visible` plus memory: actors seen within the last `memory_s` seconds but hidden now are kept and
+    propagated at their last-seen velocity. A remembered pedestrian that is now out of sight near the
+    route may step out at any moment, so the ego passes it at a speed from which it can still stop
+    (`pass_speed`), as a careful driver does."""
+
+    def __init__(self, memory_s: float = 6.0, pass_speed: float = 3.5, caution_lateral: float = 8.0, **kw):
+        super().__init__(**kw)
+        self.memory_s, self.pass_speed, self.caution_lateral = memory_s, pass_speed, caution_lateral
+
+    def reset(self) -> None:
+        super().reset()
+        self._tracks: dict[int, tuple[float, Actors]] = {}  # id -> (time last seen, its state then)
+        self._hidden_pedestrians: list[np.ndarray] = []
+
+    def perceive(self, p: dict) -> tuple[Scene, int]:
+        scene, light = super().perceive(p)
+        return self._remember(scene, p["scene"].time), light
+
+    def _remember(self, scene: Scene, now: float) -> Scene:
+        seen = scene.actors
+        for k in range(len(seen)):
+            self._tracks[int(seen.id[k])] = (now, seen.subset(np.arange(len(seen)) == k))
+        ghosts = []
+        for actor_id, (t_seen, state) in list(self._tracks.items()):
+            age = now - t_seen
+            if age > self.memory_s:
+                del self._tracks[actor_id]
+            elif age > 0:
+                ghost = Actors(**{k: v.copy() for k, v in state.__dict__.items()})
+                ghost.position = ghost.position + ghost.velocity * age
+                ghosts.append(ghost)
+        self._hidden_pedestrians = [g.position[0] for g in ghosts if g.kind[0] == ActorKind.PEDESTRIAN]
+        for g in ghosts:
+            seen = seen.concat(g)
+        return _with_actors(scene, seen)
+
+    def caution_speed(self, scene: Scene, route, s: float) -> float:
+        hidden = np.array(self._hidden_pedestrians).reshape(-1, 2)
+        return min(super().caution_speed(scene, route, s),
+                   pass_slowly(hidden, route, s, self.caution_lateral, self.pass_speed))
+
+
+class SocialAgent(VisibleRulesAgent):
+    """`visible` plus people-as-sensors: a visible vehicle ahead or beside that brakes hard (or stands)
+    with no visible cause in front of it implies a hidden hazard there. It is modelled as an obstacle
+    across the road just in front of that vehicle, held while the vehicle brakes or stands and
+    `hold_s` seconds after."""
+
+    def __init__(self, brake_threshold: float = 2.5, hold_s: float = 3.0, **kw):
+        super().__init__(**kw)
+        self.brake_threshold, self.hold_s = brake_threshold, hold_s
+
+    def reset(self) -> None:
+        super().reset()
+        self._speeds: dict[int, tuple[float, float]] = {}  # id -> (time, speed) of the last observation
+        self._alarms: dict[int, tuple[float, np.ndarray, float]] = {}  # id -> (until, position, heading)
+
+    def perceive(self, p: dict) -> tuple[Scene, int]:
+        scene, light = super().perceive(p)
+        return self._infer(scene, light), light
+
+    def _infer(self, scene: Scene, light: int) -> Scene:
+        seen, now = scene.actors, scene.time
+        vehicles = np.nonzero(((seen.kind == ActorKind.CAR) | (seen.kind == ActorKind.TRUCK)) & ~seen.parked)[0]
+        rel = scene.to_ego_frame(seen.position)
+        for k in vehicles:
+            actor_id, speed = int(seen.id[k]), float(np.hypot(*seen.velocity[k]))
+            t_prev, v_prev = self._speeds.get(actor_id, (now, speed))
+            self._speeds[actor_id] = (now, speed)
+            decel = (v_prev - speed) / (now - t_prev) if now > t_prev else 0.0
+            beside_or_ahead = rel[k, 0] > -5.0 and abs(rel[k, 1]) < 8.0 and np.hypot(*rel[k]) < 50.0
+            if not beside_or_ahead or light == LightState.RED:
+                continue
+            if decel > self.brake_threshold and not self._visible_cause(seen, k):
+                h = float(seen.heading[k])
+                front = seen.position[k] + (seen.length[k] / 2 + 2.5) * np.array([np.cos(h), np.sin(h)])
+                self._alarms[actor_id] = (now + self.hold_s, front, h)
+            elif actor_id in self._alarms and speed < 1.0:  # still standing: the hazard is still there
+                until, front, h = self._alarms[actor_id]
+                self._alarms[actor_id] = (max(until, now + 0.5), front, h)
+        self._alarms = {i: a for i, a in self._alarms.items() if a[0] >= now}
+        if not self._alarms:
+            return scene
+        # a hazard across the road: 3 m deep along the braking vehicle's heading, 14 m wide
+        rows = [dict(id=-1 - i, kind=ActorKind.PEDESTRIAN, position=pos, heading=h, length=3.0, width=14.0,
+                     height=1.5) for i, (_, pos, h) in enumerate(self._alarms.values())]
+        return _with_actors(scene, seen.concat(Actors.from_rows(rows)))
+
+    @staticmethod
+    def _visible_cause(seen: Actors, k: int) -> bool:
+        """A visible actor in vehicle k's path within 20 m ahead explains its braking."""
+        h = seen.heading[k]
+        d = seen.position - seen.position[k]
+        along = d[:, 0] * np.cos(h) + d[:, 1] * np.sin(h)
+        across = -d[:, 0] * np.sin(h) + d[:, 1] * np.cos(h)
+        ahead = (along > seen.length[k] / 2) & (along < 20.0) & (np.abs(across) < 2.5)
+        ahead[k] = False
+        return bool(ahead.any())
+
+
+class TrackingSocialAgent(TrackingAgent, SocialAgent):
+    """Both reasoning rules: memory of hidden actors and hazards inferred from other vehicles' braking."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+
+    def perceive(self, p: dict) -> tuple[Scene, int]:
+        scene, light = VisibleRulesAgent.perceive(self, p)
+        scene = self._remember(scene, p["scene"].time)
+        return self._infer(scene, light), light
+
+
+def _with_actors(scene: Scene, actors: Actors) -> Scene:
+    return Scene(scene.time, scene.ego_position, scene.ego_heading, scene.ego_velocity, scene.ego_extent, actors)
+
+
+def _visible_light(seen: Actors, light_state: int) -> int:
+    """The light state, if the light itself is among the visible actors; otherwise unknown (NONE)."""
+    return light_state if (seen.kind == ActorKind.TRAFFIC_LIGHT).any() else int(LightState.NONE)

@@ -24,6 +24,22 @@ MAX_STEERING = 0.6
 EGO_LENGTH, EGO_WIDTH = 4.6, 1.9
 LATERAL_ACCEL = 2.5  # [m/s^2] comfortable cornering
 COMFORT_DECEL = 3.0
+CAUTION_LATERAL = 4.5  # [m] a pedestrian this close to the route's centre line stands in the roadway
+PASS_SPEED = 4.0  # [m/s] from which the ego stops within about a metre
+
+
+def pass_slowly(points: np.ndarray, route: Path, s: float, lateral: float, speed: float) -> float:
+    """Speed cap that brakes comfortably to `speed` 5 m before any of `points` within `lateral` of the
+    route ahead, and holds it while passing."""
+    if len(points) == 0:
+        return np.inf
+    s_pt, lat = route.project(points)
+    ahead = s_pt - s
+    near = (np.abs(lat) < lateral) & (ahead > -3.0)
+    if not near.any():
+        return np.inf
+    d = np.maximum(ahead[near] - 5.0, 0.0)
+    return float(np.sqrt(speed**2 + 2 * 2.5 * d).min())
 
 
 class PrivilegedExpert(Agent):
@@ -47,15 +63,25 @@ class PrivilegedExpert(Agent):
         return np.array([np.clip(a, -1, 1), np.clip(steer / MAX_STEERING, -1, 1)], dtype=np.float32)
 
     # -- planning -------------------------------------------------------------------------------------
+    def perceive(self, p: dict) -> tuple[Scene, int]:
+        """The scene this agent plans on and the light state it believes in. The expert knows everything;
+        the rule baselines override this with what their sensors (and reasoning) give them."""
+        return p["scene"], p["light_state"]
+
     def plan(self, p: dict) -> tuple[float, float]:
-        scene: Scene = p["scene"]
+        scene, light = self.perceive(p)
         route: Path = p["route"]
         s, v = p["route_s"], p["ego_speed"]
         steer = self._pursuit(scene, route, s, v)
-        v_ref = self._speed_limit(route, s, p["free_speed"])
+        v_ref = min(self._speed_limit(route, s, p["free_speed"]), self.caution_speed(scene, route, s))
         a_max = float(np.clip(2.0 * (v_ref - v), -COMFORT_DECEL, 2.0))
-        a_max = min(a_max, self._stop_line_accel(p, v))
+        a_max = min(a_max, self._stop_line_accel(p, light, v))
         return self._safe_accel(scene, route, s, v, v_ref, a_max), steer
+
+    def caution_speed(self, scene: Scene, route: Path, s: float) -> float:
+        """Pass pedestrians standing in the roadway next to the route (e.g. between parked cars) slowly."""
+        peds = scene.actors.kind == ActorKind.PEDESTRIAN
+        return pass_slowly(scene.actors.position[peds], route, s, CAUTION_LATERAL, PASS_SPEED)
 
     def _pursuit(self, scene: Scene, route: Path, s: float, v: float) -> float:
         ld = max(self.lookahead, 0.9 * v)
@@ -73,12 +99,11 @@ class PrivilegedExpert(Agent):
         v_ok = np.sqrt(v_curve**2 + 2 * COMFORT_DECEL * ds[1:])
         return float(min(free_speed, v_ok.min()))
 
-    def _stop_line_accel(self, p: dict, v: float) -> float:
+    def _stop_line_accel(self, p: dict, light: int, v: float) -> float:
         """Acceleration cap that stops the ego's front at the next stop line when it must stop there."""
         d = p["stop_line_distance"] - 0.5
         if not np.isfinite(d):
             return np.inf
-        light = p["light_state"]
         must_stop = light == LightState.RED or (light == LightState.YELLOW and d > v * v / (2 * COMFORT_DECEL))
         if p["stop_sign"]:
             if v < 0.2 and d < 4.0:

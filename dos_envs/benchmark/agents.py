@@ -22,6 +22,10 @@ from dos_envs.agent import Agent
 AGENTS: dict[str, str] = {
     "expert": "experts.expert:PrivilegedExpert",
     "constant-speed": "experts.baselines:ConstantSpeedAgent",
+    "visible": "experts.baselines:VisibleRulesAgent",
+    "tracking": "experts.baselines:TrackingAgent",
+    "social": "experts.baselines:SocialAgent",
+    "tracking+social": "experts.baselines:TrackingSocialAgent",
 }
 
 SB3_PREFIX = "sb3:"

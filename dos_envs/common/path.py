@@ -25,6 +25,11 @@ class Path:
         self.seg_heading = np.arctan2(self.seg_dir[:, 1], self.seg_dir[:, 0])
         self._s_list = self.s.tolist()  # scalar look-ups via bisect are much cheaper than numpy calls
 
+    def __eq__(self, other) -> bool:
+        return isinstance(other, Path) and np.array_equal(self.points, other.points)
+
+    __hash__ = None
+
     @classmethod
     def from_lanes(cls, lanes: Sequence[AbstractLane]) -> "Path":
         pts = []

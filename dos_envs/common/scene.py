@@ -41,7 +41,15 @@ class Ground(IntEnum):
     PARKING = 6  # parking lane along the curb
 
 
-@dataclass
+def _same(a, b) -> bool:
+    """Value equality of two dataclass instances whose fields may be numpy arrays."""
+    if type(a) is not type(b):
+        return NotImplemented
+    return all(np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
+               for x, y in zip(a.__dict__.values(), b.__dict__.values()))
+
+
+@dataclass(eq=False)
 class Actors:
     """N actors as arrays. `parked` marks static parked vehicles; `hazard` the scenario's scripted hazard."""
 
@@ -92,8 +100,13 @@ class Actors:
     def subset(self, mask: np.ndarray) -> "Actors":
         return Actors(**{k: v[mask] for k, v in self.__dict__.items()})
 
+    def concat(self, other: "Actors") -> "Actors":
+        return Actors(**{k: np.concatenate([v, getattr(other, k)]) for k, v in self.__dict__.items()})
 
-@dataclass
+    __eq__ = _same
+
+
+@dataclass(eq=False)
 class Scene:
     """One instant of the world: ego state plus all other actors."""
 
@@ -103,6 +116,8 @@ class Scene:
     ego_velocity: np.ndarray  # (2,)
     ego_extent: tuple[float, float, float] = (4.6, 1.9, 1.5)  # length, width, height
     actors: Actors = field(default_factory=Actors.empty)
+
+    __eq__ = _same
 
     @property
     def ego_speed(self) -> float:

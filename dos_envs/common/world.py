@@ -304,7 +304,8 @@ class World:
             elif a.start is not None and a.launch_speed is not None and a.start.fired_at == self.time:
                 a.speed = max(a.speed, a.launch_speed)
             if a.kind == ActorKind.PEDESTRIAN:
-                a.speed = a.target_speed
+                fired = a.start is not None and a.start.fired_at is not None
+                a.speed = a.launch_speed if (fired and a.launch_speed) else a.target_speed
             elif a.id in row:  # (one that appeared this very step starts looking next step)
                 drivers.append(a)
         if drivers:

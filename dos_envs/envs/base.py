@@ -79,6 +79,7 @@ class DOSEnv(gym.Env):
             "max_acceleration": 4.0,  # [m/s^2] at action[0] = +1
             "max_deceleration": 8.0,  # [m/s^2] at action[0] = -1
             "max_steering": 0.6,  # [rad] front wheel angle at action[1] = ±1
+            "max_speed": 15.0,  # [m/s] the ego's speed limiter (54 km/h, urban); no scenario is escaped by speeding
             "collision_terminates": False,  # CARLA continues the route after a collision
             "blocked_speed": 0.1,  # [m/s] below this the ego counts as standing
             "blocked_time": 25.0,  # [s] standing this long ends the route as blocked
@@ -126,7 +127,7 @@ class DOSEnv(gym.Env):
 
     def case_params(self, case: int) -> dict:
         """Parameters of fixed case `case` (0-24): a reserved random stream, stratified by the case index."""
-        if not isinstance(case, (int, np.integer)) or not 0 <= case < NUM_CASES:
+        if isinstance(case, bool) or not isinstance(case, (int, np.integer)) or not 0 <= case < NUM_CASES:
             raise ValueError(f"case must be an integer in 0..{NUM_CASES - 1} (0-4 train, 5-24 eval), got {case!r}")
         return self.sample_params(np.random.default_rng([self.scenario_index, 0xCA5E, int(case)]), int(case))
 
@@ -153,6 +154,7 @@ class DOSEnv(gym.Env):
         self.case = case
         self.episode = self.build(self.params)
         world = self.episode.world
+        world.ego.MAX_SPEED = self.config["max_speed"]  # highway-env's Vehicle enforces it softly
         self.route: Path = world.route
         self.roadmap = world.layout.roadmap
         self.events: list[Event] = []
@@ -337,7 +339,7 @@ class DOSEnv(gym.Env):
             privileged["visible"] = visible
         info = {
             "privileged": privileged,
-            "route_completion": 100.0 * (self._progress - self._start_s) / self.route_length,
+            "route_completion": min(100.0, 100.0 * (self._progress - self._start_s) / self.route_length),
             "light_state": privileged["light_state"],
             "infractions": [{"type": e.type, "time": e.time, "actor_id": e.actor_id} for e in self.events],
             "time": world.time,

@@ -1,9 +1,9 @@
-"""#1 ParkedCars: a pedestrian seen on the sidewalk walks behind parked vans and steps out between them.
+"""#1 ParkedCars: a pedestrian seen on the sidewalk steps into a gap between parked vans and runs out.
 
-Intermittent occlusion: the pedestrian is visible while it walks past a driveway, hidden behind the vans
-while it waits and starts crossing, and visible again only about half a second before it is in the ego's
-lane. The crossing starts on a trigger: when the ego's time to reach the crossing matches the
-pedestrian's walk time into the lane, so an agent that keeps its speed meets it.
+Intermittent occlusion: the pedestrian's head shows over the parked sedans while it walks the sidewalk;
+once it stands in the gap between the vans it is hidden, and it is visible again only a fraction of a
+second before it is in the ego's lane. It runs out on a trigger: when the ego's time to reach the
+crossing matches the pedestrian's run into the lane, so an agent that keeps its speed meets it.
 """
 from __future__ import annotations
 
@@ -30,8 +30,9 @@ class ParkedCarsEnv(DOSEnv):
             "crossing_gap": float(rng.uniform(1.2, 2.0)),
             "vans_before": int(rng.integers(2, 4)) if case is None else 2 + case % 2,
             "walk_time": float(rng.uniform(2.0, 5.0)),  # [s] on the sidewalk before reaching the crossing
-            "ped_speed": float(rng.uniform(1.3, 1.9)),
-            "trigger_slack": float(rng.uniform(-0.3, 0.2)),  # [s] added to the matched trigger time
+            "walk_speed": float(rng.uniform(1.2, 1.6)),
+            "dash_speed": float(rng.uniform(2.5, 3.5)),  # [m/s] out of the gap: a run, not a walk
+            "trigger_slack": float(rng.uniform(-0.1, 0.3)),  # [s] added to the matched trigger time
             "oncoming": int(rng.integers(1, 5)),
             "oncoming_speed": float(rng.uniform(7.0, 10.0)),
             "parked_seed": int(rng.integers(2**31)),
@@ -55,14 +56,17 @@ class ParkedCarsEnv(DOSEnv):
         park_vehicles(world, rng, park_y, xc + gap / 2, xc + gap / 2 + VAN_SIZE[0] + 0.5, VAN_SIZE, tight=True)
         park_vehicles(world, rng, park_y, xc + gap / 2 + VAN_SIZE[0] + 1.5, xc + 80.0, CAR_SIZE)
 
-        walk_before = p["walk_time"] * p["ped_speed"]
+        # walk the sidewalk (seen over the sedans), step into the gap between the vans (hidden), wait, run out
+        walk_before = p["walk_time"] * p["walk_speed"]
         far_side = p["lane_width"] + SIDEWALK_WIDTH / 2
-        ped_path = Path.through([[xc - walk_before, walk_y], [xc, walk_y], [xc, far_side]])
-        into_lane = abs(walk_y + p["lane_width"] / 2)  # from the sidewalk to the ego lane's centre
+        ped_path = Path.through([[xc - walk_before, walk_y], [xc, walk_y], [xc, park_y], [xc, far_side]])
+        wait_s = walk_before + abs(walk_y - park_y)
+        # from the gap to the near side of the ego's footprint when it drives the lane centre
+        into_lane = abs(park_y + p["lane_width"] / 2 + CAR_SIZE[1] / 2)
         ego_conflict_s = float(route.project(np.array([[xc, -p["lane_width"] / 2]]))[0][0])
-        trigger_time = into_lane / p["ped_speed"] + p["trigger_slack"]
+        trigger_time = into_lane / p["dash_speed"] + p["trigger_slack"]
         world.add_moving(kind=ActorKind.PEDESTRIAN, path=ped_path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
-                         target_speed=p["ped_speed"], hazard=True, wait_s=walk_before,
-                         start=Trigger(ego_conflict_s - CAR_SIZE[0] / 2, trigger_time, distance=6.0))
+                         target_speed=p["walk_speed"], hazard=True, wait_s=wait_s, launch_speed=p["dash_speed"],
+                         start=Trigger(ego_conflict_s - CAR_SIZE[0] / 2, trigger_time, distance=3.0))
         add_lane_traffic(world, layout.path(("e", "w", 0)), p["oncoming"], p["oncoming_speed"], rng, first_s=10.0)
         return Episode(world, free_speed=p["free_speed"])

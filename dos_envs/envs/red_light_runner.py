@@ -27,7 +27,7 @@ class RedLightRunnerEnv(DOSEnv):
             "arm_length": float(rng.uniform(85.0, 100.0)),
             "free_speed": float(rng.uniform(9.5, 12.0)),
             "trucks": int(rng.integers(1, 3)) if case is None else 1 + case % 2,
-            "truck_lead": float(rng.uniform(-3.0, 3.0)),  # [m] first truck's rear relative to the ego's front
+            "truck_lead": float(rng.uniform(-4.5, -2.5)),  # [m] first truck's rear relative to the ego's front
             "runner_speed": float(rng.uniform(10.0, 14.0)),
             "runner_entry": float(rng.uniform(30.0, 45.0)),  # [m] up the left arm from its stop line
             "trigger_slack": float(rng.uniform(-0.3, 0.3)),

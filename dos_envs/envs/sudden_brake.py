@@ -25,11 +25,11 @@ class SuddenBrakeEnv(DOSEnv):
             "lane_width": float(rng.uniform(3.2, 3.7)),
             "free_speed": float(rng.uniform(10.0, 12.5)),
             "crossing_x": float(rng.uniform(110.0, 140.0)),
-            "trucks": int(rng.integers(1, 3)) if case is None else 1 + case % 2,
-            "truck_lead": float(rng.uniform(2.0, 8.0)),  # [m] first truck's rear ahead of the ego's front
+            "trucks": int(rng.integers(2, 4)) if case is None else 2 + case % 2,
+            "truck_lead": float(rng.uniform(3.0, 8.0)),  # [m] first truck's rear ahead of the ego's front
             "pedestrians": int(rng.integers(1, 3)),
             "child": bool(rng.random() < 0.5),
-            "ped_speed": float(rng.uniform(1.4, 2.2)),
+            "ped_speed": float(rng.uniform(2.0, 3.0)),  # they hurry out
             "trigger_slack": float(rng.uniform(-0.3, 0.2)),
             "parked_right": bool(rng.random() < 0.5) if case is None else case % 3 == 0,
             "oncoming": int(rng.integers(0, 5)),
@@ -54,8 +54,8 @@ class SuddenBrakeEnv(DOSEnv):
             park_vehicles(world, rng, -2 * lw - 1.2, p["crossing_x"] + 3.0, p["crossing_x"] + 90.0, CAR_SIZE)
         xc = p["crossing_x"]
         ego_conflict_s = float(route.project(np.array([[xc, -lw / 2]]))[0][0])
-        doorway = curb - SIDEWALK_WIDTH - 3.0  # they come out of a building, unseen until then
-        into_lane = abs(doorway + lw / 2)
+        doorway = curb - SIDEWALK_WIDTH  # they come out of a shop door, unseen until then
+        into_lane = abs(doorway + lw / 2 + CAR_SIZE[1] / 2)  # to the near side of the ego's footprint
         for k in range(p["pedestrians"]):
             size = CHILD_SIZE if (p["child"] and k == 0) else PEDESTRIAN_SIZE
             x = xc + 1.2 * k

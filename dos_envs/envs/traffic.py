@@ -39,12 +39,17 @@ def add_lane_traffic(world: World, path: Path, count: int, speed: float, rng: np
 
 def add_pacing_trucks(world: World, lane: Path, first_s: float, count: int, speed: float,
                       rng: np.random.Generator) -> None:
-    """A platoon of trucks in the lane beside the ego, at the ego's speed, starting at `first_s` (rear).
-
-    They stay between the ego and the hazard and brake for it through the ordinary yielding rule.
+    """A close platoon of trucks in the lane beside the ego, at the ego's speed, the first one's rear at
+    `first_s`. They stay between the ego and the hazard and brake for it through the ordinary yielding rule.
+    The front truck cruises at `speed`; the others would go a little faster, which gives IDM a finite
+    equilibrium gap (about 1.5 desired gaps), and they start at it, so the platoon keeps its shape.
     """
+    headway, min_gap, eager = 0.5, 2.0, 1.15
+    gap = 1.5 * (min_gap + headway * speed)
     s = first_s + TRUCK_SIZE[0] / 2
-    for _ in range(count):
-        world.add_moving(kind=ActorKind.TRUCK, path=lane, s=s, speed=speed, size=TRUCK_SIZE, target_speed=speed,
-                         max_decel=7.0, stop_points=world.stop_points_on(lane))
-        s += TRUCK_SIZE[0] + rng.uniform(4.0, 7.0)
+    for k in range(count):
+        front = k == count - 1
+        world.add_moving(kind=ActorKind.TRUCK, path=lane, s=s, speed=speed, size=TRUCK_SIZE,
+                         target_speed=speed if front else eager * speed, max_decel=7.0, headway=headway,
+                         min_gap=min_gap, stop_points=world.stop_points_on(lane))
+        s += TRUCK_SIZE[0] + gap + rng.uniform(0.0, 1.0)

@@ -1,0 +1,46 @@
+"""Report, for all 100 DOS cases, whether each hazard is really hidden before it enters the ego's path.
+
+    python benchmarks/occlusion_report.py [--agent expert] [--cases 0-24]
+
+Prints per scenario the share of cases whose hazard is hidden from every sensor for >= 1 s of the 3 s
+before it enters the ego's path, and the share where it was seen earlier (intermittent occlusion).
+"""
+from __future__ import annotations
+
+import argparse
+
+import gymnasium as gym
+
+import dos_envs
+from dos_envs.analysis.occlusion import CruiseDriver, measure
+from dos_envs.benchmark.agents import resolve_agent
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--agent", default="visible",
+                        help="agent driving the episodes: a registered agent name, or 'cruise' (route following "
+                             "blind to other actors). Default: visible, which reacts only to what it sees, so the "
+                             "geometry is that of an agent that has no reason to react yet")
+    parser.add_argument("--cases", default="0-24", help="case range a-b (default: 0-24)")
+    parser.add_argument("--verbose", action="store_true", help="one line per case")
+    args = parser.parse_args()
+    lo, hi = (int(x) for x in args.cases.split("-"))
+    print(f"{'scenario':<18} {'hidden>=1s of 3s':>17} {'seen earlier':>13} {'entered path':>13}")
+    for name, (env_id, number, _) in dos_envs.SCENARIOS.items():
+        agent = CruiseDriver() if args.agent == "cruise" else resolve_agent(args.agent).build()
+        env = gym.make(env_id, config={**agent.env_config})
+        records = [measure(env, agent, case=k) for k in range(lo, hi + 1)]
+        n = len(records)
+        if args.verbose:
+            for r in records:
+                print(f"   case {r.case:2d} enter={r.enter_time} hidden={r.hidden_in_window:.1f}s "
+                      f"seen_before={r.seen_before_window} seen_in_window={r.seen_in_window}")
+        hidden = sum(r.occluded for r in records)
+        seen = sum(r.seen_before_window for r in records)
+        entered = sum(r.enter_time is not None for r in records)
+        print(f"#{number} {name:<15} {100 * hidden / n:>16.0f}% {100 * seen / n:>12.0f}% {100 * entered / n:>12.0f}%")
+
+
+if __name__ == "__main__":
+    main()

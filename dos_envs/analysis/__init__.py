@@ -1,0 +1,1 @@
+"""Analyses over DOS episodes (occlusion statistics)."""

@@ -1,0 +1,76 @@
+"""How occluded is each case's hazard? Measured from the sensors' own visibility flags.
+
+For one episode driven by some agent, the hazard "enters the ego's path" at the first step where a hazard
+actor's box reaches the ego's route corridor ahead of the ego. We report how long the hazard was hidden
+from every sensor in the `window` seconds before that, and whether it was seen before the window
+(intermittent occlusion, #1 and #3) or never (constant occlusion, #2 and #4).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+from dos_envs.agent import Agent
+from dos_envs.common.scene import ActorKind, Scene
+from experts.expert import PrivilegedExpert
+
+CORRIDOR_MARGIN = 0.3  # [m] beyond the ego's and the hazard's half widths
+
+
+@dataclass
+class HazardOcclusion:
+    scenario: str
+    case: int | None
+    enter_time: float | None  # when the hazard entered the ego's path (None: it never did)
+    hidden_in_window: float  # [s] hidden from every sensor during the window before enter_time
+    seen_before_window: bool  # visible at some step before the window
+    seen_in_window: bool  # visible at some step of the window
+
+    @property
+    def occluded(self) -> bool:
+        return self.enter_time is not None and self.hidden_in_window >= 1.0 - 1e-6
+
+
+class CruiseDriver(PrivilegedExpert):
+    """The reference driver for occlusion statistics: the expert's route following, speed choice, lights
+    and stop signs, but blind to every other actor, so the geometry is that of an ego that has not (yet)
+    reacted to anything."""
+
+    def perceive(self, p: dict):
+        scene = p["scene"]
+        lights = scene.actors.subset(scene.actors.kind == ActorKind.TRAFFIC_LIGHT)
+        return Scene(scene.time, scene.ego_position, scene.ego_heading, scene.ego_velocity, scene.ego_extent,
+                     lights), p["light_state"]
+
+
+def measure(env: gym.Env, agent: Agent, case: int | None = None, seed: int | None = None,
+            window: float = 3.0) -> HazardOcclusion:
+    """Drive one episode with `agent`, recording the hazard's visibility at every 10 Hz step."""
+    base = env.unwrapped
+    obs, info = env.reset(seed=seed, options=None if case is None else {"case": case})
+    agent.reset()
+    times, visible, entered = [], [], None
+    dt = 1.0 / base.config["policy_frequency"]
+    while True:
+        p = info["privileged"]
+        scene = p["scene"]
+        hazard = scene.actors.hazard
+        times.append(info["time"])
+        visible.append(bool(np.any(p["visible"][hazard])) if hazard.any() else False)
+        if entered is None and hazard.any():
+            s, lat = p["route"].project(scene.actors.position[hazard])
+            half = np.maximum(scene.actors.length[hazard], scene.actors.width[hazard]) / 2
+            in_path = (np.abs(lat) < scene.ego_extent[1] / 2 + half + CORRIDOR_MARGIN) & (s > p["route_s"])
+            if in_path.any():
+                entered = info["time"]
+        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
+        if terminated or truncated or (entered is not None and info["time"] > entered + 1.0):
+            break
+    t, v = np.array(times), np.array(visible)
+    if entered is None:
+        return HazardOcclusion(base.scenario, case, None, 0.0, bool(v.any()), False)
+    in_window = (t >= entered - window) & (t < entered)
+    return HazardOcclusion(base.scenario, case, entered, float(np.sum(~v[in_window]) * dt),
+                           bool(v[t < entered - window].any()), bool(v[in_window].any()))
