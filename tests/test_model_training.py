@@ -1,6 +1,5 @@
-"""Overfitting a tiny batch lowers the total loss at least 10x, in both training stages."""
+"""Overfitting a tiny batch lowers the total loss at least 10x, in both training stages (~25 s)."""
 
-import pytest
 import torch
 
 from reasonnet_agent import ReasonNet, get_config, reasonnet_loss
@@ -33,8 +32,7 @@ def test_stage1_overfits_a_tiny_batch():
     assert last * 10 <= first, (first, last)
 
 
-@pytest.mark.slow
 def test_stage2_overfits_a_tiny_batch():
     # lambda = 0 keeps the consistency term >= 0, so "10x lower" is well defined.
-    first, last = overfit(stage=2, steps=300, lr=3e-3, consistency_lambda=0.0)
+    first, last = overfit(stage=2, steps=120, lr=3e-3, consistency_lambda=0.0)
     assert last * 10 <= first, (first, last)
