@@ -117,38 +117,16 @@ def test_env_id_with_module_prefix_in_fresh_interpreter(tmp_path):
     assert out.stdout.split() == ["ParkedCarsEnv", "True"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "gymnasium check_step_determinism compares step infos with data_equivalence; info['privileged'] holds a Scene "
-    "(dos_envs/common/scene.py @dataclass Scene/Actors: generated __eq__ compares numpy arrays -> 'truth value of an "
-    "array is ambiguous' ValueError) and a Path (no __eq__, identity) so two identical steps never compare equal"))
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_gymnasium_check_env(env_id):
-    gym_check_env(make(env_id).unwrapped)
-
-
-def _comparable_info(monkeypatch):
-    """Give Scene, Actors and Path value equality so check_env's info comparison can run (see the xfail above)."""
-    from dos_envs.common import path, scene
-
-    def eq(a, b):
-        return type(a) is type(b) and data_equivalence(vars(a), vars(b), exact=True)
-
-    for cls in (scene.Scene, scene.Actors, path.Path):
-        monkeypatch.setattr(cls, "__eq__", eq)
-
-
-@pytest.mark.parametrize("env_id", ENV_IDS)
-def test_gymnasium_check_env_with_comparable_info(env_id, monkeypatch):
-    _comparable_info(monkeypatch)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         gym_check_env(make(env_id).unwrapped)
     assert [str(w.message) for w in caught] == []
 
 
-def test_gymnasium_check_env_default_sensors(monkeypatch):
+def test_gymnasium_check_env_default_sensors():
     """The default config (paper rig: 5 cameras + LiDAR) passes too; only the LiDAR's unbounded Box is warned about."""
-    _comparable_info(monkeypatch)
     env = make("dos/ParkedCars-v0", config=None)
     assert {"front", "left", "right", "rear", "focus", "lidar", "lidar_mask"} <= set(env.observation_space.spaces)
     with warnings.catch_warnings(record=True) as caught:
@@ -242,9 +220,6 @@ def test_bad_case_raises_naming_the_range(case):
         env.reset(options={"case": case})
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "dos_envs/envs/base.py DOSEnv.case_params: isinstance(case, (int, np.integer)) accepts bool, so case=True "
-    "silently runs case 1 (the sensor config's _check_int rejects bools)"))
 def test_bool_case_raises():
     with pytest.raises(ValueError, match=r"0\.\.24"):
         make("parked_cars").reset(options={"case": True})
@@ -373,9 +348,6 @@ def test_info_contents_every_step(name):
     assert set(ids.tolist()) & set(info["privileged"]["scene"].actors.id.tolist())
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "dos_envs/envs/base.py:340 info['route_completion'] = 100*(progress-start)/route_length is not clamped; "
-    "float round-off gives 100.00000000000001 at the end of RedLightRunner case 1 (metrics() clamps, info does not)"))
 def test_route_completion_never_exceeds_100():
     infos = run_expert(make("red_light_runner"), case=1)
     assert max(i["route_completion"] for i in infos) <= 100.0

@@ -180,9 +180,5 @@ def test_speed_keeping_agent_hits_the_hidden_pedestrian():
     assert_hit_hazard_pedestrian(*drive_lane_keeping(0.0))
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ParkedCars hazard escapable by flooring it: the pedestrian's Trigger (dos_envs/common/world.py Trigger.update) "
-    "assumes the ego keeps its current speed, and the ego has no speed cap, so action [1, 0] reaches ~31 m/s and "
-    "passes the crossing before the pedestrian reaches the lane (cases 0-4 all missed)"))
 def test_full_throttle_agent_hits_the_hidden_pedestrian():
     assert_hit_hazard_pedestrian(*drive_lane_keeping(1.0))
