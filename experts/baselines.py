@@ -73,19 +73,21 @@ class VisibleRulesAgent(PrivilegedExpert):
 
 
 class TrackingAgent(VisibleRulesAgent):
-    """`visible` plus memory: actors seen within the last `memory_s` seconds but hidden now are kept and
-    propagated at their last-seen velocity. A remembered pedestrian that is now out of sight near the
-    route may step out at any moment, so the ego passes it at a speed from which it can still stop
-    (`pass_speed`), as a careful driver does."""
+    """`visible` plus memory: actors seen within the last `memory_s` seconds but hidden now are kept.
+    Vehicles are propagated at their last-seen velocity. Pedestrians stop and go, so a hidden one is kept
+    where it was last seen, with a reach that grows at walking speed; while such a pedestrian may be near
+    the route, the ego passes it at a speed from which it can still stop (`pass_speed`)."""
 
-    def __init__(self, memory_s: float = 6.0, pass_speed: float = 3.5, caution_lateral: float = 8.0, **kw):
+    def __init__(self, memory_s: float = 8.0, pass_speed: float = 3.5, caution_lateral: float = 8.0,
+                 walking_speed: float = 1.5, **kw):
         super().__init__(**kw)
         self.memory_s, self.pass_speed, self.caution_lateral = memory_s, pass_speed, caution_lateral
+        self.walking_speed = walking_speed
 
     def reset(self) -> None:
         super().reset()
         self._tracks: dict[int, tuple[float, Actors]] = {}  # id -> (time last seen, its state then)
-        self._hidden_pedestrians: list[np.ndarray] = []
+        self._hidden_pedestrians: list[tuple[np.ndarray, float]] = []  # (last-seen position, reach [m])
 
     def perceive(self, p: dict) -> tuple[Scene, int]:
         scene, light = super().perceive(p)
@@ -95,24 +97,26 @@ class TrackingAgent(VisibleRulesAgent):
         seen = scene.actors
         for k in range(len(seen)):
             self._tracks[int(seen.id[k])] = (now, seen.subset(np.arange(len(seen)) == k))
-        ghosts = []
+        self._hidden_pedestrians = []
         for actor_id, (t_seen, state) in list(self._tracks.items()):
             age = now - t_seen
             if age > self.memory_s:
                 del self._tracks[actor_id]
+            elif age > 0 and state.kind[0] == ActorKind.PEDESTRIAN:
+                self._hidden_pedestrians.append((state.position[0], self.walking_speed * age))
             elif age > 0:
                 ghost = Actors(**{k: v.copy() for k, v in state.__dict__.items()})
                 ghost.position = ghost.position + ghost.velocity * age
-                ghosts.append(ghost)
-        self._hidden_pedestrians = [g.position[0] for g in ghosts if g.kind[0] == ActorKind.PEDESTRIAN]
-        for g in ghosts:
-            seen = seen.concat(g)
+                seen = seen.concat(ghost)
         return _with_actors(scene, seen)
 
     def caution_speed(self, scene: Scene, route, s: float) -> float:
-        hidden = np.array(self._hidden_pedestrians).reshape(-1, 2)
-        return min(super().caution_speed(scene, route, s),
-                   pass_slowly(hidden, route, s, self.caution_lateral, self.pass_speed))
+        own = super().caution_speed(scene, route, s)
+        if not self._hidden_pedestrians:
+            return own
+        points = np.array([pos for pos, _ in self._hidden_pedestrians])
+        reach = np.array([r for _, r in self._hidden_pedestrians])
+        return min(own, pass_slowly(points, route, s, self.caution_lateral, self.pass_speed, lead=5.0 + reach))
 
 
 class SocialAgent(VisibleRulesAgent):

@@ -28,9 +28,10 @@ CAUTION_LATERAL = 4.5  # [m] a pedestrian this close to the route's centre line 
 PASS_SPEED = 4.0  # [m/s] from which the ego stops within about a metre
 
 
-def pass_slowly(points: np.ndarray, route: Path, s: float, lateral: float, speed: float) -> float:
-    """Speed cap that brakes comfortably to `speed` 5 m before any of `points` within `lateral` of the
-    route ahead, and holds it while passing."""
+def pass_slowly(points: np.ndarray, route: Path, s: float, lateral: float, speed: float,
+                lead: float | np.ndarray = 5.0) -> float:
+    """Speed cap that brakes comfortably to `speed` `lead` metres before any of `points` within `lateral`
+    of the route ahead, and holds it while passing."""
     if len(points) == 0:
         return np.inf
     s_pt, lat = route.project(points)
@@ -38,7 +39,7 @@ def pass_slowly(points: np.ndarray, route: Path, s: float, lateral: float, speed
     near = (np.abs(lat) < lateral) & (ahead > -3.0)
     if not near.any():
         return np.inf
-    d = np.maximum(ahead[near] - 5.0, 0.0)
+    d = np.maximum((ahead - lead)[near], 0.0)
     return float(np.sqrt(speed**2 + 2 * 2.5 * d).min())
 
 

@@ -168,7 +168,8 @@ def intersection(
         # tangent to both (approach the box edge straight, then turn).
         xl = 0.5 * lane_width
         radius = entry + xl
-        left = CircularLane(R([-entry, -entry])[:2], radius, angle + 0.0, angle + np.pi / 2, clockwise=False,
+        # (highway-env's `clockwise` means increasing phase: its screen y axis points down)
+        left = CircularLane(R([-entry, -entry]), radius, angle + 0.0, angle + np.pi / 2, clockwise=True,
                             width=lane_width, speed_limit=speed_limit)
         net.add_lane(f"{arm}_in", f"{LEFT_OF[arm]}_out", left)
         # Right turn: outermost inbound lane -> outermost outbound lane of the right arm.
@@ -176,7 +177,7 @@ def intersection(
         xro = (outbound_lanes - 0.5) * lane_width
         radius_r = entry - xr
         if radius_r > 1.0 and abs(xr - xro) < 1e-6:
-            right = CircularLane(R([entry, -entry]), radius_r, angle + np.pi, angle + np.pi / 2, clockwise=True,
+            right = CircularLane(R([entry, -entry]), radius_r, angle + np.pi, angle + np.pi / 2, clockwise=False,
                                  width=lane_width, speed_limit=speed_limit)
             net.add_lane(f"{arm}_in", f"{RIGHT_OF[arm]}_out", right)
 

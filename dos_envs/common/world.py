@@ -342,6 +342,11 @@ class World:
         return [(actors[i][0], actors[i][1], actors[i][5]) for i, h in zip(idx, hit) if h]
 
     def crash(self, actor_id: int) -> None:
+        """A hit vehicle stops where it is; a hit pedestrian is knocked out of the scene (so the route can
+        go on, as in CARLA where the walker is thrown aside)."""
         for a in self.moving:
             if a.id == actor_id:
                 a.crashed = True
+                if a.kind == ActorKind.PEDESTRIAN:
+                    self.moving.remove(a)
+                return
