@@ -14,7 +14,7 @@ import numpy as np
 from dos_envs.common.scene import RoadMap, Scene
 from dos_envs.sensors import palette
 from dos_envs.sensors.palette import ActorLooks
-from dos_envs.sensors.raycast import PixelHits, ground_under
+from dos_envs.sensors.raycast import PixelHits, SlopeGrid, ground_under
 
 SHADE_LEVELS = 64
 DARKEST = 0.35  # brightness of the farthest, most oblique surfaces
@@ -60,7 +60,9 @@ class Camera:
         self.origins = np.broadcast_to(np.array([mount_x, mount_y]), (self.width, 2))
         # The pinhole ray through (row, column) is (1, column_tan, row_tan) in the camera frame: it rises
         # row_tan over a horizontal track of length sqrt(1 + column_tan^2).
-        self.slopes = row_tan[:, None] / np.sqrt(1.0 + column_tan**2)[None, :]  # (H, W)
+        track = np.sqrt(1.0 + column_tan**2)
+        self.slopes = row_tan[:, None] / track[None, :]  # (H, W)
+        self.grid = SlopeGrid(self.slopes, row_tan, track)
 
         with np.errstate(divide="ignore"):
             ground_distance = np.where(self.slopes < 0, -self.mount_height / self.slopes, np.inf)
@@ -71,6 +73,7 @@ class Camera:
         ground_points = self.origins[cols] + distance[:, None] * self.directions[cols]  # ego frame
         self.ground_x, self.ground_y = (np.ascontiguousarray(a) for a in ground_points.T)
         self.ground_level = _level(_distance_brightness(distance, self.range))
+        self.ground_base = (_GROUND_CODES + self.ground_level).astype(np.int32)
         self.background = np.where(self.slopes >= 0, _SKY_CODE, _HAZE_CODE).astype(np.int32).ravel()
 
     def boxes_seen(self, hits: PixelHits) -> np.ndarray:
@@ -80,12 +83,9 @@ class Camera:
     def render(self, hits: PixelHits, looks: ActorLooks, scene: Scene, roadmap: RoadMap) -> np.ndarray:
         """(H, W, 3) uint8 image from this camera's pixel hits."""
         code = self.background.copy()
-        keep = hits.layer.ravel()[self.ground_pixels] < 0  # ground pixels no box stands in front of
-        free_ground = self.ground_pixels[keep]
-        if free_ground.size:
-            ground_class = ground_under(scene, roadmap, self.ground_x[keep], self.ground_y[keep])
-            code[free_ground] = _GROUND_CODES + ground_class.astype(np.int32) * SHADE_LEVELS + self.ground_level[keep]
-
+        if self.ground_pixels.size:  # every ground pixel, then boxes drawn over it
+            ground_class = ground_under(scene, roadmap, self.ground_x, self.ground_y)
+            code[self.ground_pixels] = self.ground_base + ground_class.astype(np.int32) * SHADE_LEVELS
         flat, gather = hits.covered()
         if flat.size:
             box = hits.columns.box.ravel()[gather]

@@ -15,7 +15,7 @@ import numpy as np
 from dos_envs.common.scene import RoadMap, Scene
 from dos_envs.sensors import palette
 from dos_envs.sensors.palette import ActorLooks
-from dos_envs.sensors.raycast import PixelHits, ground_under
+from dos_envs.sensors.raycast import PixelHits, SlopeGrid, ground_under
 
 
 class Lidar:
@@ -30,6 +30,7 @@ class Lidar:
         self.directions = np.stack([np.cos(azimuth), np.sin(azimuth)], axis=-1)  # (A, 2)
         self.origins = np.broadcast_to(np.array([mount_x, mount_y]), self.directions.shape)
         self.slopes = np.repeat(np.tan(elevation)[:, None], azimuth.size, axis=1)  # (C, A)
+        self.grid = SlopeGrid(self.slopes, np.tan(elevation)[::-1], np.ones(azimuth.size), reversed=True)
 
         with np.errstate(divide="ignore"):
             ground_distance = np.where(self.slopes < 0, -self.mount_height / self.slopes, np.inf)
@@ -54,14 +55,15 @@ class Lidar:
     def scan(self, hits: PixelHits, looks: ActorLooks, scene: Scene, roadmap: RoadMap) -> tuple[np.ndarray, np.ndarray]:
         """(P, 4) float32 points and (P,) int8 mask."""
         cloud = self.ground_cloud.copy()
-        valid = self.ground_returns & (hits.layer.ravel() < 0)
+        valid = self.ground_returns.copy()
+        valid[hits.flat] = False  # beams a box stops (in range or not) do not reach the ground
         ground = np.flatnonzero(valid)
         if ground.size:
             cloud[ground, 3] = palette.GROUND_REFLECTIVITY[ground_under(scene, roadmap, cloud[ground, 0], cloud[ground, 1])]
 
         flat, gather, distance, z = self.returns_from_boxes(hits)
         if flat.size:
-            rays = flat % hits.layer.shape[1]
+            rays = flat % hits.grid.shape[1]
             cloud[flat, :2] = self.origins[rays] + distance[:, None] * self.directions[rays]
             cloud[flat, 2] = z
             box = hits.columns.box.ravel()[gather]

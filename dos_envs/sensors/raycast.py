@@ -104,41 +104,97 @@ class ColumnHits:
             self.box[start:stop, :depth], t_in[:, :depth], self.t_out[start:stop, :depth], self.facing[start:stop, :depth]
         )
 
-    def resolve(self, slopes: np.ndarray, mount_height: float, heights: np.ndarray) -> "PixelHits":
-        """What each pixel sees: slopes (S, R) for the R rays of this bundle, mount height, box heights (M,)."""
+    def resolve(self, grid: "SlopeGrid", mount_height: float, heights: np.ndarray) -> "PixelHits":
+        """What each pixel of `grid` (S, R slopes for the R rays of this bundle) sees; box heights (M,).
+
+        Along one column the layers' bottom slopes -h / t_in grow with t_in, i.e. from near to far, so the part
+        of layer k that no nearer layer hides is one slope interval: low_k <= s <= high_k and s > max_{j<k}
+        high_j. Slopes are monotone down a column, so that is one run of rows: found per (ray, layer) by a
+        binary search with an exact check at its ends, never by testing every pixel against every layer.
+        """
+        ray, layer = np.nonzero(np.isfinite(self.t_in))  # by ray, then near to far
+        depth = self.t_in.shape[1]
+        gather = ray * depth + layer
         box_height = heights[self.box] if heights.size else np.zeros(self.box.shape)
-        rise = box_height - mount_height
-        with np.errstate(divide="ignore", invalid="ignore"):
-            low = -mount_height / self.t_in  # slope to the bottom of the front face
-            high = rise / np.where(rise > 0, self.t_in, self.t_out)  # top of the front face, or far roof edge
-        low = np.where(np.isfinite(self.t_in), low, np.inf)  # missing layers cover nothing
-        layer = np.full(slopes.shape, -1, dtype=np.int64)
-        for k in range(self.t_in.shape[1] - 1, -1, -1):  # far to near, so nearer layers overwrite
-            np.copyto(layer, k, where=(slopes >= low[:, k]) & (slopes <= high[:, k]))
-        return PixelHits(self, layer, slopes, mount_height, box_height)
+        t_in = self.t_in.ravel()[gather]
+        top = box_height.ravel()[gather]
+        rise = top - mount_height
+        low = -mount_height / t_in  # slope to the bottom of the front face
+        high = rise / np.where(rise > 0, t_in, self.t_out.ravel()[gather])  # top of the front face, or far roof edge
+        covered_above = np.full(self.t_in.shape, -np.inf)  # max high of the nearer layers of the same ray
+        covered_above.ravel()[gather] = high
+        covered_above = np.maximum.accumulate(covered_above, axis=1)
+        nearer = np.concatenate([np.full((self.t_in.shape[0], 1), -np.inf), covered_above[:, :-1]], axis=1)
+        start = grid.count_above(high, ray)  # first row with s <= high
+        stop = np.minimum(grid.count_at_least(low, ray), grid.count_above(nearer.ravel()[gather], ray))
+        counts = np.maximum(stop - start, 0)
+        seen = counts > 0
+        ray, gather, start, counts = ray[seen], gather[seen], start[seen], counts[seen]
+        rows = _ragged_arange(start, counts)
+        if grid.reversed:
+            rows = (grid.shape[0] - 1) - rows
+        flat = rows * grid.shape[1] + np.repeat(ray, counts)
+        return PixelHits(self, flat, np.repeat(gather, counts), grid, mount_height, box_height, gather)
+
+
+class SlopeGrid:
+    """A sensor's per-pixel ray slopes (S, R), monotone down every column, with exact per-column row counts.
+
+    `base` (S,) is decreasing and `scale` (R,) positive, with slope[row, c] ~= base[row'] / scale[c], where row'
+    runs down the column in decreasing-slope order (`reversed`: slopes increase with the row index). The
+    estimate from the binary search in `base` is then corrected against the exact `slopes` table.
+    """
+
+    def __init__(self, slopes: np.ndarray, base: np.ndarray, scale: np.ndarray, reversed: bool = False) -> None:
+        self.slopes = slopes
+        self.flat = np.ascontiguousarray(slopes).ravel()
+        self.shape = slopes.shape
+        self.reversed = reversed
+        self.descending = np.ascontiguousarray((slopes[::-1] if reversed else slopes).ravel())  # row' major
+        self._neg_base = -np.asarray(base, dtype=np.float64)
+        self.scale = np.asarray(scale, dtype=np.float64)
+
+    def _count(self, x: np.ndarray, ray: np.ndarray, strict: bool) -> np.ndarray:
+        """Per entry, how many rows of column `ray` have slope > x (strict) or >= x."""
+        rows, cols = self.shape
+        with np.errstate(invalid="ignore"):
+            guess = -x * self.scale[ray]
+        n = np.searchsorted(self._neg_base, guess, side="left" if strict else "right")
+        table = self.descending
+        holds = (lambda s: s > x) if strict else (lambda s: s >= x)  # noqa: E731
+        for _ in range(2):  # the estimate is off by at most one row; check both neighbours
+            n = n + ((n < rows) & holds(table[np.minimum(n, rows - 1) * cols + ray]))
+            n = n - ((n > 0) & ~holds(table[np.maximum(n - 1, 0) * cols + ray]))
+        return n
+
+    def count_above(self, x: np.ndarray, ray: np.ndarray) -> np.ndarray:
+        return self._count(x, ray, strict=True)
+
+    def count_at_least(self, x: np.ndarray, ray: np.ndarray) -> np.ndarray:
+        return self._count(x, ray, strict=False)
 
 
 @dataclass
 class PixelHits:
-    """Per pixel (S, R): which layer of its column it sees (-1 = nothing), with lazy hit geometry."""
+    """The pixels (flat indices into (S, R)) that see a box, each with its (ray, layer) gather index."""
 
     columns: ColumnHits
-    layer: np.ndarray  # (S, R) int64
-    slopes: np.ndarray  # (S, R)
+    flat: np.ndarray  # (N,) int64, covered pixels
+    gather: np.ndarray  # (N,) int64, ray * K + layer into the (R, K) arrays
+    grid: SlopeGrid
     mount_height: float
     box_height: np.ndarray  # (R, K)
+    seen_layers: np.ndarray  # (L,) gather indices of (ray, layer) runs with at least one pixel
 
     def covered(self) -> tuple[np.ndarray, np.ndarray]:
         """Flat pixel indices that see a box, and their (ray, layer) gather index into (R, K) arrays."""
-        flat = np.flatnonzero(self.layer >= 0)
-        rays = flat % self.layer.shape[1]
-        return flat, rays * self.columns.t_in.shape[1] + self.layer.ravel()[flat]
+        return self.flat, self.gather
 
     def geometry(self, flat: np.ndarray, gather: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For covered pixels: horizontal hit distance, hit height above ground, and whether it is the roof."""
-        slope = self.slopes.ravel()[flat]
-        t_in = self.columns.t_in.ravel()[gather]
-        top = self.box_height.ravel()[gather]
+        slope = self.grid.flat.take(flat)
+        t_in = self.columns.t_in.ravel().take(gather)
+        top = self.box_height.ravel().take(gather)
         z_front = self.mount_height + slope * t_in
         on_roof = z_front > top
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -147,8 +203,7 @@ class PixelHits:
 
     def boxes_seen(self) -> np.ndarray:
         """Indices into EgoBoxes of every box at least one pixel sees (with repeats)."""
-        _, gather = self.covered()
-        return self.columns.box.ravel()[gather]
+        return self.columns.box.ravel().take(self.seen_layers)
 
 
 def _ragged_arange(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:

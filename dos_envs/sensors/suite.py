@@ -42,7 +42,7 @@ class _RayBundle:
         columns = self.rays.cast(boxes)
         hits: dict[str, PixelHits] = {}
         for (name, sensor), start, stop in zip(self.sensors.items(), self.bounds[:-1], self.bounds[1:]):
-            hits[name] = columns.rays(start, stop).resolve(sensor.slopes, sensor.mount_height, boxes.height)
+            hits[name] = columns.rays(start, stop).resolve(sensor.grid, sensor.mount_height, boxes.height)
         return boxes, hits
 
     def visible(self, scene: Scene, boxes, hits: dict[str, PixelHits]) -> np.ndarray:
