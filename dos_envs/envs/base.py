@@ -7,13 +7,13 @@ separate random streams, so they are the same family but never the same scene.
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from dos_envs.common.geometry import box_corners
 from dos_envs.common.metrics import Event, score_episode
 from dos_envs.common.path import Path
 from dos_envs.common.render import render_top_down
@@ -32,8 +32,6 @@ class Episode:
     free_speed: float  # the route's free-flow speed [m/s], sets the timeout and the expert's cruise speed
     turn: str = "follow"  # command given near the route's junction: "left", "right", "straight" or "follow"
     junction_s: float | None = None  # route s where the junction starts (None on a plain street)
-    conflict: bool = True  # whether this episode's hazard forces the ego to yield
-    notes: dict[str, Any] = field(default_factory=dict)
 
 
 def _merge(base: dict, override: dict, where: str = "config") -> dict:
@@ -261,8 +259,6 @@ class DOSEnv(gym.Env):
 
     def _ego_on_building(self) -> bool:
         """Layout collision: the ego's front corners over a building lot (OFFROAD beyond the sidewalk)."""
-        from dos_envs.common.geometry import box_corners  # noqa: PLC0415
-
         ego = self.episode.world.ego
         corners = box_corners(ego.position, ego.heading, ego.LENGTH, ego.WIDTH)[0]
         return bool((self.roadmap.lookup(corners[[0, 3]]) == Ground.OFFROAD).any())
@@ -284,7 +280,7 @@ class DOSEnv(gym.Env):
         return m
 
     # -- observation ------------------------------------------------------------------------------------
-    def _navigation(self) -> tuple[int, np.ndarray, float]:
+    def _navigation(self, scene) -> tuple[int, np.ndarray, float]:
         """Command index, target point in the ego frame, distance to the junction along the route."""
         world, ep = self.episode.world, self.episode
         s = world.ego_s
@@ -293,8 +289,7 @@ class DOSEnv(gym.Env):
         if ep.turn != "follow" and -30.0 < to_junction < self.config["command_distance"]:
             command = ep.turn
         target = self.route.position(min(s + self.config["target_lookahead"], self.route.length + 5.0))
-        scene_target = _to_ego(target, world.ego.position, world.ego.heading)
-        return COMMANDS.index(command), scene_target, float(to_junction)
+        return COMMANDS.index(command), scene.to_ego_frame(target), float(to_junction)
 
     def _next_stop(self) -> tuple[float, str | None]:
         """Route distance from the ego's front to the next stop line not yet crossed, and its approach."""
@@ -312,7 +307,7 @@ class DOSEnv(gym.Env):
             sensor_obs, visible = self.sensors.observe_with_visibility(scene, self.roadmap)
         else:  # privileged-only runs: no images; visibility only if someone asks for it
             sensor_obs, visible = {}, None
-        command, target, to_junction = self._navigation()
+        command, target, to_junction = self._navigation(scene)
         obs = {
             **sensor_obs,
             "speed": np.array([world.ego.speed], np.float32),
@@ -349,15 +344,8 @@ class DOSEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array" or self.episode is None:
             return None
-        world = self.episode.world
-        visible = self.sensors.visible(world.scene())
-        return render_top_down(world.scene(), self.roadmap, self.route, visible, **self.config["render"])
-
-
-def _to_ego(point, ego_position, ego_heading) -> np.ndarray:
-    c, s = np.cos(ego_heading), np.sin(ego_heading)
-    d = np.asarray(point) - ego_position
-    return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
+        scene = self.episode.world.scene()
+        return render_top_down(scene, self.roadmap, self.route, self.sensors.visible(scene), **self.config["render"])
 
 
 def _params_key(params: dict) -> tuple:
