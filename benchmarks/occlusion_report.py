@@ -12,23 +12,22 @@ import argparse
 import gymnasium as gym
 
 import dos_envs
-from dos_envs.analysis.occlusion import CruiseDriver, measure
+from dos_envs.analysis.occlusion import measure
 from dos_envs.benchmark.agents import resolve_agent
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--agent", default="visible",
-                        help="agent driving the episodes: a registered agent name, or 'cruise' (route following "
-                             "blind to other actors). Default: visible, which reacts only to what it sees, so the "
-                             "geometry is that of an agent that has no reason to react yet")
+                        help="agent driving the episodes (a registered name). Default: visible, which reacts only "
+                             "to what it sees, so the geometry is that of an agent with no reason to react yet")
     parser.add_argument("--cases", default="0-24", help="case range a-b (default: 0-24)")
     parser.add_argument("--verbose", action="store_true", help="one line per case")
     args = parser.parse_args()
     lo, hi = (int(x) for x in args.cases.split("-"))
     print(f"{'scenario':<18} {'hidden>=1s of 3s':>17} {'seen earlier':>13} {'entered path':>13}")
     for name, (env_id, number, _) in dos_envs.SCENARIOS.items():
-        agent = CruiseDriver() if args.agent == "cruise" else resolve_agent(args.agent).build()
+        agent = resolve_agent(args.agent).build()
         env = gym.make(env_id, config={**agent.env_config})
         records = [measure(env, agent, case=k) for k in range(lo, hi + 1)]
         n = len(records)

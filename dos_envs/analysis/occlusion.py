@@ -13,8 +13,6 @@ import gymnasium as gym
 import numpy as np
 
 from dos_envs.agent import Agent
-from dos_envs.common.scene import ActorKind, Scene
-from experts.expert import PrivilegedExpert
 
 CORRIDOR_MARGIN = 0.3  # [m] beyond the ego's and the hazard's half widths
 
@@ -31,18 +29,6 @@ class HazardOcclusion:
     @property
     def occluded(self) -> bool:
         return self.enter_time is not None and self.hidden_in_window >= 1.0 - 1e-6
-
-
-class CruiseDriver(PrivilegedExpert):
-    """The reference driver for occlusion statistics: the expert's route following, speed choice, lights
-    and stop signs, but blind to every other actor, so the geometry is that of an ego that has not (yet)
-    reacted to anything."""
-
-    def perceive(self, p: dict):
-        scene = p["scene"]
-        lights = scene.actors.subset(scene.actors.kind == ActorKind.TRAFFIC_LIGHT)
-        return Scene(scene.time, scene.ego_position, scene.ego_heading, scene.ego_velocity, scene.ego_extent,
-                     lights), p["light_state"]
 
 
 def measure(env: gym.Env, agent: Agent, case: int | None = None, seed: int | None = None,
