@@ -74,6 +74,10 @@ class Camera:
         self.ground_x, self.ground_y = (np.ascontiguousarray(a) for a in ground_points.T)
         self.ground_level = _level(_distance_brightness(distance, self.range))
         self.ground_base = (_GROUND_CODES + self.ground_level).astype(np.int32)
+        # With the default rigs the ground pixels are one tail of the image in row-major order (the bottom rows
+        # of every column): then render writes that slice instead of scattering.
+        self.ground_first = int(self.ground_pixels[0]) if self.ground_pixels.size else self.height * self.width
+        self.ground_is_tail = np.array_equal(self.ground_pixels, np.arange(self.ground_first, self.height * self.width))
         self.background = np.where(self.slopes >= 0, _SKY_CODE, _HAZE_CODE).astype(np.int32).ravel()
 
     def boxes_seen(self, hits: PixelHits) -> np.ndarray:
@@ -82,10 +86,19 @@ class Camera:
 
     def render(self, hits: PixelHits, looks: ActorLooks, scene: Scene, roadmap: RoadMap) -> np.ndarray:
         """(H, W, 3) uint8 image from this camera's pixel hits."""
-        code = self.background.copy()
-        if self.ground_pixels.size:  # every ground pixel, then boxes drawn over it
-            ground_class = ground_under(scene, roadmap, self.ground_x, self.ground_y)
-            code[self.ground_pixels] = self.ground_base + ground_class.astype(np.int32) * SHADE_LEVELS
+        # Every ground pixel gets its ground code; boxes are then drawn over it.
+        if self.ground_is_tail:
+            code = np.empty(self.height * self.width, dtype=np.int32)
+            code[: self.ground_first] = self.background[: self.ground_first]
+            ground = code[self.ground_first :]
+        else:
+            code = self.background.copy()
+            ground = np.empty(self.ground_pixels.size, dtype=np.int32)
+        if ground.size:
+            np.multiply(ground_under(scene, roadmap, self.ground_x, self.ground_y), SHADE_LEVELS, out=ground, dtype=np.int32)
+            ground += self.ground_base
+            if not self.ground_is_tail:
+                code[self.ground_pixels] = ground
         flat, gather = hits.covered()
         if flat.size:
             box = hits.columns.box.ravel()[gather]

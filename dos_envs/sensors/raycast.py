@@ -73,14 +73,26 @@ def ground_under(scene: Scene, roadmap: RoadMap, x: np.ndarray, y: np.ndarray) -
     scale = 1.0 / roadmap.resolution
     offset_j = (scene.ego_position[0] - roadmap.x_min) * scale
     offset_i = (scene.ego_position[1] - roadmap.y_min) * scale
-    # float32 is exact enough (a millionth of a cell for maps a few km wide) and halves the memory traffic.
+    # float32 is exact enough (a millionth of a cell for maps a few km wide) and halves the memory traffic;
+    # in-place passes over two buffers, int32 cells (the uint32 view of a negative index is huge: outside).
     x, y = np.asarray(x, dtype=np.float32), np.asarray(y, dtype=np.float32)
-    j = np.floor(np.float32(c * scale) * x - np.float32(s * scale) * y + np.float32(offset_j)).astype(np.intp)
-    i = np.floor(np.float32(s * scale) * x + np.float32(c * scale) * y + np.float32(offset_i)).astype(np.intp)
     rows, cols = roadmap.grid.shape
-    inside = (i.astype(np.uintp) < rows) & (j.astype(np.uintp) < cols)  # negatives wrap to huge
-    cell = np.where(inside, i * cols + j, 0)
-    return roadmap.grid.ravel().take(cell) * inside.astype(np.uint8)  # OFFROAD (0) outside
+    index = []
+    for a, b, offset in ((c * scale, -s * scale, offset_j), (s * scale, c * scale, offset_i)):
+        value = np.multiply(x, np.float32(a))
+        value += np.multiply(y, np.float32(b))  # == a x - (-b) y exactly
+        value += np.float32(offset)
+        np.floor(value, out=value)
+        index.append(value.astype(np.int32))
+    j, i = index
+    inside = i.view(np.uint32) < rows
+    inside &= j.view(np.uint32) < cols
+    i *= cols
+    i += j
+    i *= inside
+    out = roadmap.grid.ravel().take(i)
+    out *= inside  # OFFROAD (0) outside
+    return out
 
 
 @dataclass
@@ -125,8 +137,9 @@ class ColumnHits:
         covered_above.ravel()[gather] = high
         covered_above = np.maximum.accumulate(covered_above, axis=1)
         nearer = np.concatenate([np.full((self.t_in.shape[0], 1), -np.inf), covered_above[:, :-1]], axis=1)
-        start = grid.count_above(high, ray)  # first row with s <= high
-        stop = np.minimum(grid.count_at_least(low, ray), grid.count_above(nearer.ravel()[gather], ray))
+        above = grid.count_above(np.concatenate([high, nearer.ravel()[gather]]), np.concatenate([ray, ray]))
+        start = above[: ray.size]  # first row with s <= high
+        stop = np.minimum(grid.count_at_least(low, ray), above[ray.size :])
         counts = np.maximum(stop - start, 0)
         seen = counts > 0
         ray, gather, start, counts = ray[seen], gather[seen], start[seen], counts[seen]
@@ -162,9 +175,10 @@ class SlopeGrid:
         n = np.searchsorted(self._neg_base, guess, side="left" if strict else "right")
         table = self.descending
         holds = (lambda s: s > x) if strict else (lambda s: s >= x)  # noqa: E731
-        for _ in range(2):  # the estimate is off by at most one row; check both neighbours
-            n = n + ((n < rows) & holds(table[np.minimum(n, rows - 1) * cols + ray]))
-            n = n - ((n > 0) & ~holds(table[np.maximum(n - 1, 0) * cols + ray]))
+        # The estimate differs from the exact count by at most one row (rounding of x * scale): check both
+        # neighbouring rows against the exact slopes.
+        n += (n < rows) & holds(table.take(np.minimum(n, rows - 1) * cols + ray))
+        n -= (n > 0) & ~holds(table.take(np.maximum(n - 1, 0) * cols + ray))
         return n
 
     def count_above(self, x: np.ndarray, ray: np.ndarray) -> np.ndarray:
