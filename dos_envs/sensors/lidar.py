@@ -39,42 +39,49 @@ class Lidar:
         # Every beam's flat-ground return (x, y, z=0, intensity=0), copied then overwritten per scan.
         self.ground_cloud = np.zeros((self.slopes.size, 4), dtype=np.float32)
         self.ground_cloud[:, :2] = ground_points.reshape(-1, 2)
+        self.ground_beams = np.flatnonzero(self.ground_returns)
+        self.ground_x = np.ascontiguousarray(self.ground_cloud[self.ground_beams, 0])
+        self.ground_y = np.ascontiguousarray(self.ground_cloud[self.ground_beams, 1])
 
     def returns_from_boxes(self, hits: PixelHits) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Beams that hit a box within range: flat beam index, (ray, layer) gather index, distance, height."""
-        flat, gather = hits.covered()
-        distance, z, _ = hits.geometry(flat, gather)
-        in_range = np.hypot(distance, z - self.mount_height) <= self.range
-        return flat[in_range], gather[in_range], distance[in_range], z[in_range]
+        cached = hits.lidar_returns  # computed once per observation, shared by scan and boxes_seen
+        if cached is None:
+            flat, gather = hits.covered()
+            distance, z, _ = hits.geometry(flat, gather)
+            in_range = np.hypot(distance, z - self.mount_height) <= self.range
+            cached = flat[in_range], gather[in_range], distance[in_range], z[in_range]
+            hits.lidar_returns = cached
+        return cached
 
     def boxes_seen(self, hits: PixelHits) -> np.ndarray:
         """Indices into EgoBoxes of boxes that return at least one point (with repeats)."""
         _, gather, _, _ = self.returns_from_boxes(hits)
-        return hits.columns.box.ravel()[gather]
+        return hits.columns.box.ravel().take(gather)
 
     def scan(self, hits: PixelHits, looks: ActorLooks, scene: Scene, roadmap: RoadMap) -> tuple[np.ndarray, np.ndarray]:
         """(P, 4) float32 points and (P,) int8 mask."""
         cloud = self.ground_cloud.copy()
+        if self.ground_beams.size:  # every ground beam's intensity; beams a box stops are dropped below
+            cloud[self.ground_beams, 3] = palette.GROUND_REFLECTIVITY.take(ground_under(scene, roadmap, self.ground_x, self.ground_y))
         valid = self.ground_returns.copy()
         valid[hits.flat] = False  # beams a box stops (in range or not) do not reach the ground
-        ground = np.flatnonzero(valid)
-        if ground.size:
-            cloud[ground, 3] = palette.GROUND_REFLECTIVITY[ground_under(scene, roadmap, cloud[ground, 0], cloud[ground, 1])]
 
         flat, gather, distance, z = self.returns_from_boxes(hits)
         if flat.size:
             rays = flat % hits.grid.shape[1]
-            cloud[flat, :2] = self.origins[rays] + distance[:, None] * self.directions[rays]
+            cloud[flat, 0] = self.origins[0, 0] + distance * self.directions[rays, 0]
+            cloud[flat, 1] = self.origins[0, 1] + distance * self.directions[rays, 1]
             cloud[flat, 2] = z
-            box = hits.columns.box.ravel()[gather]
-            cloud[flat, 3] = palette.ACTOR_REFLECTIVITY[looks.at(box, z)]
+            box = hits.columns.box.ravel().take(gather)
+            cloud[flat, 3] = palette.ACTOR_REFLECTIVITY.take(looks.at(box, z))
             valid[flat] = True
 
         returned = np.flatnonzero(valid)
         if returned.size > self.points:  # evenly spaced subset: deterministic and unbiased over the sweep
             returned = returned[np.linspace(0, returned.size - 1, self.points).astype(np.int64)]
         points = np.zeros((self.points, 4), dtype=np.float32)
-        points[: returned.size] = cloud[returned]
+        np.take(cloud, returned, axis=0, out=points[: returned.size])
         mask = np.zeros(self.points, dtype=np.int8)
         mask[: returned.size] = 1
         return points, mask

@@ -142,12 +142,7 @@ class ColumnHits:
         stop = np.minimum(grid.count_at_least(low, ray), above[ray.size :])
         counts = np.maximum(stop - start, 0)
         seen = counts > 0
-        ray, gather, start, counts = ray[seen], gather[seen], start[seen], counts[seen]
-        rows = _ragged_arange(start, counts)
-        if grid.reversed:
-            rows = (grid.shape[0] - 1) - rows
-        flat = rows * grid.shape[1] + np.repeat(ray, counts)
-        return PixelHits(self, flat, np.repeat(gather, counts), grid, mount_height, box_height, gather)
+        return PixelHits(self, grid, mount_height, box_height, ray[seen], gather[seen], start[seen], counts[seen])
 
 
 class SlopeGrid:
@@ -190,19 +185,33 @@ class SlopeGrid:
 
 @dataclass
 class PixelHits:
-    """The pixels (flat indices into (S, R)) that see a box, each with its (ray, layer) gather index."""
+    """What the pixels of one sensor see, as runs of rows: per run, its ray, (ray, layer) gather index into the
+    (R, K) arrays, first row (in decreasing-slope order) and length. Per-pixel arrays are built on demand."""
 
     columns: ColumnHits
-    flat: np.ndarray  # (N,) int64, covered pixels
-    gather: np.ndarray  # (N,) int64, ray * K + layer into the (R, K) arrays
     grid: SlopeGrid
     mount_height: float
     box_height: np.ndarray  # (R, K)
-    seen_layers: np.ndarray  # (L,) gather indices of (ray, layer) runs with at least one pixel
+    run_ray: np.ndarray  # (L,) int64
+    run_gather: np.ndarray  # (L,) int64, ray * K + layer
+    run_start: np.ndarray  # (L,) int64
+    run_count: np.ndarray  # (L,) int64, >= 1
+    _covered: tuple[np.ndarray, np.ndarray] | None = None
+    lidar_returns: tuple | None = None  # the LiDAR's in-range returns, cached for its visibility flags
 
     def covered(self) -> tuple[np.ndarray, np.ndarray]:
         """Flat pixel indices that see a box, and their (ray, layer) gather index into (R, K) arrays."""
-        return self.flat, self.gather
+        if self._covered is None:
+            rows = _ragged_arange(self.run_start, self.run_count)
+            if self.grid.reversed:
+                rows = (self.grid.shape[0] - 1) - rows
+            flat = rows * self.grid.shape[1] + np.repeat(self.run_ray, self.run_count)
+            self._covered = flat, np.repeat(self.run_gather, self.run_count)
+        return self._covered
+
+    @property
+    def flat(self) -> np.ndarray:
+        return self.covered()[0]
 
     def geometry(self, flat: np.ndarray, gather: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For covered pixels: horizontal hit distance, hit height above ground, and whether it is the roof."""
@@ -217,7 +226,7 @@ class PixelHits:
 
     def boxes_seen(self) -> np.ndarray:
         """Indices into EgoBoxes of every box at least one pixel sees (with repeats)."""
-        return self.columns.box.ravel().take(self.seen_layers)
+        return self.columns.box.ravel().take(self.run_gather)
 
 
 def _ragged_arange(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
