@@ -1,8 +1,9 @@
 """Sensor speed on a synthetic urban scene (a 4-way intersection, ~30 actors): ms per observation.
 
-Run: `python benchmarks/sensor_speed.py [--actors 30] [--repeats 50]`. Each sensor is timed in a suite of its
+Run: `python benchmarks/sensor_speed.py [--actors 30] [--repeats 50] [--real]`. Each sensor is timed in a suite of its
 own (so its time includes casting its own rays); then the full paper rig (5 cameras + LiDAR + visibility) and
 the visibility-only query. The ego drives through the intersection so the scene changes between frames.
+`--real` also times the full rig on 80 recorded steps of ParkedCars, SuddenBrake and RedLightRunner (case 5).
 """
 from __future__ import annotations
 
@@ -78,6 +79,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--actors", type=int, default=30)
     parser.add_argument("--repeats", type=int, default=50)
+    parser.add_argument("--real", action="store_true", help="also time scenes recorded from three environments")
     args = parser.parse_args()
 
     rng = np.random.default_rng(0)
@@ -98,6 +100,28 @@ def main() -> None:
     print(f"  {'full suite + visible':<22s}{full_ms}")
     print(f"  {'visible() only':<22s}{time_ms(full.visible, scenes, args.repeats)}")
     assert set(CAMERA_NAMES) <= set(full.observation_space.spaces)
+    if args.real:
+        real_scenes(args.repeats)
+
+
+def real_scenes(repeats: int) -> None:
+    """Full rig + visibility on the scenes an environment actually produces (ms per observation)."""
+    import gymnasium as gym  # noqa: PLC0415
+
+    import dos_envs  # noqa: F401, PLC0415 (registers the environments)
+
+    print(f"  {'real scenes (80 steps)':<22s}{'wall':>8s}{'cpu':>8s}")
+    for env_id in ("dos/ParkedCars-v0", "dos/SuddenBrake-v0", "dos/RedLightRunner-v0"):
+        env = gym.make(env_id)
+        env.reset(options={"case": 5})
+        base, scenes = env.unwrapped, []
+        for _ in range(80):
+            *_, info = env.step([0.0, 0.0])
+            scenes.append(info["privileged"]["scene"])
+        suite = base.sensors
+        timing = time_ms(lambda s: suite.observe_with_visibility(s, base.roadmap), scenes, max(repeats, len(scenes)))
+        print(f"  {env_id.split('/')[1]:<22s}{timing}")
+        env.close()
 
 
 if __name__ == "__main__":
