@@ -22,10 +22,11 @@ from dos_envs.benchmark import RunSpec, run_benchmark
 from dos_envs.benchmark.pool import _Queue
 from dos_envs.benchmark.records import Episode, RunError
 from dos_envs.benchmark.runner import main
+from dos_envs.common.parallel import imap_unordered
 from experts.baselines import ConstantSpeedAgent
 
 EVENT_LOG = "DOS_TEST_EVENT_LOG"  # file the fake env appends "make" / "reset <case>" lines to
-CRASH = "DOS_TEST_CRASH"  # "raise:<case>" or "exit:<case>": how and where CrashingAgent fails
+CRASH = "DOS_TEST_CRASH"  # "raise:<case>" or "exit:<case>", comma-separated: how and where CrashingAgent fails
 
 FAKE_IDS = {"parked_cars": "dos-test/FakeParked-v0", "left_turn": "dos-test/FakeTurn-v0"}
 CRASHING_AGENT = f"{__name__}:CrashingAgent"
@@ -114,14 +115,15 @@ def _log_event(line: str) -> None:
 
 
 class CrashingAgent(ConstantSpeedAgent):
-    """The constant-speed agent, failing on the case named by $DOS_TEST_CRASH (unset: the bug is fixed)."""
+    """The constant-speed agent, failing on the cases named by $DOS_TEST_CRASH (unset: the bug is fixed)."""
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
-        how, _, case = os.environ.get(CRASH, "").partition(":")
-        if case and info["case"] == int(case):
-            if how == "exit":
-                os._exit(3)  # the worker process dies without a Python exception
-            raise RuntimeError(f"agent bug on case {case}")
+        for item in filter(None, os.environ.get(CRASH, "").split(",")):
+            how, _, case = item.partition(":")
+            if info["case"] == int(case):
+                if how == "exit":
+                    os._exit(3)  # the worker process dies without a Python exception
+                raise RuntimeError(f"agent bug on case {case}")
         return super().act(obs, info)
 
 
@@ -222,6 +224,79 @@ def test_dying_worker_is_charged_to_its_episode(events: Path, tmp_path: Path, mo
     assert [error["episode"] for error in summary.errors] == ["parked_cars/case1_rep0"]
     assert "died (exit code 3)" in _record(tmp_path / "out", "parked_cars", 1)["error"]
     assert summary.rows[0].episodes == 2  # the replacement worker ran the remaining case
+
+
+WALL_CLOCK_FIELDS = ("wall_time_s",)
+
+
+def _records(out: Path) -> dict[str, dict[str, Any]]:
+    """Every episode record under `out` by episode name, less its wall-clock fields."""
+    records = {}
+    for path in sorted((out / "episodes").glob("*/*.json")):
+        record = json.loads(path.read_text())
+        records[f"{path.parent.name}/{path.stem}"] = {k: v for k, v in record.items() if k not in WALL_CLOCK_FIELDS}
+    return records
+
+
+def test_ray_backend_writes_the_local_backends_records(
+    events: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    ray = pytest.importorskip(
+        "ray", reason="Ray is not installed (pip install 'dos-reasonnet[ray]'): dos-bench --backend ray is not tested"
+    )
+    # Ray workers import this module (the fake env, the agent) by name and read $DOS_TEST_CRASH: they inherit
+    # the environment of the local Ray instance, which ray.init starts from this process.
+    tests_dir = str(Path(__file__).resolve().parent)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [tests_dir, os.environ.get("PYTHONPATH")])))
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setenv(CRASH, "raise:1,exit:2")  # case 1: the agent raises; case 2: its worker process dies
+    spec = dict(agent=CRASHING_AGENT, scenarios="all", cases=[0, 1, 2], workers=2)
+    local = run_benchmark(RunSpec(**spec, out=tmp_path / "local"))
+    if ray.is_initialized():
+        ray.shutdown()
+    try:
+        on_ray = run_benchmark(RunSpec(**spec, backend="ray", out=tmp_path / "ray"))
+        assert ray.is_initialized() and ray.cluster_resources()["CPU"] == 2  # a local instance of `workers` CPUs
+    finally:
+        ray.shutdown()
+
+    local_records, ray_records = _records(tmp_path / "local"), _records(tmp_path / "ray")
+    assert len(ray_records) == 6
+    died = {name for name in local_records if name.endswith("case2_rep0")}
+    assert {name: r for name, r in ray_records.items() if name not in died} == {
+        name: r for name, r in local_records.items() if name not in died
+    }
+    assert "RuntimeError: agent bug on case 1" in ray_records["left_turn/case1_rep0"]["error"]
+    for name in died:  # a dead Ray worker is an error of its episode, as a dead local worker is
+        assert ray_records[name]["metrics"] is None and ray_records[name]["steps"] == 0
+        assert "WorkerCrashedError" in ray_records[name]["error"]
+        assert "died (exit code 3)" in local_records[name]["error"]
+    errored = ["left_turn/case1_rep0", "left_turn/case2_rep0", "parked_cars/case1_rep0", "parked_cars/case2_rep0"]
+    assert sorted(error["episode"] for error in on_ray.errors) == errored
+    assert [row.episodes for row in on_ray.rows] == [row.episodes for row in local.rows] == [1, 1, 2]
+
+    monkeypatch.delenv(CRASH)  # fixed: a rerun (here on the local backend) runs only the errored episodes again
+    resumed = run_benchmark(RunSpec(**spec, out=tmp_path / "ray"))
+    assert (resumed.ran, resumed.skipped, resumed.errors) == (4, 2, [])
+
+
+def _reciprocal(x: int) -> float:
+    return 1 / x
+
+
+def test_imap_unordered_hands_failed_jobs_to_on_error() -> None:
+    results = imap_unordered(_reciprocal, [1, 0, 2], on_error=lambda item, exc: (item, type(exc).__name__))
+    assert list(results) == [1.0, (0, "ZeroDivisionError"), 0.5]
+    with pytest.raises(ZeroDivisionError):
+        list(imap_unordered(_reciprocal, [1, 0, 2]))
+    with pytest.raises(ValueError, match="unknown backend 'slurm'"):
+        list(imap_unordered(_reciprocal, [1], backend="slurm"))
+
+
+def test_ray_address_needs_the_ray_backend(events: Path, capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(SystemExit):
+        main(["--ray-address", "auto"])
+    assert "--ray-address needs --backend ray" in capsys.readouterr().err
 
 
 def test_refuses_an_out_dir_of_another_agent(events: Path, tmp_path: Path) -> None:

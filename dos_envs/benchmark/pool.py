@@ -1,9 +1,16 @@
-"""Running episodes in parallel worker processes.
+"""Running episodes in parallel: worker processes on this machine (backend "local", the default), or Ray
+tasks on a local Ray instance or a cluster (backend "ray").
 
-A small hand-rolled pool instead of `multiprocessing.Pool` / `ProcessPoolExecutor`, for two reasons: each
+Local: a small hand-rolled pool instead of `multiprocessing.Pool` / `ProcessPoolExecutor`, for two reasons: each
 worker gets one episode at a time, so a worker that dies (segfault, `os._exit`, out of memory) is charged to
 exactly the episode it was running, and the run goes on with a fresh worker; and each worker is handed
 episodes of the scenario its env already belongs to, so envs are reused instead of rebuilt.
+
+Ray: each episode is one Ray task (through `dos_envs.common.parallel.imap_unordered`) that builds the agent
+and env, runs and records the episode with the same `EpisodeRunner` as a local worker, and closes them. A task
+whose worker dies (`ray.exceptions.WorkerCrashedError`, out of memory, ...) is not retried: it is recorded as
+an error of its episode, as a dead local worker is. Records are written where the task runs, so on a
+multi-node cluster the output folder must be on a filesystem every node shares (with the same path).
 """
 from __future__ import annotations
 
@@ -17,6 +24,7 @@ from multiprocessing.process import BaseProcess
 from dos_envs.benchmark.agents import AgentRecipe
 from dos_envs.benchmark.episode import EpisodeRunner
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, episode_record
+from dos_envs.common.parallel import BACKENDS, imap_unordered
 
 # spawn: a fresh interpreter per worker, safe with torch and threads, and the same on every OS.
 START_METHOD = "spawn"
@@ -72,8 +80,17 @@ def run_episodes(
     store: RecordStore,
     workers: int,
     on_done: Callable[[Episode, bool], None],
+    backend: str = "local",
+    ray_address: str | None = None,
 ) -> None:
-    """Run every episode in up to `workers` processes; call `on_done(episode, errored)` as each is recorded."""
+    """Run every episode in up to `workers` processes (local) or as Ray tasks (ray: on `ray_address`, or on a
+    new local instance with `workers` CPUs); call `on_done(episode, errored)` as each is recorded."""
+    if backend == "ray":
+        tasks = [(episode, recipe, identity, store) for episode in episodes]
+        _run_on_ray(tasks, workers, on_done, ray_address)
+        return
+    if backend != "local":
+        raise ValueError(f"unknown backend {backend!r}; choose one of {BACKENDS}")
     queue = _Queue(episodes)
     context = mp.get_context(START_METHOD)
     started: list[_Worker] = []
@@ -125,4 +142,40 @@ def run_episodes(
 def _record_worker_death(worker: _Worker, episode: Episode, identity: AgentIdentity, store: RecordStore) -> None:
     worker.process.join()
     error = f"the worker process died (exit code {worker.process.exitcode}) while running {episode.name}"
+    _record_error(identity, episode, store, error)
+
+
+def _record_error(identity: AgentIdentity, episode: Episode, store: RecordStore, error: str) -> None:
     store.write(episode_record(identity, episode, metrics=None, steps=0, wall_time_s=0.0, error=error), episode)
+
+
+_RayTask = tuple[Episode, AgentRecipe, AgentIdentity, RecordStore]
+
+
+def _ray_episode(task: _RayTask) -> tuple[Episode, bool]:
+    """One Ray task: run and record one episode with its own agent and env; answer whether it errored."""
+    episode, recipe, identity, store = task
+    runner = EpisodeRunner(recipe, identity, store)
+    try:
+        return episode, runner.run(episode)["error"] is not None
+    finally:
+        runner.close()
+
+
+def _ray_task_failed(task: _RayTask, exc: Exception) -> tuple[Episode, bool]:
+    """A task that did not come back (its worker died, or recording raised): an error of its episode."""
+    episode, _, identity, store = task
+    kind = type(exc).__name__
+    error = f"{kind}: {exc}".strip() + f"\nthe Ray task running {episode.name} failed ({kind})"
+    _record_error(identity, episode, store, error)
+    return episode, True
+
+
+def _run_on_ray(
+    tasks: list[_RayTask], workers: int, on_done: Callable[[Episode, bool], None], ray_address: str | None
+) -> None:
+    # max_retries=0: a crash is charged to its episode at once, as a dead local worker is (Ray would rerun it)
+    for episode, errored in imap_unordered(
+        _ray_episode, tasks, "ray", workers, ray_address, on_error=_ray_task_failed, max_retries=0
+    ):
+        on_done(episode, errored)

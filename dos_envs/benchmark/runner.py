@@ -2,6 +2,11 @@
 
 The command-line arguments are the fields of one dataclass, `RunSpec`; notebooks call the same thing with
 `run_benchmark(RunSpec(agent="constant-speed", split="train"))`, which returns a `Summary`.
+
+Episodes run in `--workers` local processes (`--backend local`, the default) or as Ray tasks
+(`--backend ray`, with Ray installed: `pip install 'dos-reasonnet[ray]'`) on a new local Ray instance, or on
+the cluster at `--ray-address` (or $RAY_ADDRESS), e.g. `dos-bench --backend ray --ray-address auto` on a
+cluster node. Both write the same records, so either can resume the other's run. See `pool.py`.
 """
 from __future__ import annotations
 
@@ -22,6 +27,7 @@ from dos_envs.benchmark.agents import AGENTS, AgentError, AgentRecipe, resolve_a
 from dos_envs.benchmark.pool import run_episodes
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
 from dos_envs.benchmark.summary import Summary, table_row
+from dos_envs.common.parallel import BACKENDS
 
 SPLITS: dict[str, tuple[int, ...]] = {
     "train": tuple(dos_envs.TRAIN_CASES),
@@ -55,7 +61,15 @@ class RunSpec:
     )
     repeats: int = _option(1, "runs of every case")
     seed: int = _option(0, "base seed; repeat r uses seed + r")
-    workers: int = _option(help="parallel worker processes", default_factory=default_workers)
+    workers: int = _option(
+        help="parallel worker processes (backend ray: the CPUs of a new local Ray instance)",
+        default_factory=default_workers,
+    )
+    backend: str = _option("local", "where episodes run: local (worker processes) or ray (one Ray task each)")
+    ray_address: str | None = _option(
+        None, "backend ray: the cluster to connect to from one of its nodes, e.g. auto or <head-ip>:6379 (default: "
+        "$RAY_ADDRESS, else a new local instance); --out must then be on a filesystem all its nodes share"
+    )
     out: str | Path | None = _option(None, "output folder; reruns on it resume (default: results/<agent>)")
     video: Sequence[str] = _option((), "save GIFs of these episodes: scenario:case,... or all")
 
@@ -73,6 +87,10 @@ class RunSpec:
             _check_case(case)
         if self.repeats < 1 or self.workers < 1:
             raise ValueError(f"repeats and workers must be at least 1, got {self.repeats} and {self.workers}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"unknown backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
+        if self.ray_address is not None and self.backend != "ray":
+            raise ValueError("--ray-address needs --backend ray")
         if not isinstance(self.agent_kwargs, dict):
             raise ValueError(f"agent_kwargs must be a JSON object (a dict), got {self.agent_kwargs!r}")
         self.out = Path(self.out) if self.out is not None else Path("results") / re.sub(r"[^\w.-]+", "_", self.agent)
@@ -152,7 +170,7 @@ def _run_with_progress(
             progress.set_postfix_str(f"last={episode.name}, errors={errors}")
             progress.update()
 
-        run_episodes(pending, recipe, identity, store, spec.workers, on_done)
+        run_episodes(pending, recipe, identity, store, spec.workers, on_done, spec.backend, spec.ray_address)
 
 
 def _summarise(spec: RunSpec, privileged: bool, store: RecordStore, episodes: list[Episode], ran: int) -> Summary:
@@ -206,6 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("repeats", fields["repeats"].default, type=int)
     add("seed", fields["seed"].default, type=int)
     add("workers", default_workers(), type=int)
+    add("backend", fields["backend"].default, choices=list(BACKENDS))
+    add("ray_address", None)
     add("out", None)
     add("video", "", type=_items)
     return parser

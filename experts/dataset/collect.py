@@ -32,9 +32,9 @@ import numpy as np
 from tqdm import tqdm
 
 from dos_envs import EVAL_CASES, SCENARIOS, TRAIN_CASES
+from dos_envs.common.parallel import BACKENDS, imap_unordered
 from experts.dataset.args import parse_args
 from experts.dataset.index import SHARD_DIR, append_entry, reconcile, summarize
-from experts.dataset.pool import BACKENDS, imap_unordered
 from experts.dataset.recorder import EpisodeRecorder
 from experts.dataset.shard import SHARD_SUFFIX, remove_stale_tmp, write_shard
 
