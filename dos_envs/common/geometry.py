@@ -51,3 +51,5 @@ def polygon_mask(polygon, x_min, y_min, resolution, shape):
     return inside, (i0, j0)
 
 
+def wrap_angle(a):
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
