@@ -40,6 +40,11 @@ class Trigger:
     distance: float = 8.0
     fired_at: float | None = None
 
+    @classmethod
+    def never(cls) -> "Trigger":
+        """A trigger that never fires: the actor waits all episode (e.g. for a gap that never comes)."""
+        return cls(route_s=np.inf, time=-1.0, distance=-np.inf)
+
     def update(self, ego_s: float, ego_speed: float, now: float) -> bool:
         if self.fired_at is None:
             gap = self.route_s - ego_s

@@ -72,7 +72,7 @@ class LeftTurnEnv(DOSEnv):
         truck_size = (p["truck_length"], 2.5, 3.6)
         truck_path = Path.through([front - 60.0 * u, front + 20.0 * u])
         world.add_moving(kind=ActorKind.TRUCK, path=truck_path, s=60.0 - truck_size[0] / 2, speed=0.0, size=truck_size,
-                         target_speed=5.0, start=Trigger(1e9, -1.0, distance=-1e9))  # never fires
+                         target_speed=5.0, start=Trigger.never())
         # the hazard: oncoming cars going straight on the opposite through lane, launched on a matched trigger
         through = layout.path(("n_far", "n_in", 1), ("n_in", "s_out", 0), ("s_out", "s_far", 1))
         hazard_s = layout.lane("n_far", "n_in", 1).length - p["hazard_start"]
