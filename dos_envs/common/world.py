@@ -118,6 +118,14 @@ class TrafficSignal:
     plans: dict[str, list[tuple[LightState, float]]]
     offset: float = 0.0
 
+    @classmethod
+    def north_south_first(cls, green: float = 60.0, yellow: float = 3.0, all_red: float = 1.0,
+                          cross_green: float = 29.0) -> "TrafficSignal":
+        """Two phases: north/south approaches green first, then (after an all-red) east/west."""
+        ns = [(LightState.GREEN, green), (LightState.YELLOW, yellow), (LightState.RED, all_red + cross_green)]
+        ew = [(LightState.RED, green + yellow + all_red), (LightState.GREEN, cross_green)]
+        return cls({"s": ns, "n": ns, "e": ew, "w": ew})
+
     def state(self, approach: str, t: float) -> LightState:
         plan = self.plans.get(approach)
         if not plan:
@@ -135,12 +143,10 @@ class World:
     """All actors and the clock. `step(acceleration, steering)` advances one simulation step."""
 
     def __init__(self, layout: Layout, route: Path, ego_s: float, ego_speed: float, dt: float,
-                 signal: TrafficSignal | None = None, ego_approaches: list[tuple[float, str]] | None = None,
-                 stop_sign_approaches: set[str] | None = None):
+                 signal: TrafficSignal | None = None, stop_sign_approaches: set[str] | None = None):
         self.layout, self.route, self.dt, self.time = layout, route, dt, 0.0
         self.signal = signal or TrafficSignal({})
         self.stop_sign_approaches = stop_sign_approaches or set()
-        self.ego_stop_points = ego_approaches or []  # (route s of stop line, approach)
         self.road = Road(layout.network)
         pos, heading = route.position(ego_s), route.heading_at(ego_s)
         self.ego = EgoVehicle(self.road, pos, heading, ego_speed)
@@ -148,6 +154,7 @@ class World:
         self.static: list[StaticActor] = []
         self._next_id = 1
         self.ego_s = ego_s
+        self.ego_stop_points = self.stop_points_on(route)  # (route s of stop line, approach)
 
     # -- building -----------------------------------------------------------------------------------
     def new_id(self) -> int:

@@ -16,7 +16,7 @@ import numpy as np
 
 from dos_envs.common.layout import intersection
 from dos_envs.common.path import Path
-from dos_envs.common.scene import ActorKind, LightState
+from dos_envs.common.scene import ActorKind
 from dos_envs.common.world import CAR_SIZE, TrafficSignal, Trigger, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic
@@ -50,15 +50,11 @@ class LeftTurnEnv(DOSEnv):
         lw = p["lane_width"]
         layout = intersection(inbound_lanes=2, outbound_lanes=2, lane_width=lw, arm_length=p["arm_length"])
         route = layout.path(("s_far", "s_in", 0), ("s_in", "w_out", 0), ("w_out", "w_far", 0))
-        green, yellow = 60.0, 3.0
-        plans = {} if p["stop_sign"] else {
-            a: [(LightState.GREEN, green), (LightState.YELLOW, yellow), (LightState.RED, 30.0)] for a in ("s", "n")
-        } | {a: [(LightState.RED, green + yellow + 1.0), (LightState.GREEN, 29.0)] for a in ("e", "w")}
+        signal = TrafficSignal({}) if p["stop_sign"] else TrafficSignal.north_south_first()
         stops = {"s"} if p["stop_sign"] else set()
         dt = 1.0 / self.config["simulation_frequency"]
-        world = World(layout, route, ego_s=5.0, ego_speed=p["free_speed"], dt=dt, signal=TrafficSignal(plans),
+        world = World(layout, route, ego_s=5.0, ego_speed=p["free_speed"], dt=dt, signal=signal,
                       stop_sign_approaches=stops)
-        world.ego_stop_points = world.stop_points_on(route)
         world.add_signal_poles()
         world.add_stop_signs()
         rng = np.random.default_rng(p["traffic_seed"])

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from dos_envs.common.layout import intersection
-from dos_envs.common.scene import ActorKind, LightState
+from dos_envs.common.scene import ActorKind
 from dos_envs.common.world import CAR_SIZE, TrafficSignal, Trigger, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.left_turn import _crossing
@@ -42,12 +42,9 @@ class RedLightRunnerEnv(DOSEnv):
         layout = intersection(inbound_lanes=2, outbound_lanes=2, lane_width=lw, arm_length=p["arm_length"],
                               dedicated_left=False)
         route = layout.path(("s_far", "s_in", 1), ("s_in", "n_out", 1), ("n_out", "n_far", 1))
-        plans = {a: [(LightState.GREEN, 60.0), (LightState.YELLOW, 3.0), (LightState.RED, 30.0)] for a in ("s", "n")}
-        plans |= {a: [(LightState.RED, 64.0), (LightState.GREEN, 29.0)] for a in ("e", "w")}
         dt = 1.0 / self.config["simulation_frequency"]
         ego_s = 5.0
-        world = World(layout, route, ego_s=ego_s, ego_speed=p["free_speed"], dt=dt, signal=TrafficSignal(plans))
-        world.ego_stop_points = world.stop_points_on(route)
+        world = World(layout, route, ego_s=ego_s, ego_speed=p["free_speed"], dt=dt, signal=TrafficSignal.north_south_first())
         world.add_signal_poles()
         rng = np.random.default_rng(p["traffic_seed"])
         left_lane = layout.path(("s_far", "s_in", 0), ("s_in", "n_out", 0), ("n_out", "n_far", 0))
