@@ -14,12 +14,7 @@ INTERMITTENT = {"parked_cars", "left_turn"}
 SAMPLE_CASES = (2, 11)
 
 
-# #3 does not meet the occlusion criterion yet (44 % of its cases, see benchmarks/occlusion_report.py)
-LEFT_TURN_OPEN = pytest.mark.xfail(reason="LeftTurn: hazard hidden >= 1 s of the last 3 s in only 44 % of cases")
-SCENARIO_PARAMS = [pytest.param(s, marks=LEFT_TURN_OPEN) if s == "left_turn" else s for s in dos_envs.SCENARIOS]
-
-
-@pytest.mark.parametrize("scenario", SCENARIO_PARAMS)
+@pytest.mark.parametrize("scenario", dos_envs.SCENARIOS)
 @pytest.mark.parametrize("case", SAMPLE_CASES)
 def test_hazard_is_hidden_before_it_enters_the_path(scenario, case):
     agent = VisibleRulesAgent()

@@ -33,11 +33,13 @@ LOOKAHEAD = 50.0  # [m] how far ahead vehicles look for obstacles
 @dataclass
 class Trigger:
     """Fires once the ego's time to reach `route_s` along its route (at its current speed) drops below
-    `time`, or its distance below `distance` (so a cautious ego that slows down still meets its scenario)."""
+    `time`, or its distance below `distance` (so a cautious ego that slows down still meets its scenario),
+    or the clock reaches `clock`."""
 
     route_s: float
     time: float
     distance: float = 8.0
+    clock: float = np.inf
     fired_at: float | None = None
 
     @classmethod
@@ -45,10 +47,15 @@ class Trigger:
         """A trigger that never fires: the actor waits all episode (e.g. for a gap that never comes)."""
         return cls(route_s=np.inf, time=-1.0, distance=-np.inf)
 
+    @classmethod
+    def at_time(cls, clock: float) -> "Trigger":
+        """A trigger that fires at a fixed episode time (actors timed against a signal plan)."""
+        return cls(route_s=np.inf, time=-1.0, distance=-np.inf, clock=clock)
+
     def update(self, ego_s: float, ego_speed: float, now: float) -> bool:
         if self.fired_at is None:
             gap = self.route_s - ego_s
-            if gap <= self.distance or gap / max(ego_speed, 0.1) <= self.time:
+            if now >= self.clock - 1e-9 or gap <= self.distance or gap / max(ego_speed, 0.1) <= self.time:
                 self.fired_at = now
         return self.fired_at is not None
 
@@ -120,11 +127,17 @@ class TrafficSignal:
 
     @classmethod
     def north_south_first(cls, green: float = 60.0, yellow: float = 3.0, all_red: float = 1.0,
-                          cross_green: float = 29.0) -> "TrafficSignal":
-        """Two phases: north/south approaches green first, then (after an all-red) east/west."""
-        ns = [(LightState.GREEN, green), (LightState.YELLOW, yellow), (LightState.RED, all_red + cross_green)]
-        ew = [(LightState.RED, green + yellow + all_red), (LightState.GREEN, cross_green)]
-        return cls({"s": ns, "n": ns, "e": ew, "w": ew})
+                          cross_green: float = 29.0, green_at: float = 0.0) -> "TrafficSignal":
+        """Two phases, each ending in yellow and an all-red: north/south approaches green, then east/west.
+        The north/south green starts at episode time `green_at` (before that, the east/west phase ends)."""
+        ns_red = all_red + cross_green + yellow + all_red
+        ns = [(LightState.GREEN, green), (LightState.YELLOW, yellow), (LightState.RED, ns_red)]
+        ew = [(LightState.RED, green + yellow + all_red), (LightState.GREEN, cross_green),
+              (LightState.YELLOW, yellow), (LightState.RED, all_red)]
+        cycle = green + yellow + ns_red
+        if not 0.0 <= green_at <= ns_red:
+            raise ValueError(f"green_at must be in [0, {ns_red}] s, got {green_at}")
+        return cls({"s": ns, "n": ns, "e": ew, "w": ew}, offset=(cycle - green_at) % cycle)
 
     def state(self, approach: str, t: float) -> LightState:
         plan = self.plans.get(approach)

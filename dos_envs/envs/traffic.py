@@ -22,8 +22,10 @@ def park_vehicles(world: World, rng: np.random.Generator, y: float, x_start: flo
 
 
 def add_lane_traffic(world: World, path: Path, count: int, speed: float, rng: np.random.Generator,
-                     first_s: float = 0.0, truck_share: float = 0.2, gap_range=(12.0, 30.0)) -> None:
-    """`count` background vehicles along `path`, starting at `first_s`, with real-length gaps between them."""
+                     first_s: float = 0.0, truck_share: float = 0.2, gap_range=(12.0, 30.0),
+                     waiting: bool = False) -> None:
+    """`count` background vehicles along `path`, starting at `first_s`, with real-length gaps between them,
+    cruising at about `speed` (or, when `waiting`, at rest and then going up to it: a queue at a light)."""
     s = first_s
     for _ in range(count):
         truck = rng.random() < truck_share
@@ -32,7 +34,7 @@ def add_lane_traffic(world: World, path: Path, count: int, speed: float, rng: np
         if s > path.length - 5:
             return
         v = speed * rng.uniform(0.9, 1.05)
-        world.add_moving(kind=ActorKind.TRUCK if truck else ActorKind.CAR, path=path, s=s, speed=v, size=size,
+        world.add_moving(kind=ActorKind.TRUCK if truck else ActorKind.CAR, path=path, s=s, speed=0.0 if waiting else v, size=size,
                          target_speed=v, stop_points=world.stop_points_on(path))
         s += size[0] / 2 + rng.uniform(*gap_range)
 
