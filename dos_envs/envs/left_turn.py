@@ -1,14 +1,15 @@
 """#3 LeftTurn: an unprotected left turn while a truck waiting in the box to turn left opposite hides
 oncoming traffic.
 
-Intermittent occlusion. The ego waits at its red light in the left-turn lane. Opposite, a truck has pulled
-into the box to turn left and waits there for a gap that never comes. Past the truck's rear, the far part of
-the opposite through lane is in view, and an oncoming car is seen there while the ego waits; closer in, the
-truck's shadow covers the lane, and the car stays in it until the ego, turning on the green, has its nose
-almost in the car's lane. A purely reactive agent sees an empty road at the green and turns into the car;
-one that remembers the car waits for it. The truck's length is set per case from the geometry, so that
-seen from the ego's waiting place its shadow ends where the car must already be hidden at the green. The
-car is timed against the signal plan so that it meets an ego that turns as soon as it may.
+Intermittent occlusion. The ego waits at its stop line in the left-turn lane, for its green or, in the
+stop-sign cases, for a pedestrian on the crosswalk in front of it. Opposite, a truck has pulled into the box
+to turn left and waits there for a gap that never comes. Past the truck's rear, the far part of the opposite
+through lane is in view, and an oncoming car is seen there while the ego waits; closer in, the truck's
+shadow covers the lane, and the car stays in it until the ego, turning as soon as it may go, has its nose
+almost in the car's lane. A purely reactive agent sees an empty road and turns into the car; one that
+remembers the car waits for it. The truck's length is set per case from the geometry, so that seen from the
+ego's waiting place its shadow ends where the car must already be hidden when the ego may go, and the car
+is timed so that it meets an ego that goes at once.
 """
 from __future__ import annotations
 
@@ -17,14 +18,15 @@ import numpy as np
 from dos_envs.common.layout import intersection
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind
-from dos_envs.common.world import CAR_SIZE, TrafficSignal, Trigger, World
+from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, TrafficSignal, Trigger, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic
 from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG
 
 TRUCK_WIDTH, TRUCK_HEIGHT = 2.5, 3.6
-# [s] from the green until the ego, turning at once, has its centre on the oncoming through lane
-GREEN_TO_CONFLICT = 4.2
+# [s] from the moment the ego may go (its green; at a stop sign, the pedestrian past its lane) until the ego,
+# turning at once, has its centre on the oncoming through lane: measured with the rule agents.
+GO_TO_CONFLICT = {"signal": 4.2, "stop_sign": 4.1}
 
 
 class LeftTurnEnv(DOSEnv):
@@ -36,13 +38,15 @@ class LeftTurnEnv(DOSEnv):
             "lane_width": float(rng.uniform(3.2, 3.7)),
             "arm_length": float(rng.uniform(100.0, 110.0)),  # the car comes from beyond camera range
             "free_speed": float(rng.uniform(9.0, 11.5)),
-            "red_wait": float(rng.uniform(3.5, 5.0)),  # [s] the episode starts with the ego waiting at its red light
+            "stop_sign": bool(rng.random() < 0.2) if case is None else case % 5 == 3,
+            "hold_time": float(rng.uniform(3.5, 5.0)),  # [s] the ego waits at its line: for the green or a pedestrian
+            "walk_speed": float(rng.uniform(1.2, 1.5)),
             "hazard_speed": float(rng.uniform(12.0, 14.0)),  # 43-50 km/h
             "meet_slack": float(rng.uniform(0.0, 0.5)),  # [s] the car's crossing time after the ego's
-            "shadow_margin": float(rng.uniform(0.3, 0.8)),  # [s] the car is this deep in the shadow at the green
+            "shadow_margin": float(rng.uniform(0.3, 0.8)),  # [s] the car is this deep in the shadow when the ego may go
             "truck_front": float(rng.uniform(1.5, 2.5)),  # [m] its front's y in the box (centre 0), clear of the ego's turn
             "truck_dx": float(rng.uniform(0.0, 0.3)),  # [m] east of its lane centre
-            "beside": int(rng.integers(0, 3)),  # vehicles beside the ego that go straight at the green
+            "beside": int(rng.integers(0, 3)),  # vehicles waiting beside the ego to go straight
             "traffic_seed": int(rng.integers(2**31)),
         }
 
@@ -52,16 +56,22 @@ class LeftTurnEnv(DOSEnv):
         route = layout.path(("s_far", "s_in", 0), ("s_in", "w_out", 0), ("w_out", "w_far", 0))
         stop_s = layout.lane("s_far", "s_in", 0).length
         ego_s = stop_s - CAR_SIZE[0] / 2 - 0.5  # waiting with its front at the stop line
-        green_at = p["red_wait"]
+        go_at = p["hold_time"]
         dt = 1.0 / self.config["simulation_frequency"]
-        world = World(layout, route, ego_s=ego_s, ego_speed=0.0, dt=dt,
-                      signal=TrafficSignal.north_south_first(green_at=green_at))
-        world.add_signal_poles()
+        if p["stop_sign"]:  # a two-way stop: the opposite road has priority
+            world = World(layout, route, ego_s=ego_s, ego_speed=0.0, dt=dt, stop_sign_approaches={"s"})
+            world.add_stop_signs()
+            self._add_crossing_pedestrian(world, lw, go_at, p["walk_speed"])
+        else:
+            world = World(layout, route, ego_s=ego_s, ego_speed=0.0, dt=dt,
+                          signal=TrafficSignal.north_south_first(green_at=go_at))
+            world.add_signal_poles()
+        go_to_conflict = GO_TO_CONFLICT["stop_sign" if p["stop_sign"] else "signal"] + p["meet_slack"]
         rng = np.random.default_rng(p["traffic_seed"])
         # the hazard: a car going straight on the opposite through lane, timed to cross the ego's turn
         through = layout.path(("n_far", "n_in", 1), ("n_in", "s_out", 0), ("s_out", "s_far", 1))
         conflict = _crossing(route, through)
-        crossing_time = green_at + GREEN_TO_CONFLICT + p["meet_slack"]
+        crossing_time = go_at + go_to_conflict
         # it comes from the far end of its arm (beyond camera range), or is already on its way at the start
         appear_at = max(0.0, crossing_time - conflict[1] / p["hazard_speed"])
         hazard_s = conflict[1] - p["hazard_speed"] * (crossing_time - appear_at)
@@ -70,9 +80,9 @@ class LeftTurnEnv(DOSEnv):
                          appears_on_start=True, launch_speed=p["hazard_speed"], start=Trigger.at_time(appear_at))
         # the occluder: a truck pulled into the box from the opposite left-turn lane, waiting for a gap. Its
         # rear sets where its shadow ends on the through lane (seen from the ego's camera at the stop line):
-        # there the car must be `shadow_margin` seconds before the green, so the car is seen farther out.
-        car_at_green = through.position(conflict[1] - p["hazard_speed"] * (GREEN_TO_CONFLICT + p["meet_slack"]))
-        shadow_end_y = car_at_green[1] + CAR_SIZE[0] / 2 + p["hazard_speed"] * p["shadow_margin"]
+        # there the car must be `shadow_margin` seconds before the ego may go, so the car is seen farther out.
+        car_at_go = through.position(conflict[1] - p["hazard_speed"] * go_to_conflict)
+        shadow_end_y = car_at_go[1] + CAR_SIZE[0] / 2 + p["hazard_speed"] * p["shadow_margin"]
         camera = route.position(ego_s + DEFAULT_SENSOR_CONFIG["front"]["mount"][0])
         front = np.array([-0.5 * lw + p["truck_dx"], p["truck_front"]])
         rear_x = front[0] + TRUCK_WIDTH / 2  # the rear corner nearer the ego
@@ -82,12 +92,24 @@ class LeftTurnEnv(DOSEnv):
         truck_path = Path.through([front + [0.0, 60.0], front - [0.0, 20.0]])
         world.add_moving(kind=ActorKind.TRUCK, path=truck_path, s=60.0 - truck_size[0] / 2, speed=0.0, size=truck_size,
                          target_speed=5.0, start=Trigger.never())
-        # background: vehicles beside the ego that wait at the red with it, then go straight
+        # background: vehicles beside the ego that wait with it, then go straight
         beside = layout.path(("s_far", "s_in", 1), ("s_in", "n_out", 0), ("n_out", "n_far", 1))
         queue = p["beside"] * (CAR_SIZE[0] + 3.0)
         add_lane_traffic(world, beside, p["beside"], p["free_speed"], rng, first_s=stop_s - 0.5 - queue, truck_share=0.0,
                          gap_range=(1.5, 3.0), waiting=True)
         return Episode(world, free_speed=p["free_speed"], turn="left", junction_s=stop_s)
+
+    @staticmethod
+    def _add_crossing_pedestrian(world: World, lw: float, clear_at: float, speed: float) -> None:
+        """A pedestrian on the crosswalk in front of the ego, walking east to west, past the ego's lane at
+        `clear_at`: the ego, stopped at its stop sign, waits for it."""
+        c = 2 * lw + 1.0  # the box's half size (see `intersection`)
+        y = -(c + 1.5)  # the crosswalk's middle
+        x_clear = 0.5 * lw - CAR_SIZE[1] / 2 - 0.8  # past the ego's left side, with a margin
+        start = np.array([x_clear + speed * clear_at, y])
+        path = Path.through([start, [-(c + 1.5), y]])
+        world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=speed, size=PEDESTRIAN_SIZE,
+                         target_speed=speed)
 
 
 def _crossing(a: Path, b: Path) -> tuple[float, float]:

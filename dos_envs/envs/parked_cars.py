@@ -29,7 +29,7 @@ class ParkedCarsEnv(DOSEnv):
             "crossing_x": float(rng.uniform(95.0, 115.0)),
             "crossing_gap": float(rng.uniform(1.2, 2.0)),
             "vans_before": int(rng.integers(2, 4)) if case is None else 2 + case % 2,
-            "walk_time": float(rng.uniform(2.0, 5.0)),  # [s] on the sidewalk before reaching the crossing
+            "reach_distance": float(rng.uniform(38.0, 50.0)),  # [m] ego to crossing when the pedestrian is in the gap
             "walk_speed": float(rng.uniform(1.2, 1.6)),
             "dash_speed": float(rng.uniform(2.5, 3.5)),  # [m/s] out of the gap: a run, not a walk
             "trigger_slack": float(rng.uniform(-0.1, 0.3)),  # [s] added to the matched trigger time
@@ -42,7 +42,8 @@ class ParkedCarsEnv(DOSEnv):
         layout = street(length=p["crossing_x"] + 80.0, lane_width=p["lane_width"], parking_width=p["parking_width"])
         route = layout.path(("w", "e", 0))
         route = Path(route.points[route.points[:, 0] <= p["crossing_x"] + 45.0])
-        world = World(layout, route, ego_s=5.0, ego_speed=p["free_speed"], dt=1.0 / self.config["simulation_frequency"])
+        ego_s = 5.0
+        world = World(layout, route, ego_s=ego_s, ego_speed=p["free_speed"], dt=1.0 / self.config["simulation_frequency"])
         lane_right = -p["lane_width"]
         park_y = lane_right - p["parking_width"] / 2
         walk_y = lane_right - p["parking_width"] - SIDEWALK_WIDTH / 2
@@ -56,8 +57,10 @@ class ParkedCarsEnv(DOSEnv):
         park_vehicles(world, rng, park_y, xc + gap / 2, xc + gap / 2 + VAN_SIZE[0] + 0.5, VAN_SIZE, tight=True)
         park_vehicles(world, rng, park_y, xc + gap / 2 + VAN_SIZE[0] + 1.5, xc + 80.0, CAR_SIZE)
 
-        # walk the sidewalk (seen over the sedans), step into the gap between the vans (hidden), wait, run out
-        walk_before = p["walk_time"] * p["walk_speed"]
+        # walk the sidewalk (seen over the sedans), step into the gap between the vans (hidden), wait, run out.
+        # It reaches the gap when an ego at free speed is `reach_distance` from the crossing: before that, the
+        # ego is near enough for its cameras to resolve the head over the sedans.
+        walk_before = p["walk_speed"] * (xc - ego_s - p["reach_distance"]) / p["free_speed"]
         far_side = p["lane_width"] + SIDEWALK_WIDTH / 2
         ped_path = Path.through([[xc - walk_before, walk_y], [xc, walk_y], [xc, park_y], [xc, far_side]])
         wait_s = walk_before + abs(walk_y - park_y)
