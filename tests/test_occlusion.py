@@ -11,7 +11,7 @@ from dos_envs.analysis.occlusion import measure
 from experts.baselines import VisibleRulesAgent
 
 INTERMITTENT = {"parked_cars", "left_turn"}
-SAMPLE_CASES = (2, 11)
+SAMPLE_CASES = (2, 13)  # 13: a stop-sign case of #3
 
 
 @pytest.mark.parametrize("scenario", dos_envs.SCENARIOS)
@@ -23,3 +23,18 @@ def test_hazard_is_hidden_before_it_enters_the_path(scenario, case):
     assert record.enter_time is not None, "the hazard never entered the ego's path"
     assert record.hidden_in_window >= 1.0, f"hidden only {record.hidden_in_window:.1f} s of the 3 s window"
     assert record.seen_before_window == (scenario in INTERMITTENT)
+
+
+def test_dashboard_auto_step_is_the_last_hidden_frame_before_entry():
+    from types import SimpleNamespace
+
+    import numpy as np
+
+    from dos_envs.tools.dashboard import occlusion_step
+
+    hazard = np.array([False, True])
+    scenes = [SimpleNamespace(actors=SimpleNamespace(hazard=hazard))] * 30
+    seen = [np.array([True, v]) for v in [True] * 5 + [False] * 10 + [True] * 15]  # hidden at steps 5-14
+    assert occlusion_step(scenes, seen, entered=20) == 14
+    assert occlusion_step(scenes, seen, entered=4) == 0  # never hidden before entry: 1 s earlier, clipped
+    assert occlusion_step(scenes, seen, entered=None) == 15  # never entered: mid-episode

@@ -31,6 +31,18 @@ class HazardOcclusion:
         return self.enter_time is not None and self.hidden_in_window >= 1.0 - 1e-6
 
 
+def hazard_in_path(privileged: dict) -> bool:
+    """Whether a hazard actor's box reaches the ego's route corridor ahead of the ego (the hazard "enters
+    the ego's path")."""
+    scene = privileged["scene"]
+    hazard = scene.actors.hazard
+    if not hazard.any():
+        return False
+    s, lat = privileged["route"].project(scene.actors.position[hazard])
+    half = np.maximum(scene.actors.length[hazard], scene.actors.width[hazard]) / 2
+    return bool(((np.abs(lat) < scene.ego_extent[1] / 2 + half + CORRIDOR_MARGIN) & (s > privileged["route_s"])).any())
+
+
 def measure(env: gym.Env, agent: Agent, case: int | None = None, seed: int | None = None,
             window: float = 3.0) -> HazardOcclusion:
     """Drive one episode with `agent`, recording the hazard's visibility at every 10 Hz step."""
@@ -41,16 +53,11 @@ def measure(env: gym.Env, agent: Agent, case: int | None = None, seed: int | Non
     dt = 1.0 / base.config["policy_frequency"]
     while True:
         p = info["privileged"]
-        scene = p["scene"]
-        hazard = scene.actors.hazard
+        hazard = p["scene"].actors.hazard
         times.append(info["time"])
-        visible.append(bool(np.any(p["visible"][hazard])) if hazard.any() else False)
-        if entered is None and hazard.any():
-            s, lat = p["route"].project(scene.actors.position[hazard])
-            half = np.maximum(scene.actors.length[hazard], scene.actors.width[hazard]) / 2
-            in_path = (np.abs(lat) < scene.ego_extent[1] / 2 + half + CORRIDOR_MARGIN) & (s > p["route_s"])
-            if in_path.any():
-                entered = info["time"]
+        visible.append(bool(np.any(p["visible"][hazard])))
+        if entered is None and hazard_in_path(p):
+            entered = info["time"]
         obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
         if terminated or truncated or (entered is not None and info["time"] > entered + 1.0):
             break

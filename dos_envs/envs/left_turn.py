@@ -26,7 +26,7 @@ from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG
 TRUCK_WIDTH, TRUCK_HEIGHT = 2.5, 3.6
 # [s] from the moment the ego may go (its green; at a stop sign, the pedestrian past its lane) until the ego,
 # turning at once, has its centre on the oncoming through lane: measured with the rule agents.
-GO_TO_CONFLICT = {"signal": 4.2, "stop_sign": 4.1}
+GO_TO_CONFLICT = {"signal": 4.2, "stop_sign": 4.0}
 
 
 class LeftTurnEnv(DOSEnv):
@@ -101,13 +101,13 @@ class LeftTurnEnv(DOSEnv):
 
     @staticmethod
     def _add_crossing_pedestrian(world: World, lw: float, clear_at: float, speed: float) -> None:
-        """A pedestrian on the crosswalk in front of the ego, walking east to west, past the ego's lane at
-        `clear_at`: the ego, stopped at its stop sign, waits for it."""
-        c = 2 * lw + 1.0  # the box's half size (see `intersection`)
-        y = -(c + 1.5)  # the crosswalk's middle
-        x_clear = 0.5 * lw - CAR_SIZE[1] / 2 - 0.8  # past the ego's left side, with a margin
-        start = np.array([x_clear + speed * clear_at, y])
-        path = Path.through([start, [-(c + 1.5), y]])
+        """A pedestrian on the crosswalk in front of the ego, walking west to east across the ego's lane and
+        past its right side at `clear_at`: the ego, stopped at its stop sign, waits for it."""
+        line = world.layout.stop_lines["s"]
+        y = line.position[1] + 2.0  # the crosswalk's middle (it starts 0.5 m past the stop line, 3 m deep)
+        x_clear = 0.5 * lw + CAR_SIZE[1] / 2 + 0.8  # past the ego's right side, with a margin
+        start = np.array([x_clear - speed * clear_at, y])
+        path = Path.through([start, [line.position[0] + line.half_width + 1.5, y]])  # to the sidewalk
         world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=speed, size=PEDESTRIAN_SIZE,
                          target_speed=speed)
 

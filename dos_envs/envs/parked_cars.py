@@ -29,7 +29,7 @@ class ParkedCarsEnv(DOSEnv):
             "crossing_x": float(rng.uniform(95.0, 115.0)),
             "crossing_gap": float(rng.uniform(1.2, 2.0)),
             "vans_before": int(rng.integers(2, 4)) if case is None else 2 + case % 2,
-            "reach_distance": float(rng.uniform(38.0, 50.0)),  # [m] ego to crossing when the pedestrian is in the gap
+            "ready_margin": float(rng.uniform(0.2, 0.6)),  # [s] in the gap this long before any ego could trigger it
             "walk_speed": float(rng.uniform(1.2, 1.6)),
             "dash_speed": float(rng.uniform(2.5, 3.5)),  # [m/s] out of the gap: a run, not a walk
             "trigger_slack": float(rng.uniform(-0.1, 0.3)),  # [s] added to the matched trigger time
@@ -57,19 +57,22 @@ class ParkedCarsEnv(DOSEnv):
         park_vehicles(world, rng, park_y, xc + gap / 2, xc + gap / 2 + VAN_SIZE[0] + 0.5, VAN_SIZE, tight=True)
         park_vehicles(world, rng, park_y, xc + gap / 2 + VAN_SIZE[0] + 1.5, xc + 80.0, CAR_SIZE)
 
-        # walk the sidewalk (seen over the sedans), step into the gap between the vans (hidden), wait, run out.
-        # It reaches the gap when an ego at free speed is `reach_distance` from the crossing: before that, the
-        # ego is near enough for its cameras to resolve the head over the sedans.
-        walk_before = p["walk_speed"] * (xc - ego_s - p["reach_distance"]) / p["free_speed"]
-        far_side = p["lane_width"] + SIDEWALK_WIDTH / 2
-        ped_path = Path.through([[xc - walk_before, walk_y], [xc, walk_y], [xc, park_y], [xc, far_side]])
-        wait_s = walk_before + abs(walk_y - park_y)
         # from the gap to the near side of the ego's footprint when it drives the lane centre
         into_lane = abs(park_y + p["lane_width"] / 2 + CAR_SIZE[1] / 2)
         ego_conflict_s = float(route.project(np.array([[xc, -p["lane_width"] / 2]]))[0][0])
-        trigger_time = into_lane / p["dash_speed"] + p["trigger_slack"]
+        trigger = Trigger(ego_conflict_s - CAR_SIZE[0] / 2, into_lane / p["dash_speed"] + p["trigger_slack"], distance=3.0)
+        # walk the sidewalk (seen over the sedans), step into the gap between the vans (hidden), wait, run out.
+        # It is in the gap `ready_margin` before even an ego at the limiter's top speed could fire the trigger
+        # (so no ego outruns it), and walks in view until then, while an ego at free speed comes within about
+        # 50 m: near enough for its cameras to resolve the head over the sedans.
+        top = self.config["max_speed"]
+        in_gap_at = (trigger.route_s - top * trigger.time - ego_s) / top - p["ready_margin"]
+        step_in = abs(walk_y - park_y)  # from the sidewalk into the gap
+        walk_before = max(p["walk_speed"] * in_gap_at - step_in, 1.0)
+        far_side = p["lane_width"] + SIDEWALK_WIDTH / 2
+        ped_path = Path.through([[xc - walk_before, walk_y], [xc, walk_y], [xc, park_y], [xc, far_side]])
         world.add_moving(kind=ActorKind.PEDESTRIAN, path=ped_path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
-                         target_speed=p["walk_speed"], hazard=True, wait_s=wait_s, launch_speed=p["dash_speed"],
-                         start=Trigger(ego_conflict_s - CAR_SIZE[0] / 2, trigger_time, distance=3.0))
+                         target_speed=p["walk_speed"], hazard=True, wait_s=walk_before + step_in,
+                         launch_speed=p["dash_speed"], start=trigger)
         add_lane_traffic(world, layout.path(("e", "w", 0)), p["oncoming"], p["oncoming_speed"], rng, first_s=10.0)
         return Episode(world, free_speed=p["free_speed"])

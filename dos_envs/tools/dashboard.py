@@ -7,7 +7,7 @@
 The episode is driven by `--agent` (default `visible`, which reacts only to what it sees, so the ego meets
 the hazard as the scene intends). Panels: the five cameras, LiDAR from above with hidden actors marked,
 the top-down view, and the ground-truth labels of that frame (BEV heat map and future occupancy).
-`--step auto` picks the frame 1 s before the hazard enters the ego's path, when it is hidden.
+`--step auto` picks the last frame before the hazard enters the ego's path in which it is hidden.
 """
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ import numpy as np
 from PIL import Image
 
 import dos_envs
+from dos_envs.analysis.occlusion import hazard_in_path
 from dos_envs.benchmark.agents import resolve_agent
 from dos_envs.common.render import render_top_down
 from dos_envs.labels import build_labels
@@ -31,7 +32,7 @@ from dos_envs.sensors.dashboard import dashboard_image
 class Args:
     scenario: str = "parked_cars"  # parked_cars, sudden_brake, left_turn, red_light_runner
     case: int = 5  # 0..24
-    step: str = "auto"  # a 10 Hz step index, or "auto" (1 s before the hazard enters the ego's path)
+    step: str = "auto"  # a 10 Hz step index, or "auto" (the hazard's last hidden frame before it enters the path)
     agent: str = "visible"  # the driver of the episode (a registered agent name)
     out: str = ""  # output file (default: dashboard_<scenario>_<case>.png / .gif)
     video: bool = False  # a GIF of the whole episode instead of one PNG
@@ -48,14 +49,20 @@ def record_episode(env: gym.Env, agent, case: int):
         scene = p["scene"]
         scenes.append(scene)
         visible.append(p["visible"])
-        hazard = scene.actors.hazard
-        if entered is None and hazard.any():
-            s, lat = p["route"].project(scene.actors.position[hazard])
-            if ((np.abs(lat) < 2.0) & (s > p["route_s"])).any():
-                entered = len(scenes) - 1
+        if entered is None and hazard_in_path(p):
+            entered = len(scenes) - 1
         obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
         if terminated or truncated:
             return scenes, visible, entered
+
+
+def occlusion_step(scenes, visible, entered: int | None) -> int:
+    """The last step before the hazard enters the ego's path at which it is hidden from every sensor
+    (else 1 s before it enters, or mid-episode when it never does)."""
+    if entered is None:
+        return len(scenes) // 2
+    hidden = [t for t in range(entered) if not visible[t][scenes[t].actors.hazard].any()]
+    return hidden[-1] if hidden else max(entered - 10, 0)
 
 
 def frame_image(env: gym.Env, sensors: SensorSuite, scenes, visible, t: int) -> np.ndarray:
@@ -97,7 +104,7 @@ def main(argv: list[str] | None = None) -> None:
         frames[0].save(out, save_all=True, append_images=frames[1:], duration=100 * args.video_every, loop=0)
     else:
         if args.step == "auto":
-            t = max((entered if entered is not None else len(scenes) // 2) - 10, 0)
+            t = occlusion_step(scenes, visible, entered)
         else:
             t = int(args.step)
             if not 0 <= t < len(scenes):

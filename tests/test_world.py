@@ -1,0 +1,53 @@
+"""World pieces the scenarios time their hazards with: the signal plan and the triggers."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dos_envs.common.scene import LightState
+from dos_envs.common.world import TrafficSignal, Trigger
+
+G, Y, R = LightState.GREEN, LightState.YELLOW, LightState.RED
+
+
+def states(signal: TrafficSignal, approach: str, times) -> list[LightState]:
+    return [signal.state(approach, t) for t in times]
+
+
+def test_north_south_first_starts_green_with_yellow_and_all_red_both_ways():
+    signal = TrafficSignal.north_south_first(green=10.0, yellow=3.0, all_red=1.0, cross_green=6.0)
+    assert states(signal, "s", [0.0, 9.9, 10.0, 12.9, 13.0, 23.9, 24.0]) == [G, G, Y, Y, R, R, G]
+    # east/west: red until the all-red after the north/south yellow, green, yellow, then all-red again
+    assert states(signal, "e", [13.9, 14.0, 19.9, 20.0, 22.9, 23.0, 23.9]) == [R, G, G, Y, Y, R, R]
+    # never green on both axes at once
+    t = np.arange(0.0, 48.0, 0.05)
+    assert not any(signal.state("n", x) == G and signal.state("w", x) == G for x in t)
+
+
+def test_green_at_delays_the_north_south_green():
+    signal = TrafficSignal.north_south_first(green_at=4.5)
+    assert states(signal, "s", [0.0, 4.4]) == [R, R]
+    assert states(signal, "s", [4.5, 30.0]) == [G, G]
+    assert signal.state("e", 3.0) == Y and signal.state("e", 4.0) == R  # the cross phase has just ended
+
+
+def test_green_at_outside_the_red_phase_raises():
+    with pytest.raises(ValueError, match="green_at"):
+        TrafficSignal.north_south_first(green_at=40.0)
+
+
+def test_trigger_at_time_ignores_the_ego():
+    trigger = Trigger.at_time(2.0)
+    assert not trigger.update(ego_s=1e6, ego_speed=30.0, now=1.95)  # an ego at the conflict point: no matter
+    assert trigger.update(ego_s=0.0, ego_speed=0.0, now=2.0)
+    assert trigger.fired_at == 2.0
+
+
+def test_trigger_on_the_ego_fires_on_time_or_distance():
+    by_time = Trigger(route_s=100.0, time=3.0, distance=5.0)
+    assert not by_time.update(ego_s=60.0, ego_speed=10.0, now=0.0)  # 4 s away
+    assert by_time.update(ego_s=71.0, ego_speed=10.0, now=1.1)  # 2.9 s away
+    by_distance = Trigger(route_s=100.0, time=3.0, distance=5.0)
+    assert by_distance.update(ego_s=96.0, ego_speed=0.0, now=7.0)  # stopped 4 m short
+    never = Trigger.never()
+    assert not never.update(ego_s=1e9, ego_speed=0.0, now=1e9)
