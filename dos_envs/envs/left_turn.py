@@ -18,12 +18,11 @@ import numpy as np
 from dos_envs.common.layout import intersection
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind
-from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, TrafficSignal, Trigger, World
+from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, TrafficSignal, Trigger, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic
 from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG
 
-TRUCK_WIDTH, TRUCK_HEIGHT = 2.5, 3.6
 # [s] from the moment the ego may go (its green; at a stop sign, the pedestrian past its lane) until the ego,
 # turning at once, has its centre on the oncoming through lane: measured with the rule agents.
 GO_TO_CONFLICT = {"signal": 4.2, "stop_sign": 4.0}
@@ -75,7 +74,7 @@ class LeftTurnEnv(DOSEnv):
         # it comes from the far end of its arm (beyond camera range), or is already on its way at the start
         appear_at = max(0.0, crossing_time - conflict[1] / p["hazard_speed"])
         hazard_s = conflict[1] - p["hazard_speed"] * (crossing_time - appear_at)
-        world.add_moving(kind=ActorKind.CAR, path=through, s=hazard_s, speed=p["hazard_speed"], size=CAR_SIZE,
+        world.add_moving(kind=ActorKind.CAR, path=through, s=hazard_s, speed=0.0, size=CAR_SIZE,
                          target_speed=p["hazard_speed"], hazard=True, yields=False, obeys_lights=False,
                          appears_on_start=True, launch_speed=p["hazard_speed"], start=Trigger.at_time(appear_at))
         # the occluder: a truck pulled into the box from the opposite left-turn lane, waiting for a gap. Its
@@ -85,10 +84,10 @@ class LeftTurnEnv(DOSEnv):
         shadow_end_y = car_at_go[1] + CAR_SIZE[0] / 2 + p["hazard_speed"] * p["shadow_margin"]
         camera = route.position(ego_s + DEFAULT_SENSOR_CONFIG["front"]["mount"][0])
         front = np.array([-0.5 * lw + p["truck_dx"], p["truck_front"]])
-        rear_x = front[0] + TRUCK_WIDTH / 2  # the rear corner nearer the ego
+        rear_x = front[0] + TRUCK_SIZE[1] / 2  # the rear corner nearer the ego
         car_edge_x = -1.5 * lw + CAR_SIZE[1] / 2  # the car's side nearer the ego
         rear_y = camera[1] + (shadow_end_y - camera[1]) * (camera[0] - rear_x) / (camera[0] - car_edge_x)
-        truck_size = (float(rear_y - front[1]), TRUCK_WIDTH, TRUCK_HEIGHT)
+        truck_size = (float(rear_y - front[1]), *TRUCK_SIZE[1:])  # its length from the geometry
         truck_path = Path.through([front + [0.0, 60.0], front - [0.0, 20.0]])
         world.add_moving(kind=ActorKind.TRUCK, path=truck_path, s=60.0 - truck_size[0] / 2, speed=0.0, size=truck_size,
                          target_speed=5.0, start=Trigger.never())
