@@ -20,7 +20,7 @@ from torch.utils.data import DataLoader  # noqa: E402
 
 from experts.dataset.args import parse_args  # noqa: E402
 from experts.dataset.collect import Args as CollectArgs, collect  # noqa: E402
-from experts.dataset.torch_dataset import CLIP_LEN, ClipDataset, SensorRenderer  # noqa: E402
+from experts.dataset.torch_dataset import ClipDataset, SensorRenderer  # noqa: E402
 
 
 @dataclass
@@ -30,7 +30,7 @@ class Args:
     root: str = field(default="", metadata={"help": "a collected dataset (default: collect a toy one)"})
     workers: int = field(default=2, metadata={"help": "DataLoader workers"})
     batch_size: int = field(default=4, metadata={"help": "clips per batch"})
-    clip_len: int = field(default=CLIP_LEN, metadata={"help": "frames per clip"})
+    clip_len: int = field(default=20, metadata={"help": "frames per clip (the cpu config: 12 burn-in + 8 supervised)"})
     render: bool = field(default=True, metadata={"help": "re-render the sensors in the loader workers"})
     seconds: float = field(default=20.0, metadata={"help": "how long to measure (after the first batch)"})
 

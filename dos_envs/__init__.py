@@ -13,9 +13,7 @@ SCENARIOS: dict[str, tuple[str, int, str]] = {
     "red_light_runner": ("dos/RedLightRunner-v0", 4, "dos_envs.envs.red_light_runner:RedLightRunnerEnv"),
 }
 ENV_IDS: list[str] = [env_id for env_id, _, _ in SCENARIOS.values()]
-NUM_CASES = 25
-TRAIN_CASES = tuple(range(0, 5))
-EVAL_CASES = tuple(range(5, NUM_CASES))
+from dos_envs.contract import EVAL_CASES, NUM_CASES, TRAIN_CASES  # noqa: F401  (re-exported)
 
 for _env_id, _, _entry in SCENARIOS.values():
     if _env_id not in registry:

@@ -7,15 +7,18 @@ Grid convention (used by every BEV label here and by everything that consumes th
     i.e. the row is the x (forward) cell and the column the y (left) cell; cell centres at x = −19.5 + row.
 
 Labels of frame t (`build_labels`):
-- "bev_map" (7, 50, 50) float32, the CenterPoint target: 0 object heat (Gaussian around each actor's centre
+- "bev_map" (8, 50, 50) float32, the CenterPoint target: 0 object heat (Gaussian around each actor's centre
   cell, radius from the box size as in CenterPoint/CornerNet, pedestrian boxes scaled ×PEDESTRIAN_SCALE for
   the radius as in the paper), 1–2 offset (x, y) of the actor centre from its cell centre in metres,
-  3–4 extent (length, width), 5 heading relative to ego (wrapped to [−π, π)), 6 speed (m/s). Channels 1–6
+  3–4 extent (length, width), 5–6 heading relative to ego as (sin, cos), 7 speed (m/s). The heading is
+  encoded as sin/cos because oncoming traffic sits at ±π, where a wrapped angle jumps. Channels 1–7
   are written only at each actor's centre cell (the heat peak, value 1). Cars, trucks and pedestrians are
   objects (parked or moving); traffic lights and stop signs are not (they are the traffic-sign label).
 - "occupancy" (4, 50, 50) float32 in [0, 1]: the objects at t + k·0.5 s (k = 1..4), occluded ones included,
   in the frame-t ego frame: the fraction of each cell covered by boxes (4×4 samples per cell), and 1 at
   each object's centre cell so that a pedestrian smaller than a cell still leaves a mark.
+- "occupancy_hidden" (4, 50, 50) bool, when the ids of the actors hidden from the ego's sensors at t are
+  given: the cells the occupancy of those actors alone covers (splits occupancy metrics into seen/unseen).
 - "future_valid" (4,) bool: False for the steps past the end of the episode (the last state is repeated).
 - "waypoints" (4, 2) float32: the ego's own positions at t + k·0.5 s in the frame-t ego frame.
 - "light_state" int64 (LightState), "stop_sign" int64 (0/1): passed through from the simulator.
@@ -26,14 +29,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from dos_envs.common.geometry import box_corners, polygon_mask, wrap_angle
+from dos_envs.common.geometry import box_corners, polygon_mask
 from dos_envs.common.scene import ActorKind, Actors, Scene
 
 BEV_SIZE = 50
 RES = 1.0
 X_RANGE = (-20.0, 30.0)
 Y_RANGE = (-25.0, 25.0)
-BEV_CHANNELS = 7
+BEV_CHANNELS = 8
 FUTURE_STEPS = 4  # T_f
 FUTURE_DT = 0.5  # seconds between future steps
 PEDESTRIAN_SCALE = 2.0  # paper appendix: box scale factor for pedestrians (and bicycles) in the heat map
@@ -83,7 +86,7 @@ def heat_radius(length: np.ndarray, width: np.ndarray, kind: np.ndarray) -> np.n
 
 
 def bev_map(scene: Scene) -> np.ndarray:
-    """The (7, 50, 50) CenterPoint target of `scene`'s objects in its own ego frame."""
+    """The (8, 50, 50) CenterPoint target of `scene`'s objects in its own ego frame."""
     out = np.zeros((BEV_CHANNELS, BEV_SIZE, BEV_SIZE), dtype=np.float32)
     obj = objects(scene.actors)
     if len(obj) == 0:
@@ -93,7 +96,7 @@ def bev_map(scene: Scene) -> np.ndarray:
     inside = np.all((cells >= 0) & (cells < BEV_SIZE), axis=1)
     radii = heat_radius(obj.length, obj.width, obj.kind)
     offsets = centres - cell_centres(cells)
-    headings = wrap_angle(obj.heading - scene.ego_heading)
+    headings = obj.heading - scene.ego_heading
     speeds = np.hypot(obj.velocity[:, 0], obj.velocity[:, 1])
     rows, cols = np.meshgrid(np.arange(BEV_SIZE), np.arange(BEV_SIZE), indexing="ij")
     for i in np.flatnonzero(inside):
@@ -103,7 +106,7 @@ def bev_map(scene: Scene) -> np.ndarray:
         window = (np.abs(rows - r) <= np.ceil(radii[i])) & (np.abs(cols - c) <= np.ceil(radii[i]))
         heat = np.where(window, np.exp(-d2 / (2 * sigma**2)), 0.0)
         np.maximum(out[0], heat, out=out[0])
-        out[1:, r, c] = (*offsets[i], obj.length[i], obj.width[i], headings[i], speeds[i])
+        out[1:, r, c] = (*offsets[i], obj.length[i], obj.width[i], np.sin(headings[i]), np.cos(headings[i]), speeds[i])
     return out
 
 
@@ -135,14 +138,16 @@ def future_frames(num_frames: int, t: int, frame_rate: float) -> tuple[np.ndarra
 
 
 def build_labels(
-    scenes: Sequence[Scene], t: int, frame_rate: float = 10.0, light_state: int = 0, stop_sign: bool = False
+    scenes: Sequence[Scene], t: int, frame_rate: float = 10.0, light_state: int = 0, stop_sign: bool = False,
+    hidden_ids: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
-    """All labels of frame `t` of an episode recorded as `scenes` at `frame_rate` Hz (see module docstring)."""
+    """All labels of frame `t` of an episode recorded as `scenes` at `frame_rate` Hz (see module docstring);
+    `hidden_ids`: ids of the actors the ego's sensors do not see at t (adds "occupancy_hidden")."""
     if not 0 <= t < len(scenes):
         raise IndexError(f"frame {t} outside an episode of {len(scenes)} frames")
     now = scenes[t]
     idx, valid = future_frames(len(scenes), t, frame_rate)
-    return {
+    out = {
         "bev_map": bev_map(now),
         "occupancy": np.stack([occupancy(scenes[k].actors, now) for k in idx]),
         "future_valid": valid,
@@ -150,3 +155,7 @@ def build_labels(
         "light_state": np.int64(light_state),
         "stop_sign": np.int64(bool(stop_sign)),
     }
+    if hidden_ids is not None:
+        hidden = [scenes[k].actors.subset(np.isin(scenes[k].actors.id, hidden_ids)) for k in idx]
+        out["occupancy_hidden"] = np.stack([occupancy(a, now) > 0 for a in hidden])
+    return out

@@ -16,12 +16,12 @@ from dos_envs.agent import Agent
 from dos_envs.common.geometry import box_corners, boxes_overlap
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, LightState, Scene
+from dos_envs.contract import EGO_LENGTH, EGO_WIDTH
 
 HORIZON = np.arange(0.0, 4.01, 0.25)  # roll-out times [s]
 CANDIDATE_ACCELS = np.array([2.0, 1.0, 0.0, -1.0, -2.0, -3.0, -4.5, -6.0, -8.0])  # [m/s^2]
 MAX_ACCEL, MAX_DECEL = 4.0, 8.0  # the env's action scaling (DOSEnv.default_config)
 MAX_STEERING = 0.6
-EGO_LENGTH, EGO_WIDTH = 4.6, 1.9
 LATERAL_ACCEL = 2.5  # [m/s^2] comfortable cornering
 COMFORT_DECEL = 3.0
 CAUTION_LATERAL = 4.5  # [m] a pedestrian this close to the route's centre line stands in the roadway

@@ -1,8 +1,10 @@
-"""ReasonNet configuration: one dataclass, a registry of named configs and `get_config`.
+"""ReasonNet configuration: one dataclass, and the named configs of `configs/model/*.yaml`.
 
-`paper` holds the values of the paper's appendix (and DESIGN §7); `small` is sized to train and to
-run streaming inference on a 2-core CPU; `tiny` is for unit tests. Every ablation of the paper is a
-field here (memory sizes, long-term selection strategy, global-reasoning switches).
+The dataclass defaults are the paper's appendix; each YAML file holds the fields its config changes
+(`paper.yaml` changes none; `cpu` is sized to train both stages on a 2-core CPU, `small` for streaming
+inference on a CPU, `tiny` for unit tests). Every ablation of the paper is a field here (memory sizes,
+long-term selection strategy, global-reasoning switches). What the environment fixes (commands,
+light states, ego size) is taken from `dos_envs.contract`, not configured.
 """
 
 from __future__ import annotations
@@ -10,7 +12,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
+
+import yaml
 
 SELECTION_STRATEGIES = ("full", "object", "usage", "random")
 
@@ -44,8 +49,6 @@ class ReasonNetConfig:
     # --- perception: BEV decoder and heads ---
     bev_decoder_layers: int = 3  # K_bev
     future_steps: int = 4  # T_f (0.5 s apart)
-    num_light_states: int = 4  # none / red / yellow / green
-    num_commands: int = 4
 
     # --- temporal reasoning / memory bank ---
     short_term_frames: int = 4  # T_s (0 allowed)
@@ -73,15 +76,7 @@ class ReasonNetConfig:
     use_consistency_loss: bool = True
     consistency_lambda: float = 0.01  # lambda: reward per metre of trajectory length
     occupancy_loss: str = "bce"  # "bce" or "focal"
-    ego_length: float = 4.5  # ego footprint used by the consistency loss (metres)
-    ego_width: float = 2.0
-    footprint_samples: int = 5  # samples per side of the footprint grid
-
-    # --- optimisation (appendix) ---
-    lr: float = 5e-4  # x batch/512 in the paper; scaled by the trainer
-    lr_image_backbone: float = 2e-4
-    weight_decay: float = 0.07
-    grad_clip: float = 10.0
+    footprint_samples: int = 5  # samples per side of the ego-footprint grid (size: dos_envs.contract)
 
     def __post_init__(self) -> None:
         if self.long_term_selection not in SELECTION_STRATEGIES:
@@ -117,57 +112,37 @@ class ReasonNetConfig:
     def max_memory_frames(self) -> int:
         return self.short_term_frames + self.long_term_frames
 
+    @property
+    def burn_in(self) -> int:
+        """Frames a training clip runs before its loss frames so that they read a full memory bank:
+        tau * (T_s + T_l) frames make T_s + T_l writes, which fill the short-term buffer and move T_l
+        frames into the long-term buffer, as after the same time in an episode at inference."""
+        return self.memory_every * self.max_memory_frames if self.max_memory_frames else 0
 
-_SMALL = ReasonNetConfig(
-    feature_stride=2,
-    dim=64,
-    key_dim=16,
-    heads=4,
-    resnet_blocks=(1, 1, 1, 1),
-    resnet_width=16,
-    resnet_bottleneck=False,
-    pillar_size=0.5,
-    pillar_channels=32,
-    bev_decoder_layers=1,
-    long_term_topk=64,
-    max_objects=32,
-    gat_layers=1,
-    occupancy_decoder_layers=1,
-)
 
-CONFIGS: dict[str, ReasonNetConfig] = {
-    "paper": ReasonNetConfig(),
-    # ~40 ms/frame streaming inference on 2 CPU cores (benchmarks/model_speed.py).
-    "small": _SMALL,
-    # Unit tests: a 10 x 10 feature grid and memory that fills after 3 frames.
-    "tiny": dataclasses.replace(
-        _SMALL,
-        feature_stride=5,
-        dim=32,
-        key_dim=8,
-        heads=2,
-        ffn_mult=2,
-        dropout=0.0,
-        resnet_width=8,
-        pillar_size=1.25,
-        pillar_channels=16,
-        short_term_frames=2,
-        long_term_frames=1,
-        memory_every=1,
-        long_term_topk=10,
-        max_objects=8,
-        env_pool=2,
-        gat_heads=2,
-    ),
-}
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs" / "model"
+
+
+def config_names() -> list[str]:
+    return sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+
+
+def config_from_dict(values: dict[str, Any], source: str = "config") -> ReasonNetConfig:
+    """A config from a dict of fields; an unknown key raises an error naming it and `source`."""
+    known = {f.name for f in dataclasses.fields(ReasonNetConfig)}
+    unknown = sorted(set(values) - known)
+    if unknown:
+        raise TypeError(f"{source}: unknown ReasonNetConfig key(s) {unknown}; valid keys: {sorted(known)}")
+    types = {f.name: f.type for f in dataclasses.fields(ReasonNetConfig)}
+    fixed = {k: tuple(v) if types[k].startswith("tuple") else v for k, v in values.items()}
+    return ReasonNetConfig(**fixed)
 
 
 def get_config(name: str, **overrides: Any) -> ReasonNetConfig:
-    """Return the named config with `overrides` applied; unknown names or keys raise a clear error."""
-    if name not in CONFIGS:
-        raise KeyError(f"unknown ReasonNet config {name!r}; choose from {sorted(CONFIGS)}")
-    known = {f.name for f in dataclasses.fields(ReasonNetConfig)}
-    unknown = sorted(set(overrides) - known)
-    if unknown:
-        raise TypeError(f"unknown ReasonNetConfig key(s) {unknown}; valid keys: {sorted(known)}")
-    return dataclasses.replace(CONFIGS[name], **overrides)
+    """The config of `configs/model/<name>.yaml` with `overrides` applied; unknown names or keys raise."""
+    path = CONFIG_DIR / f"{name}.yaml"
+    if not path.is_file():
+        raise KeyError(f"unknown ReasonNet config {name!r}; choose from {config_names()} (files in {CONFIG_DIR})")
+    values = yaml.safe_load(path.read_text()) or {}
+    return config_from_dict({**values, **overrides}, source=str(path) if not overrides else f"{path} + overrides")

@@ -1,23 +1,49 @@
-"""ReasonNet training losses (paper §3.3 consistency loss, §3.5 loss terms, weights of DESIGN §7).
+"""ReasonNet training losses (paper §3.3 consistency loss, §3.5 loss terms) and `Targets`, their input.
 
 Every function accepts any leading dims (B or B x T); predictions are probabilities (the model's
-outputs), clamped before the logarithm as in CenterNet.
+outputs), clamped before the logarithm as in CenterNet. Each term is a mean over frames of a per-frame
+value (focal losses are normalised by each frame's own positives, masked entries count as zero), so
+the loss of a batch is the mean of the losses of any equal split of it: data-parallel ranks agree with
+one process at the same global batch.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import torch
 from torch import nn
 
+from dos_envs.contract import EGO_LENGTH, EGO_WIDTH
+
 from .bev_grid import ego_to_sample_grid
 from .config import ReasonNetConfig
+
+
+@dataclass
+class Targets:
+    """The labels of the supervised frames, with the same leading dims as the model's outputs."""
+
+    waypoints: torch.Tensor  # (..., T_f, 2) expert's future positions, ego frame (m)
+    waypoint_valid: torch.Tensor  # (..., T_f) bool: no noise executed before it and inside the episode
+    bev_map: torch.Tensor  # (..., 8, H, W) CenterPoint target (dos_envs.labels)
+    occupancy: torch.Tensor  # (..., T_f, H, W) in [0, 1], occluded actors included
+    future_valid: torch.Tensor  # (..., T_f) bool: the future step lies inside the episode
+    light_state: torch.Tensor  # (...) int64, LightState
+    stop_sign: torch.Tensor  # (...) int64, 0/1
+    occupancy_hidden: torch.Tensor | None = None  # (..., T_f, H, W) bool: hidden actors' cells (metrics)
+
+    def to(self, device: torch.device | str) -> "Targets":
+        return Targets(**{f.name: None if (v := getattr(self, f.name)) is None else v.to(device) for f in fields(self)})
 
 EPS = 1e-4
 PEAK = 0.99  # heat-map cells at least this hot are object centres (CenterPoint's regression cells)
 
 
-def focal_loss(prob: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, beta: float = 4.0, positive: float = PEAK) -> torch.Tensor:
-    """Penalty-reduced focal loss of CenterNet/CenterPoint, normalised by the number of positives.
+def focal_loss(prob: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, beta: float = 4.0, positive: float = PEAK,
+               valid: torch.Tensor | None = None) -> torch.Tensor:
+    """Penalty-reduced focal loss of CenterNet/CenterPoint on (..., H, W) maps, each map normalised by its
+    own number of positives, averaged over maps (maps where `valid` (...) is False count as zero).
 
     Cells with target >= `positive` are positives; negatives are down-weighted by (1 - target)^beta
     near a Gaussian peak. beta = 0 with a binary target is the plain binary focal loss.
@@ -26,22 +52,30 @@ def focal_loss(prob: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, bet
     pos = target >= positive
     pos_term = (1 - p).pow(alpha) * p.log() * pos
     neg_term = (1 - target).pow(beta) * p.pow(alpha) * (1 - p).log() * ~pos
-    return -(pos_term + neg_term).sum() / pos.sum().clamp(min=1)
+    per_map = -(pos_term + neg_term).sum((-2, -1)) / pos.sum((-2, -1)).clamp(min=1)
+    return (per_map if valid is None else per_map * valid).mean()
 
 
 def bev_map_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """pred, target: (..., 7, H, W). Focal loss on the heat map + L1 on the 6 box channels at centres."""
+    """pred, target: (..., 8, H, W). Focal loss on the heat map + L1 on the 7 box channels at centres
+    (offset, extent, heading sin/cos, speed): the mean error per channel at each frame's centres."""
     heat = focal_loss(pred[..., 0, :, :], target[..., 0, :, :])
-    centres = (target[..., :1, :, :] >= PEAK).expand_as(target[..., 1:, :, :])
-    box_error = (pred[..., 1:, :, :] - target[..., 1:, :, :]).abs() * centres
-    return heat + box_error.sum() / centres.sum().clamp(min=1)
+    centres = target[..., :1, :, :] >= PEAK
+    box_error = ((pred[..., 1:, :, :] - target[..., 1:, :, :]).abs() * centres).sum((-3, -2, -1))
+    return heat + (box_error / (centres.sum((-3, -2, -1)) * (target.shape[-3] - 1)).clamp(min=1)).mean()
 
 
-def occupancy_loss(pred: torch.Tensor, target: torch.Tensor, kind: str) -> torch.Tensor:
-    """pred, target: (..., T_f, H, W); kind "bce" or "focal" (binary, alpha 2)."""
+def occupancy_loss(pred: torch.Tensor, target: torch.Tensor, kind: str, valid: torch.Tensor | None = None) -> torch.Tensor:
+    """pred, target: (..., T_f, H, W); valid (..., T_f): steps inside the episode; kind "bce" or "focal"."""
     if kind == "focal":
-        return focal_loss(pred, target, beta=0.0, positive=0.5)
-    return nn.functional.binary_cross_entropy(pred.clamp(EPS, 1 - EPS), target)
+        return focal_loss(pred, target, beta=0.0, positive=0.5, valid=valid)
+    bce = nn.functional.binary_cross_entropy(pred.clamp(EPS, 1 - EPS), target, reduction="none").mean((-2, -1))
+    return (bce if valid is None else bce * valid).mean()
+
+
+def waypoint_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """L1 over (..., T_f, 2) waypoints; steps where `valid` (..., T_f) is False count as zero."""
+    return ((pred - target).abs().sum(-1) * valid).mean() / 2
 
 
 def sign_loss(light_logits: torch.Tensor, stop_logit: torch.Tensor, light: torch.Tensor, stop: torch.Tensor) -> torch.Tensor:
@@ -58,8 +92,8 @@ def footprint_points(waypoints: torch.Tensor, cfg: ReasonNetConfig) -> torch.Ten
     segment has no gradient.
     """
     n = cfg.footprint_samples
-    along = torch.linspace(-cfg.ego_length / 2, cfg.ego_length / 2, n, device=waypoints.device)
-    across = torch.linspace(-cfg.ego_width / 2, cfg.ego_width / 2, n, device=waypoints.device)
+    along = torch.linspace(-EGO_LENGTH / 2, EGO_LENGTH / 2, n, device=waypoints.device)
+    across = torch.linspace(-EGO_WIDTH / 2, EGO_WIDTH / 2, n, device=waypoints.device)
     offsets = torch.stack(torch.meshgrid(along, across, indexing="ij"), dim=-1).view(-1, 2)  # (S, 2)
     previous = torch.cat([torch.zeros_like(waypoints[:, :1]), waypoints[:, :-1]], dim=1)
     segment = (waypoints - previous).detach()
@@ -73,6 +107,9 @@ def consistency_loss(waypoints: torch.Tensor, occupancy: torch.Tensor, cfg: Reas
     """Paper Eq. 3: mean occupancy probability under the ego footprint at each predicted waypoint
     (bilinear, so differentiable in the waypoints) minus lambda x trajectory length, over T_f.
 
+    The occupancy map is detached: the loss moves the plan away from predicted obstacles, and must not
+    teach the occupancy decoder to see no obstacle where the plan goes.
+
     The equation writes the length term as sum_t ||w_t||_1; the text asks for the l2 length of the
     trajectory, which is what we use (sum of segment lengths from the ego origin).
     waypoints: (..., T_f, 2); occupancy: (..., T_f, H, W).
@@ -81,7 +118,7 @@ def consistency_loss(waypoints: torch.Tensor, occupancy: torch.Tensor, cfg: Reas
     wp = waypoints.reshape(-1, steps, 2)
     points = footprint_points(wp, cfg)  # (N, T_f, S, 2)
     grid = ego_to_sample_grid(points, cfg.bev_back, h * cfg.bev_resolution, w * cfg.bev_resolution)
-    occ = occupancy.reshape(-1, 1, h, w)  # one map per (sample, step)
+    occ = occupancy.detach().reshape(-1, 1, h, w)  # one map per (sample, step)
     covered = nn.functional.grid_sample(occ, grid.reshape(occ.shape[0], 1, -1, 2), align_corners=False)
     covered = covered.view(wp.shape[0], steps, -1).mean(-1)  # (N, T_f) average over the covered area
     previous = torch.cat([torch.zeros_like(wp[:, :1]), wp[:, :-1]], dim=1)
@@ -89,17 +126,33 @@ def consistency_loss(waypoints: torch.Tensor, occupancy: torch.Tensor, cfg: Reas
     return ((covered.sum(-1) - cfg.consistency_lambda * length) / steps).mean()
 
 
-def reasonnet_loss(outputs: dict[str, torch.Tensor], labels: dict[str, torch.Tensor], cfg: ReasonNetConfig) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+def check_shapes(outputs: dict[str, torch.Tensor], targets: Targets) -> None:
+    """Outputs and targets must agree exactly: a mismatch would broadcast silently in the losses."""
+    pairs = [("waypoints", "waypoints"), ("bev_map", "bev_map"), ("light_logits", "light_state"), ("stop_logit", "stop_sign")]
+    if "occupancy" in outputs:
+        pairs.append(("occupancy", "occupancy"))
+    for out_key, target_key in pairs:
+        got, want = tuple(outputs[out_key].shape), tuple(getattr(targets, target_key).shape)
+        if out_key == "light_logits":
+            got = got[:-1]
+        if got != want:
+            raise ValueError(f"output {out_key!r} has shape {tuple(outputs[out_key].shape)} but target "
+                             f"{target_key!r} has shape {want}")
+
+
+def reasonnet_loss(outputs: dict[str, torch.Tensor], targets: Targets, cfg: ReasonNetConfig) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
     """Weighted total loss and its terms. Occupancy and consistency terms apply when the outputs
     carry an occupancy map (stage 2 with global reasoning); the consistency term can be switched off."""
+    check_shapes(outputs, targets)
+    valid = targets.future_valid.float()
     terms = {
-        "waypoints": (outputs["waypoints"] - labels["waypoints"]).abs().mean(),
-        "bev": bev_map_loss(outputs["bev_map"], labels["bev_map"]),
-        "sign": sign_loss(outputs["light_logits"], outputs["stop_logit"], labels["light_state"], labels["stop_sign"]),
+        "waypoints": waypoint_loss(outputs["waypoints"], targets.waypoints, targets.waypoint_valid.float()),
+        "bev": bev_map_loss(outputs["bev_map"], targets.bev_map),
+        "sign": sign_loss(outputs["light_logits"], outputs["stop_logit"], targets.light_state, targets.stop_sign),
     }
     weights = {"waypoints": cfg.weight_waypoints, "bev": cfg.weight_bev, "sign": cfg.weight_sign}
     if "occupancy" in outputs:
-        terms["occupancy"] = occupancy_loss(outputs["occupancy"], labels["occupancy"], cfg.occupancy_loss)
+        terms["occupancy"] = occupancy_loss(outputs["occupancy"], targets.occupancy, cfg.occupancy_loss, valid)
         weights["occupancy"] = cfg.weight_occupancy
         if cfg.use_consistency_loss:
             terms["consistency"] = consistency_loss(outputs["waypoints"], outputs["occupancy"], cfg)

@@ -1,10 +1,16 @@
-"""Synthetic observations and labels with the shapes of DESIGN §4-5, for tests and benchmarks."""
+"""Synthetic observations and targets with the shapes of the env and its labels, for tests and benchmarks."""
 
 from __future__ import annotations
 
+import math
+
 import torch
 
+from dos_envs.contract import NUM_LIGHT_STATES
+from dos_envs.labels import BEV_CHANNELS
+
 from .config import ReasonNetConfig
+from .losses import Targets
 
 
 def synthetic_observation(
@@ -28,29 +34,34 @@ def synthetic_observation(
     }
 
 
-def synthetic_labels(cfg: ReasonNetConfig, leading: tuple[int, ...], objects: int = 3, seed: int = 0) -> dict[str, torch.Tensor]:
-    """Random labels: Gaussian heat peaks with box targets at their centres, blob occupancy,
-    straight-ish expert waypoints and random signs."""
+def synthetic_labels(cfg: ReasonNetConfig, leading: tuple[int, ...], objects: int = 3, seed: int = 0) -> Targets:
+    """Random targets: Gaussian heat peaks with box targets at their centres, blob occupancy,
+    straight-ish expert waypoints and random signs; every step valid."""
     g = torch.Generator().manual_seed(seed)
     h, w, steps = cfg.bev_h, cfg.bev_w, cfg.future_steps
     n = int(torch.tensor(leading).prod()) if leading else 1
     rows, cols = torch.meshgrid(torch.arange(h).float(), torch.arange(w).float(), indexing="ij")
-    bev = torch.zeros(n, 7, h, w)
+    bev = torch.zeros(n, BEV_CHANNELS, h, w)
     occupancy = torch.zeros(n, steps, h, w)
     for i in range(n):
         centres = torch.stack([torch.randint(2, h - 2, (objects,), generator=g), torch.randint(2, w - 2, (objects,), generator=g)], 1)
         for r, c in centres.tolist():
             heat = torch.exp(-((rows - r) ** 2 + (cols - c) ** 2) / 2.0)
             bev[i, 0] = torch.maximum(bev[i, 0], heat)
-            bev[i, 1:, r, c] = torch.rand(6, generator=g) * torch.tensor([1.0, 1.0, 5.0, 2.0, 3.14, 8.0])
+            heading = float(torch.rand(1, generator=g)) * 6.28 - 3.14
+            box = torch.rand(4, generator=g) * torch.tensor([1.0, 1.0, 5.0, 2.0])
+            bev[i, 1:, r, c] = torch.cat([box, torch.tensor([math.sin(heading), math.cos(heading)]), torch.rand(1, generator=g) * 8])
             for t in range(steps):
                 occupancy[i, t, max(r - 2 + t, 0) : r + 1 + t, max(c - 1, 0) : c + 2] = 1.0
     speed = torch.rand(n, 1, generator=g) * 4 + 1
     waypoints = torch.stack([speed * 0.5 * (t + 1) * torch.tensor([1.0, 0.05]) for t in range(steps)], dim=1)
-    return {
-        "bev_map": bev.view(*leading, 7, h, w),
-        "occupancy": occupancy.view(*leading, steps, h, w),
-        "waypoints": waypoints.view(*leading, steps, 2),
-        "light_state": torch.randint(0, cfg.num_light_states, leading, generator=g),
-        "stop_sign": torch.randint(0, 2, leading, generator=g),
-    }
+    valid = torch.ones(*leading, steps, dtype=torch.bool)
+    return Targets(
+        waypoints=waypoints.view(*leading, steps, 2),
+        waypoint_valid=valid,
+        bev_map=bev.view(*leading, BEV_CHANNELS, h, w),
+        occupancy=occupancy.view(*leading, steps, h, w),
+        future_valid=valid.clone(),
+        light_state=torch.randint(0, NUM_LIGHT_STATES, leading, generator=g),
+        stop_sign=torch.randint(0, 2, leading, generator=g),
+    )

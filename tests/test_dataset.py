@@ -15,7 +15,9 @@ from experts.dataset.index import INDEX_NAME, read_index, reconcile
 from experts.dataset.recorder import EpisodeRecorder, clean_horizon
 from experts.dataset.shard import Shard, ShardError, pack_scenes, unpack_scene, write_shard
 from experts.dataset.stats import dataset_stats, format_stats
-from experts.dataset.torch_dataset import CLIP_LEN, ClipDataset
+from experts.dataset.torch_dataset import ClipDataset
+
+CLIP_LEN = 12
 
 TOY = dict(env_factory="experts.dataset.toy:make_toy_env", expert="experts.dataset.toy:ToyExpert",
            env_config=json.dumps({"episode_steps": 30}))
@@ -79,7 +81,7 @@ def test_recorder_labels_match_build_labels():
         rec.add({"scene": s, "command": 3, "target_point": (30.0, 0.0), "light_state": t % 4, "stop_sign": t > 20},
                 np.array([0.1, 0.0]), np.array([0.1, 0.2 * (t == 3)]), t == 3)
     arrays = rec.finish(RoadMap.blank(-10, 10, -10, 10))
-    assert arrays["bev_map"].shape == (30, 7, 50, 50) and arrays["occupancy"].shape == (30, 4, 50, 50)
+    assert arrays["bev_map"].shape == (30, 8, 50, 50) and arrays["occupancy"].shape == (30, 4, 50, 50)
     for t in (0, 12, 29):
         ref = build_labels(scenes, t)
         for key in ("bev_map", "occupancy", "future_valid", "waypoints"):
@@ -154,10 +156,9 @@ def test_settings_mismatch_is_refused(toy_root):
 
 def test_clip_dataset_yields_consecutive_frames_with_labels(toy_root):
     ds = ClipDataset(toy_root, clip_len=CLIP_LEN, stride=3)
-    assert CLIP_LEN >= 8  # T_s * tau frames of history and more
     assert len(ds) == 6 * len(range(0, 30 - CLIP_LEN + 1, 3))
     item = ds[len(ds) - 1]
-    assert item["bev_map"].shape == (CLIP_LEN, 7, 50, 50) and item["occupancy"].shape == (CLIP_LEN, 4, 50, 50)
+    assert item["bev_map"].shape == (CLIP_LEN, 8, 50, 50) and item["occupancy"].shape == (CLIP_LEN, 4, 50, 50)
     assert item["waypoints"].shape == (CLIP_LEN, 4, 2) and item["expert_action"].shape == (CLIP_LEN, 2)
     times = item["time"].numpy()
     np.testing.assert_allclose(np.diff(times), 0.1, atol=1e-9)

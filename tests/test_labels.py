@@ -46,12 +46,12 @@ def test_grid_convention():
 def test_car_ahead_left_lands_in_its_cell_with_its_box():
     labels = build_labels(relative_scene((0.0, 0.0), 0.0), 0)
     bev = labels["bev_map"]
-    assert bev.shape == (7, 50, 50) and bev.dtype == np.float32
+    assert bev.shape == (8, 50, 50) and bev.dtype == np.float32
     assert bev[0, 30, 27] == 1.0
     assert np.unravel_index(bev[0].argmax(), bev[0].shape) == (30, 27)
     assert bev[0].sum() > 1.0  # a Gaussian, not a single spike
     assert 0 < bev[0, 31, 27] < 1 and 0 < bev[0, 30, 28] < 1
-    np.testing.assert_allclose(bev[1:, 30, 27], [-0.2, -0.3, 4.6, 1.9, np.deg2rad(30), 6.0], atol=1e-5)
+    np.testing.assert_allclose(bev[1:, 30, 27], [-0.2, -0.3, 4.6, 1.9, np.sin(np.deg2rad(30)), np.cos(np.deg2rad(30)), 6.0], atol=1e-5)
     # Regression channels only at the peak.
     assert np.count_nonzero(bev[3]) == 1
 
@@ -144,3 +144,22 @@ def test_objects_outside_the_grid_are_dropped():
     rows = [dict(CAR, id=1, position=(31.0, 0.0)), dict(CAR, id=2, position=(0.0, -26.0))]
     labels = build_labels([scene(rows=rows)], 0)
     assert not labels["bev_map"][1:].any()
+
+
+def test_heading_has_no_seam_for_oncoming_traffic():
+    """Cars at +179 deg and -179 deg relative to the ego are 2 deg apart, and so are their labels."""
+    cars = [dict(CAR, id=i + 1, position=(10.0, 4.0 * i), heading=np.deg2rad(h), velocity=(0.0, 0.0))
+            for i, h in enumerate((179.0, -179.0))]
+    bev = build_labels([scene(rows=cars)], 0)["bev_map"]
+    a, b = bev[5:7, 30, 25], bev[5:7, 30, 29]
+    assert np.abs(a - b).max() < 0.04 and np.all(np.abs(np.hypot(*a) - 1) < 1e-5)
+
+
+def test_hidden_occupancy_covers_only_the_hidden_actors():
+    cars = [dict(CAR, id=1, position=(10.0, 0.0), heading=0.0, velocity=(0.0, 0.0)),
+            dict(CAR, id=2, position=(10.0, 8.0), heading=0.0, velocity=(0.0, 0.0))]
+    out = build_labels([scene(rows=cars)], 0, hidden_ids=np.array([2]))
+    hidden, full = out["occupancy_hidden"], out["occupancy"]
+    assert hidden.dtype == bool and hidden.shape == full.shape
+    assert hidden[:, 30, 33].all() and not hidden[:, 30, 25].any() and full[:, 30, 25].all()
+    assert "occupancy_hidden" not in build_labels([scene(rows=cars)], 0)

@@ -5,7 +5,8 @@ import torch
 
 from reasonnet_agent import consistency_loss, get_config, reasonnet_loss
 from reasonnet_agent.bev_grid import ego_to_cell
-from reasonnet_agent.losses import bev_map_loss, focal_loss
+from reasonnet_agent.losses import Targets, bev_map_loss, focal_loss, occupancy_loss, waypoint_loss
+from reasonnet_agent.synthetic import synthetic_labels
 
 CFG = get_config("tiny")
 
@@ -52,7 +53,7 @@ def test_focal_loss_is_small_for_a_correct_heat_map_and_large_for_a_wrong_one():
 
 
 def test_bev_regression_counts_only_object_centres():
-    target = torch.zeros(1, 7, 5, 5)
+    target = torch.zeros(1, 8, 5, 5)
     target[0, 0, 2, 2] = 1.0
     target[0, 1:, 2, 2] = 1.0
     pred = target.clone()
@@ -60,7 +61,7 @@ def test_bev_regression_counts_only_object_centres():
     base = bev_map_loss(pred, target)
     pred[0, 1:, 0, 0] = 5.0  # error away from any centre: ignored
     assert bev_map_loss(pred, target) == base
-    pred[0, 1:, 2, 2] = 3.0  # error of 2 on each of the 6 box channels at the centre
+    pred[0, 1:, 2, 2] = 3.0  # error of 2 on each of the 7 box channels at the centre
     assert (bev_map_loss(pred, target) - base).item() == pytest.approx(2.0)
 
 
@@ -70,18 +71,21 @@ def test_total_loss_weights_and_switches():
     h, w, tf = CFG.bev_h, CFG.bev_w, CFG.future_steps
     outputs = {
         "waypoints": torch.randn(*lead, tf, 2),
-        "bev_map": torch.rand(*lead, 7, h, w),
+        "bev_map": torch.rand(*lead, 8, h, w),
         "light_logits": torch.randn(*lead, 4),
         "stop_logit": torch.randn(lead),
         "occupancy": torch.rand(*lead, tf, h, w),
     }
-    labels = {
-        "waypoints": torch.randn(*lead, tf, 2),
-        "bev_map": torch.rand(*lead, 7, h, w),
-        "occupancy": (torch.rand(*lead, tf, h, w) > 0.9).float(),
-        "light_state": torch.randint(0, 4, lead),
-        "stop_sign": torch.randint(0, 2, lead),
-    }
+    valid = torch.ones(*lead, tf, dtype=torch.bool)
+    labels = Targets(
+        waypoints=torch.randn(*lead, tf, 2),
+        waypoint_valid=valid,
+        bev_map=torch.rand(*lead, 8, h, w),
+        occupancy=(torch.rand(*lead, tf, h, w) > 0.9).float(),
+        future_valid=valid,
+        light_state=torch.randint(0, 4, lead),
+        stop_sign=torch.randint(0, 2, lead),
+    )
     total, terms = reasonnet_loss(outputs, labels, CFG)
     assert set(terms) == {"waypoints", "bev", "sign", "occupancy", "consistency"}
     expected = 0.4 * terms["waypoints"] + 0.4 * terms["bev"] + 0.2 * terms["sign"] + 0.2 * terms["occupancy"] + 0.05 * terms["consistency"]
@@ -98,6 +102,35 @@ def test_total_loss_weights_and_switches():
 def test_consistency_loss_gradient_is_finite_for_a_standing_vehicle():
     """All-zero waypoints (ego stopped) have zero-length segments: no NaN may reach the model."""
     wp = torch.zeros(2, CFG.future_steps, 2, requires_grad=True)
-    occ = torch.rand(2, CFG.future_steps, CFG.bev_h, CFG.bev_w, requires_grad=True)
+    occ = torch.rand(2, CFG.future_steps, CFG.bev_h, CFG.bev_w)
     consistency_loss(wp, occ, CFG).backward()
-    assert torch.isfinite(wp.grad).all() and torch.isfinite(occ.grad).all() and occ.grad.abs().sum() > 0
+    assert torch.isfinite(wp.grad).all()
+
+
+def test_consistency_loss_trains_only_the_waypoints():
+    """The loss moves the plan off predicted obstacles; it must not erase the obstacles from the map."""
+    wp = torch.tensor([[[2.0, 0.0], [4.0, 0.0], [6.0, 0.0], [8.0, 0.0]]], requires_grad=True)
+    occ = torch.rand(1, CFG.future_steps, CFG.bev_h, CFG.bev_w, requires_grad=True)
+    consistency_loss(wp, occ, CFG).backward()
+    assert occ.grad is None and wp.grad.abs().sum() > 0
+
+
+def test_masked_targets_do_not_count():
+    """Noisy frames (label_clean False) and steps past the episode's end (future_valid False) add nothing."""
+    lead, tf = (2, 3), CFG.future_steps
+    labels = synthetic_labels(CFG, lead)
+    pred = {"waypoints": labels.waypoints + 1.0, "occupancy": torch.full((*lead, tf, CFG.bev_h, CFG.bev_w), 0.5)}
+    assert waypoint_loss(pred["waypoints"], labels.waypoints, labels.waypoint_valid) == pytest.approx(1.0)
+    assert waypoint_loss(pred["waypoints"], labels.waypoints, torch.zeros_like(labels.waypoint_valid)) == 0
+    none = torch.zeros_like(labels.future_valid)
+    assert occupancy_loss(pred["occupancy"], labels.occupancy, "bce", none) == 0
+    assert occupancy_loss(pred["occupancy"], labels.occupancy, "focal", none) == 0
+    assert occupancy_loss(pred["occupancy"], labels.occupancy, "bce", labels.future_valid) > 0
+
+
+def test_shape_mismatch_between_outputs_and_targets_is_an_error():
+    labels = synthetic_labels(CFG, (2, 1))
+    outputs = {"waypoints": labels.waypoints[None, :, 0], "bev_map": labels.bev_map, "light_logits": torch.zeros(2, 1, 4),
+               "stop_logit": torch.zeros(2, 1)}  # waypoints (1, 2, T_f, 2) against targets (2, 1, T_f, 2)
+    with pytest.raises(ValueError, match="'waypoints' has shape \\(1, 2, 4, 2\\) but target 'waypoints' has shape \\(2, 1, 4, 2\\)"):
+        reasonnet_loss(outputs, labels, CFG)

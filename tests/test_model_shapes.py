@@ -3,26 +3,28 @@
 import pytest
 import torch
 
-from reasonnet_agent import CONFIGS, ReasonNet, get_config
+from dos_envs.contract import NUM_LIGHT_STATES
+from dos_envs.labels import BEV_CHANNELS
+from reasonnet_agent import ReasonNet, config_names, get_config
 from reasonnet_agent.synthetic import synthetic_observation
 
 # The CPU configs take the contract's full image sizes; the paper config runs once at small sizes
 # (sizes are read from the tensors, so this exercises the same code).
-SIZES = {"tiny": dict(front=64, side=32, points=2048), "small": dict(points=4096), "paper": dict(front=96, side=64, points=4096)}
+SIZES = {"tiny": dict(front=64, side=32, points=2048), "cpu": dict(front=128, side=64, points=4096), "small": dict(points=4096), "paper": dict(front=96, side=64, points=4096)}
 
 
 def expected_shapes(cfg, lead):
     h, w, tf = cfg.bev_h, cfg.bev_w, cfg.future_steps
     return {
         "waypoints": (*lead, tf, 2),
-        "bev_map": (*lead, 7, h, w),
+        "bev_map": (*lead, BEV_CHANNELS, h, w),
         "occupancy": (*lead, tf, h, w),
-        "light_logits": (*lead, cfg.num_light_states),
+        "light_logits": (*lead, NUM_LIGHT_STATES),
         "stop_logit": lead,
     }
 
 
-@pytest.mark.parametrize("name", sorted(CONFIGS))
+@pytest.mark.parametrize("name", config_names())
 def test_clip_output_shapes(name):
     torch.manual_seed(0)
     cfg = get_config(name)
@@ -76,7 +78,7 @@ def test_get_config_rejects_unknown_names_and_keys():
 
 
 def test_paper_config_matches_the_appendix():
-    cfg = CONFIGS["paper"]
+    cfg = get_config("paper")
     assert (cfg.dim, cfg.key_dim, cfg.encoder_layers, cfg.bev_decoder_layers, cfg.occupancy_decoder_layers) == (256, 64, 1, 3, 3)
     assert (cfg.short_term_frames, cfg.long_term_frames, cfg.memory_every, cfg.future_steps) == (4, 2, 2, 4)
     assert (cfg.pillar_size, cfg.bev_h, cfg.bev_w, cfg.bev_back, cfg.feature_stride) == (0.25, 50, 50, 20.0, 1)
@@ -102,3 +104,19 @@ def test_lidar_points_land_in_the_documented_cell():
         seen.append(nonzero)
     g = round(50 / cfg.pillar_size)
     assert seen == [[[0, 0]], [[g - 1, g - 1]], [[16, 20]]]  # (0.1 + 20) / 1.25 = 16, (0.1 + 25) / 1.25 = 20
+
+
+def test_a_shape_the_model_does_not_expect_is_an_error_naming_key_and_shapes():
+    """The dataset's speed is (B, T); the model reads (B, T, 1). Adding dims at the front would turn
+    a (B, 1) clip into (1, B) outputs that broadcast against (B, 1) labels."""
+    model = ReasonNet(get_config("tiny"), stage=1).eval()
+    obs = synthetic_observation((3, 1), **SIZES["tiny"])
+    obs["speed"] = obs["speed"][..., 0]  # (3, 1)
+    with pytest.raises(ValueError, match=r"'speed' has shape \(3, 1\); the model expects \(B, T, 1\)"):
+        model.forward_clip(obs)
+    obs = synthetic_observation((3, 1), **SIZES["tiny"])
+    obs["command"] = obs["command"][:2]
+    with pytest.raises(ValueError, match=r"'command' has shape \(2, 1\) with leading dims \(3, 1\) elsewhere"):
+        model.forward_clip(obs)
+    with pytest.raises(ValueError, match=r"'lidar' has shape"):
+        model.step({**synthetic_observation((), **SIZES["tiny"]), "lidar": torch.zeros(2, 5, 100, 4)})

@@ -35,7 +35,7 @@ def test_gradients_reach_exactly_the_stage_parameters(stage, trained):
     zero = [n for n in with_grad if names[n].grad.abs().sum() == 0]
     assert zero == []
     assert {n for n, p in names.items() if p.requires_grad} == expected
-    assert sum(len(g["params"]) for g in model.param_groups()) == len(expected)
+    assert sum(len(g["params"]) for g in model.param_groups(1e-3, 1e-4, 0.07)) == len(expected)
 
 
 def test_stage2_freezes_perception_statistics():

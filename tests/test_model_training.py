@@ -13,15 +13,13 @@ def overfit(stage: int, steps: int, lr: float, **overrides) -> tuple[float, floa
     lead = (2, 2)
     obs = synthetic_observation(lead, front=64, side=32, points=1024, seed=1)
     labels = synthetic_labels(cfg, lead, seed=1)
-    opt = torch.optim.AdamW(model.param_groups(), weight_decay=0.0)
-    for g in opt.param_groups:
-        g["lr"] = lr
+    opt = torch.optim.AdamW(model.param_groups(lr, lr, weight_decay=0.0))
     losses = []
     for _ in range(steps):
         loss, _ = reasonnet_loss(model.forward_clip(obs), labels, cfg)
         opt.zero_grad()
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+        torch.nn.utils.clip_grad_norm_(model.parameters(), 10.0)
         opt.step()
         losses.append(loss.item())
     return losses[0], min(losses[-5:])

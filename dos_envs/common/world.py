@@ -18,9 +18,10 @@ from dos_envs.common.geometry import box_corners, boxes_overlap
 from dos_envs.common.layout import Layout
 from dos_envs.common.path import Path
 from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
+from dos_envs.contract import EGO_SIZE
 
 # Actor sizes: (length, width, height) [m]
-CAR_SIZE = (4.6, 1.9, 1.5)
+CAR_SIZE = EGO_SIZE  # the ego is a sedan like the others
 VAN_SIZE = (5.2, 2.0, 2.2)
 TRUCK_SIZE = (10.0, 2.5, 3.6)
 PEDESTRIAN_SIZE = (0.5, 0.5, 1.75)

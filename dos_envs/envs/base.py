@@ -19,9 +19,8 @@ from dos_envs.common.path import Path
 from dos_envs.common.render import render_top_down
 from dos_envs.common.scene import ActorKind, Ground, LightState
 from dos_envs.common.world import World
+from dos_envs.contract import COMMANDS, NUM_CASES
 
-NUM_CASES = 25
-COMMANDS = ("follow", "left", "right", "straight")  # navigation command index = position here
 
 
 @dataclass

@@ -10,8 +10,7 @@ import copy
 import math
 from typing import Any
 
-CAMERA_NAMES: tuple[str, ...] = ("front", "left", "right", "rear", "focus")
-LIDAR_NAME = "lidar"
+from dos_envs.contract import CAMERA_NAMES, LIDAR_NAME
 SENSOR_NAMES: tuple[str, ...] = (*CAMERA_NAMES, LIDAR_NAME)
 
 _ROOF_FRONT = (1.3, 0.0, 1.6)  # camera mount relative to the ego centre (x forward, y left, z up from ground)

@@ -38,7 +38,7 @@ from experts.dataset.index import SHARD_DIR, append_entry, reconcile, summarize
 from experts.dataset.recorder import EpisodeRecorder
 from experts.dataset.shard import SHARD_SUFFIX, remove_stale_tmp, write_shard
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: BEV heading as sin/cos (8 channels), occupancy_hidden
 SETTINGS_NAME = "dataset.json"
 SOURCES = ("procedural", "case")
 
@@ -212,7 +212,7 @@ def collect(args: Args) -> dict[str, dict[str, Any]]:
     """Collect every episode of `args` not yet in `args.out`; returns the final index (name -> entry)."""
     root = Path(args.out)
     root.mkdir(parents=True, exist_ok=True)
-    settings = {k: getattr(args, k) for k in CONTENT_SETTINGS}
+    settings = {k: getattr(args, k) for k in CONTENT_SETTINGS} | {"format_version": FORMAT_VERSION}
     check_settings(root, settings)
     remove_stale_tmp(root)
     done = reconcile(root)

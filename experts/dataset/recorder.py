@@ -6,9 +6,10 @@ Per-frame arrays the recorder adds to the shard layout of `shard.py` (T frames):
     expert_action (T, 2) float32: the expert's clean action (the imitation target)
     executed_action (T, 2) float32: what was sent to the simulator (expert + injected noise)
     noise_active (T,) bool: noise was added to the executed action at this frame
-    bev_map (T, 7, 50, 50), occupancy (T, 4, 50, 50) float32, future_valid (T, 4) bool,
+    bev_map (T, 8, 50, 50), occupancy (T, 4, 50, 50) float32, future_valid (T, 4) bool,
     waypoints (T, 4, 2) float32                                                            - `dos_envs.labels`
-    actor_visible (M,) bool, rows aligned with the packed actors: visible to the ego's sensors (when recorded)
+    actor_visible (M,) bool, rows aligned with the packed actors: visible to the ego's sensors, and
+    occupancy_hidden (T, 4, 50, 50) bool: the future occupancy of the actors hidden at t  - when recorded
     label_clean (T,) bool: no noise was executed from t until the last waypoint, so the waypoints of
         frame t are the expert's own intention (mask the waypoint loss with it; the action label is always clean)
 """
@@ -68,8 +69,11 @@ class EpisodeRecorder:
             raise ValueError("an episode needs at least one frame")
         out = {**pack_scenes(self.scenes), **pack_roadmap(roadmap)}
         out.update({k: np.array(v, dtype=FRAME_FIELDS[k]) for k, v in self.rows.items()})
-        per_frame = [labels.build_labels(self.scenes, t, self.frame_rate) for t in range(len(self.scenes))]
-        out.update({k: np.stack([f[k] for f in per_frame]) for k in LABEL_KEYS})
+        hidden = [s.actors.id[~v] for s, v in zip(self.scenes, self.visible)] if self.record_visibility else None
+        per_frame = [labels.build_labels(self.scenes, t, self.frame_rate, hidden_ids=None if hidden is None else hidden[t])
+                     for t in range(len(self.scenes))]
+        keys = (*LABEL_KEYS, "occupancy_hidden") if self.record_visibility else LABEL_KEYS
+        out.update({k: np.stack([f[k] for f in per_frame]) for k in keys})
         if self.record_visibility:
             out["actor_visible"] = np.concatenate(self.visible)
         out["label_clean"] = clean_horizon(out["noise_active"], self.frame_rate)

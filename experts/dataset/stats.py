@@ -8,10 +8,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from dos_envs.common.scene import LightState
+from dos_envs.contract import COMMANDS as COMMAND_NAMES
 from experts.dataset.args import parse_args
 from experts.dataset.index import read_index
 
-COMMANDS = {0: "follow", 1: "left", 2: "right", 3: "straight"}
+COMMANDS = dict(enumerate(COMMAND_NAMES))
 
 
 @dataclass

@@ -1,7 +1,7 @@
 """`ClipDataset`: clips of consecutive frames for ReasonNet's temporal module, with every label and sensor.
 
-A clip is `clip_len` consecutive frames of one episode (default CLIP_LEN = T_s·τ + 4 = 12: the short-term
-memory bank spans T_s·τ = 8 frames, plus history for the long-term buffer). Each item is a dict of tensors
+A clip is `clip_len` consecutive frames of one episode (a trainer takes its length from the model: memory
+burn-in plus supervised frames; see `reasonnet_agent/data.py`). Each item is a dict of tensors
 with a leading time axis (clip_len, ...): every per-frame array of the shard (measurements, actions, labels,
 `label_clean`, the ego pose) plus, when a `render` callable is given, the sensors it returns for each frame
 from the stored scene and the episode's road map (`render(scene, roadmap) -> dict[str, ndarray]`, e.g.
@@ -27,8 +27,6 @@ from dos_envs.common.scene import RoadMap, Scene
 from experts.dataset.index import read_index
 from experts.dataset.shard import Shard, ShardError, file_sha256
 
-T_S, TAU = 4, 2  # DESIGN §7: short-term buffer size and memory update interval
-CLIP_LEN = T_S * TAU + 4
 # Per-episode arrays that are not per-frame values (the packed actors and the road map).
 _EPISODE_KEYS = ("actor_offsets", "roadmap_grid", "roadmap_origin")
 Renderer = Callable[[Scene, RoadMap], Mapping[str, np.ndarray]]
@@ -53,14 +51,16 @@ class SensorRenderer:
 
 
 class ClipDataset(Dataset):
-    """Clips of `clip_len` frames every `stride` frames from the episodes of a collected dataset root."""
+    """Clips of `clip_len` frames every `stride` frames from the episodes of a collected dataset root
+    (those of `scenarios`, and those `select(index_entry)` accepts)."""
 
-    def __init__(self, root: str | os.PathLike, clip_len: int = CLIP_LEN, stride: int = 1,
+    def __init__(self, root: str | os.PathLike, clip_len: int, stride: int = 1,
                  render: Renderer | None = None, scenarios: Sequence[str] | None = None,
-                 cache_shards: int = 4, verify: bool = False):
+                 cache_shards: int = 4, verify: bool = False, select: Callable[[dict], bool] | None = None):
         self.root = Path(root)
         self.clip_len, self.render, self.cache_shards, self.verify = clip_len, render, cache_shards, verify
-        self.entries = [e for e in read_index(self.root) if scenarios is None or e["scenario"] in scenarios]
+        self.entries = [e for e in read_index(self.root) if (scenarios is None or e["scenario"] in scenarios)
+                        and (select is None or select(e))]
         starts = [(i, s) for i, e in enumerate(self.entries) for s in range(0, e["frames"] - clip_len + 1, stride)]
         self.clips = np.array(starts, dtype=np.int64).reshape(-1, 2)
         self._cache: OrderedDict[int, Shard] = OrderedDict()

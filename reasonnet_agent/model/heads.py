@@ -7,10 +7,11 @@ import math
 import torch
 from torch import nn
 
+from dos_envs.contract import NUM_LIGHT_STATES
+from dos_envs.labels import BEV_CHANNELS  # heat, offset x/y, length, width, heading sin/cos, speed
+
 from ..config import ReasonNetConfig
 from .common import mlp
-
-BEV_CHANNELS = 7  # heat, offset_x, offset_y, length, width, heading, speed (DESIGN §5)
 
 
 class GridHead(nn.Module):
@@ -35,7 +36,7 @@ class GridHead(nn.Module):
 
 
 class BEVMapHead(GridHead):
-    """One-stage CenterPoint head: (B, C, h, w) -> (B, 7, H, W) with channel 0 an object probability."""
+    """One-stage CenterPoint head: (B, C, h, w) -> (B, 8, H, W) with channel 0 an object probability."""
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__(cfg.dim, BEV_CHANNELS, cfg.feature_stride, prior_channels=1)
@@ -46,7 +47,7 @@ class BEVMapHead(GridHead):
 
 
 def cell_objectness(bev_map: torch.Tensor, stride: int) -> torch.Tensor:
-    """Object probability per feature-grid cell: (B, 7, H, W) -> (B, h*w). A feature cell is an
+    """Object probability per feature-grid cell: (B, 8, H, W) -> (B, h*w). A feature cell is an
     object if any of its stride x stride BEV cells is."""
     return nn.functional.max_pool2d(bev_map[:, :1], stride).flatten(1)
 
@@ -56,7 +57,7 @@ class SignHead(nn.Module):
 
     def __init__(self, cfg: ReasonNetConfig, in_dim: int) -> None:
         super().__init__()
-        self.net = mlp([in_dim, cfg.dim, cfg.num_light_states + 1])
+        self.net = mlp([in_dim, cfg.dim, NUM_LIGHT_STATES + 1])
 
     def forward(self, feat: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         out = self.net(feat)

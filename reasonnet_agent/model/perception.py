@@ -12,11 +12,12 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from dos_envs.contract import CAMERA_NAMES as CAMERAS
+from dos_envs.contract import COMMANDS
+
 from ..bev_grid import cell_centre, ego_to_cell
 from ..config import ReasonNetConfig
 from .common import conv_bn_relu, grid_encoding, transformer_decoder, transformer_encoder
-
-CAMERAS = ("front", "left", "right", "rear", "focus")
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -143,7 +144,7 @@ class Perception(nn.Module):
         self.image_proj = nn.Conv2d(self.image_backbone.out_channels, cfg.dim, 1)
         self.sensor_embed = nn.Parameter(torch.randn(len(CAMERAS), cfg.dim) * 0.02)
         # Speed and command enter as one extra token the BEV decoder can attend to.
-        self.measurement_embed = nn.Linear(1 + cfg.num_commands, cfg.dim)
+        self.measurement_embed = nn.Linear(1 + len(COMMANDS), cfg.dim)
         self.encoder = transformer_encoder(cfg, cfg.encoder_layers)
         self.lidar_backbone = PointPillars(cfg)
         self.sign_query = nn.Parameter(torch.randn(1, cfg.dim) * 0.02)
@@ -167,7 +168,7 @@ class Perception(nn.Module):
 
     def forward(self, obs: dict[str, torch.Tensor]) -> PerceptionFeatures:
         cfg = self.cfg
-        command = nn.functional.one_hot(obs["command"].long().view(-1), cfg.num_commands).float()
+        command = nn.functional.one_hot(obs["command"].long().view(-1), len(COMMANDS)).float()
         measurement = self.measurement_embed(torch.cat([obs["speed"].view(-1, 1).float(), command], dim=1))
         memory = self.encoder(torch.cat([self.image_tokens(obs), measurement[:, None]], dim=1))
 

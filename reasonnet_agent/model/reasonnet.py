@@ -17,6 +17,8 @@ from typing import Any
 import torch
 from torch import nn
 
+from dos_envs.contract import CAMERA_NAMES
+
 from ..config import ReasonNetConfig
 from .global_reasoning import GlobalReasoning
 from .heads import BEVMapHead, SignHead, WaypointGRU, cell_objectness
@@ -25,12 +27,13 @@ from .temporal import MemoryBank, TemporalReasoning
 
 Batch = dict[str, Any]
 Outputs = dict[str, torch.Tensor]
-# The observation keys the model reads (DESIGN §4) and their rank without batch/time dims, which
-# tells an unbatched frame from a batched one.
-OBSERVATION_RANK = {
-    "front": 3, "left": 3, "right": 3, "rear": 3, "focus": 3,
-    "lidar": 2, "lidar_mask": 1, "speed": 1, "command": 0, "target_point": 1,
+# The observation keys the model reads and the shape of one frame (None: any size). A frame is
+# checked against it exactly, so a missing or extra dimension is an error, never a broadcast.
+FRAME_SHAPES: dict[str, tuple[int | None, ...]] = {
+    **{name: (None, None, 3) for name in CAMERA_NAMES},  # uint8 H x W x RGB
+    "lidar": (None, 4), "lidar_mask": (None,), "speed": (1,), "command": (), "target_point": (2,),
 }  # fmt: skip
+MEASUREMENTS = ("target_point",)  # what a forward from cached perception features still reads
 
 
 class ReasonNet(nn.Module):
@@ -77,15 +80,20 @@ class ReasonNet(nn.Module):
             self.perception.eval()  # frozen: BatchNorm statistics and dropout fixed too
         return self
 
-    def param_groups(self) -> list[dict[str, Any]]:
-        """AdamW parameter groups of the current stage; the 2D backbone gets the paper's lower lr."""
+    def param_groups(self, lr: float, lr_image_backbone: float, weight_decay: float) -> list[dict[str, Any]]:
+        """AdamW parameter groups of the current stage: the 2D backbone gets the paper's lower lr, and
+        weight decay applies to weight matrices and kernels only (norms, biases, embeddings and
+        queries, i.e. every parameter with fewer than 2 dims, are not decayed)."""
         backbone = {id(p) for p in self.perception.image_backbone.parameters()}
-        trainable = [p for p in self.parameters() if p.requires_grad]
-        groups = [
-            {"name": "image_backbone", "params": [p for p in trainable if id(p) in backbone], "lr": self.cfg.lr_image_backbone},
-            {"name": "rest", "params": [p for p in trainable if id(p) not in backbone], "lr": self.cfg.lr},
-        ]
-        return [g for g in groups if g["params"]]
+        groups = []
+        for part, part_lr in (("image_backbone", lr_image_backbone), ("rest", lr)):
+            for decayed in (True, False):
+                params = [p for n, p in self.named_parameters() if p.requires_grad and (id(p) in backbone) == (part == "image_backbone")
+                          and (p.dim() >= 2 and not _is_embedding(n)) == decayed]
+                if params:
+                    groups.append({"name": f"{part}{'' if decayed else '_no_decay'}", "params": params, "lr": part_lr,
+                                   "weight_decay": weight_decay if decayed else 0.0})
+        return groups
 
     # ----- per-frame computation -----
     def _stage1_outputs(self, feats: PerceptionFeatures, target_point: torch.Tensor) -> Outputs:
@@ -110,21 +118,34 @@ class ReasonNet(nn.Module):
         return out
 
     # ----- training: clips -----
-    def forward_clip(self, batch: Batch) -> Outputs:
-        """batch: observations with leading (B, T) dims (extra label keys are ignored).
-        Returns every output with leading (B, T) dims; memory starts empty at frame 0."""
-        obs = self.prepare(batch, leading_dims=2)
-        b, t = obs["speed"].shape[:2]
-        flat = {k: v.flatten(0, 1) for k, v in obs.items()}
-        feats = self.perception(flat)
-        target = flat["target_point"].float()
+    def forward_clip(self, batch: Batch, burn_in: int = 0, features: PerceptionFeatures | None = None) -> Outputs:
+        """Training forward over clips. batch: observations with leading (B, T) dims (extra keys are
+        ignored); with `features` (the frozen perception's output for every frame, leading dims flattened
+        to B*T, e.g. from the stage-2 cache) only `target_point` is read from it.
+
+        The memory starts empty at frame 0; the first `burn_in` frames only fill it (no outputs, no
+        gradient: truncated back-propagation). Returns every output with leading (B, T - burn_in) dims.
+        """
+        obs = self.prepare(batch, leading_dims=2, keys=MEASUREMENTS if features is not None else None)
+        b, t = obs["target_point"].shape[:2]
+        if not 0 <= burn_in < t:
+            raise ValueError(f"burn_in must be in [0, {t}) for clips of {t} frames, got {burn_in}")
+        target = obs["target_point"].float()  # (B, T, 2)
+        if features is None:
+            with torch.no_grad() if self.stage == 2 else torch.enable_grad():  # frozen in stage 2
+                features = self.perception({k: v.flatten(0, 1) for k, v in obs.items()})
         if self.stage == 1:
-            return {k: v.unflatten(0, (b, t)) for k, v in self._stage1_outputs(feats, target).items()}
+            if burn_in:
+                raise ValueError("stage 1 has no memory: burn_in must be 0")
+            return {k: v.unflatten(0, (b, t)) for k, v in self._stage1_outputs(features, target.flatten(0, 1)).items()}
         memory = MemoryBank(self.cfg)
-        frames = [self._reason(_frame(feats, b, i), target.view(b, t, 2)[:, i], memory, i) for i in range(t)]
+        with torch.no_grad():
+            for i in range(burn_in):
+                self._reason(_frame(features, b, i), target[:, i], memory, i)
+        frames = [self._reason(_frame(features, b, i), target[:, i], memory, i) for i in range(burn_in, t)]
         return {k: torch.stack([f[k] for f in frames], dim=1) for k in frames[0]}
 
-    forward = forward_clip
+    forward = forward_clip  # so DistributedDataParallel wraps the training forward
 
     # ----- streaming inference -----
     def reset(self) -> None:
@@ -148,17 +169,32 @@ class ReasonNet(nn.Module):
         self.frame_index += 1
         return out
 
-    def prepare(self, obs: Batch, leading_dims: int) -> dict[str, torch.Tensor]:
-        """Raw observation arrays -> tensors on the model's device with `leading_dims` batch dims
-        (a single unbatched frame gets them added). Image and LiDAR preprocessing is in Perception."""
+    def prepare(self, obs: Batch, leading_dims: int, keys: tuple[str, ...] | None = None) -> dict[str, torch.Tensor]:
+        """Raw observation arrays -> tensors on the model's device with `leading_dims` leading dims
+        ((B,) for streaming, (B, T) for clips). Streaming also takes one unbatched frame. Any other
+        shape raises an error naming the key and both shapes. Image/LiDAR preprocessing is in Perception."""
         device = next(self.parameters()).device
-        out = {}
-        for key, rank in OBSERVATION_RANK.items():
+        out, lead = {}, None
+        for key in keys or FRAME_SHAPES:
+            frame = FRAME_SHAPES[key]
+            if key not in obs:
+                raise KeyError(f"observation has no {key!r} (keys: {sorted(obs)})")
             x = torch.as_tensor(obs[key])  # numpy arrays, tensors and Python scalars alike
-            while x.dim() < rank + leading_dims:
-                x = x.unsqueeze(0)
+            if leading_dims == 1 and x.dim() == len(frame):
+                x = x.unsqueeze(0)  # one unbatched frame
+            fits = x.dim() == leading_dims + len(frame) and all(n in (None, m) for n, m in zip(frame, x.shape[leading_dims:]))
+            expected = "(" + ", ".join(("B", "T")[:leading_dims] + tuple("*" if n is None else str(n) for n in frame)) + ")"
+            if not fits or (lead is not None and tuple(x.shape[:leading_dims]) != lead):
+                got = f"shape {tuple(x.shape)}" + (f" with leading dims {lead} elsewhere" if fits else "")
+                raise ValueError(f"observation {key!r} has {got}; the model expects {expected}")
+            lead = tuple(x.shape[:leading_dims])
             out[key] = x.to(device)
         return out
+
+
+def _is_embedding(name: str) -> bool:
+    """Learned embeddings and queries (2-D parameters that are not weights of a layer)."""
+    return name.rsplit(".", 1)[-1] in ("sensor_embed", "sign_query", "waypoint_queries", "node_type", "queries")
 
 
 def _frame(feats: PerceptionFeatures, b: int, t: int) -> PerceptionFeatures:

@@ -1,0 +1,33 @@
+# Stage 1 (perception) of the `cpu` model on a 2-core CPU, with small camera images and a lighter LiDAR.
+# dos-collect --scenarios all --episodes 40 --workers 2 --out data/
+# dos-collect --scenarios all --episodes 0 --cases train --case-repeats 3 --workers 2 --out data/
+# dos-train --config configs/train/cpu_stage1.yaml
+model: cpu
+sensors:
+  front: {width: 128, height: 128}
+  left: {width: 64, height: 64}
+  right: {width: 64, height: 64}
+  rear: {width: 64, height: 64}
+  focus: {width: 64, height: 64}
+  lidar: {points: 4096, channels: 16, azimuth_steps: 360}
+data: data
+out: runs/cpu_stage1
+stage: 1
+epochs: 2
+warmup_epochs: 0.25
+batch_size: 32
+# The paper scales lr by batch/512 for 35 epochs over ~2M frames; a CPU run sees ~100x fewer steps, so the
+# same rule is applied relative to a batch of 32.
+lr: 1.0e-3
+lr_image_backbone: 5.0e-4
+lr_reference_batch: 32
+weight_decay: 0.07
+grad_clip: 10.0
+frame_stride: 3
+augment: true
+val_every: 8
+checkpoint_every: 200
+log_every: 20
+workers: 1
+threads: 2
+seed: 0

@@ -1,0 +1,249 @@
+"""From a collected dataset (`dos-collect`) to the model: the batch adapter, the validation split, the
+episode-blocked sampler, image augmentation and the stage-2 perception-feature cache.
+
+- `to_model(batch, burn_in)` is the one function from a `ClipDataset` batch (+ rendered sensors) to the
+  model's observations and the `Targets` of the supervised frames.
+- The split keeps every `val_every`-th procedural episode (by its number, hence by its seed) for
+  validation; the train-case episodes are always training data and the eval cases are never collected.
+- `EpisodeBlockSampler` shuffles clips within blocks of a few episodes, so a loader worker decodes each
+  shard once per epoch instead of once per clip; batches are global and each rank takes its slice.
+- Stage 2 freezes perception (eval mode, no augmentation), so its output per frame is a pure function of
+  the frame: `build_feature_cache` computes it once and `FeatureClips` serves it with the labels.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from collections.abc import Callable, Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, Sampler
+
+from dos_envs.contract import CAMERA_NAMES
+from experts.dataset.index import INDEX_NAME, read_index
+from experts.dataset.torch_dataset import ClipDataset, SensorRenderer
+
+from .losses import Targets
+from .model.perception import PerceptionFeatures
+
+SENSOR_KEYS = (*CAMERA_NAMES, "lidar", "lidar_mask")
+FEATURE_FIELDS = ("lidar", "bev", "sign", "waypoints")  # PerceptionFeatures
+
+
+class DatasetError(ValueError):
+    """A dataset the trainer cannot use; the message names the path and the problem."""
+
+
+def dataset_identity(root: str | os.PathLike) -> dict[str, Any]:
+    """What a checkpoint records of its training data: the root, the hash of its index (which holds
+    every shard's sha256) and its collection settings. Raises DatasetError for a missing or empty root."""
+    root = Path(root)
+    index = root / INDEX_NAME
+    if not root.is_dir():
+        raise DatasetError(f"dataset {root} does not exist (collect one with dos-collect --out {root})")
+    if not index.is_file():
+        raise DatasetError(f"{root} is not a dataset: no {INDEX_NAME} (collect one with dos-collect --out {root})")
+    try:
+        entries = read_index(root)
+    except ValueError as e:
+        raise DatasetError(f"dataset {root}: {e}") from None
+    if not entries:
+        raise DatasetError(f"dataset {root} is empty: its {INDEX_NAME} lists no episode")
+    settings_path = root / "dataset.json"
+    settings = json.loads(settings_path.read_text()) if settings_path.is_file() else {}
+    return {"root": str(root), "index_sha256": hashlib.sha256(index.read_bytes()).hexdigest(),
+            "episodes": len(entries), "frames": sum(e["frames"] for e in entries), "settings": settings}
+
+
+def is_validation(entry: Mapping[str, Any], val_every: int) -> bool:
+    return val_every > 0 and entry["source"] == "procedural" and entry["number"] % val_every == 0
+
+
+def clip_dataset(root: str | os.PathLike, split: str, val_every: int, clip_len: int, stride: int,
+                 sensors: Mapping[str, Any] | None) -> ClipDataset:
+    """The train or val clips of `root`; `sensors` (a sensor config) re-renders the cameras and LiDAR."""
+    if split not in ("train", "val"):
+        raise ValueError(f"split must be 'train' or 'val', got {split!r}")
+    render = None if sensors is None else SensorRenderer(dict(sensors))
+    ds = ClipDataset(root, clip_len=clip_len, stride=stride, render=render, cache_shards=EpisodeBlockSampler.BLOCK + 1,
+                     select=lambda e: is_validation(e, val_every) == (split == "val"))
+    if len(ds) == 0:
+        raise DatasetError(f"dataset {root} has no {split} clips of {clip_len} frames "
+                           f"({len(ds.entries)} {split} episodes; val_every={val_every})")
+    return ds
+
+
+def to_model(batch: Mapping[str, Any], burn_in: int = 0) -> tuple[dict[str, torch.Tensor], Targets]:
+    """A ClipDataset batch (B, T, ...) -> (observations (B, T, ...), Targets of frames burn_in..T-1).
+
+    The dataset stores speed as (B, T); the model's observation is (B, T, 1) like the env's. Waypoint
+    targets count only where the frame's future was driven without injected noise (`label_clean`) and
+    the step lies inside the episode (`future_valid`)."""
+    obs = {k: batch[k] for k in SENSOR_KEYS if k in batch}
+    obs.update(speed=batch["speed"][..., None], command=batch["command"], target_point=batch["target_point"])
+    t = slice(burn_in, None)
+    valid = batch["future_valid"][:, t].bool()
+    targets = Targets(
+        waypoints=batch["waypoints"][:, t].float(),
+        waypoint_valid=valid & batch["label_clean"][:, t, None].bool(),
+        bev_map=batch["bev_map"][:, t].float(),
+        occupancy=batch["occupancy"][:, t].float(),
+        future_valid=valid,
+        light_state=batch["light_state"][:, t].long(),
+        stop_sign=batch["stop_sign"][:, t].long(),
+        occupancy_hidden=batch["occupancy_hidden"][:, t].bool() if "occupancy_hidden" in batch else None,
+    )
+    return obs, targets
+
+
+class EpisodeBlockSampler(Sampler[list[int]]):
+    """Batches of clip indices for one rank: per epoch, episodes are shuffled, grouped in blocks of
+    BLOCK episodes, and the clips of each block shuffled; the order is cut into global batches of
+    `batch_size` (the tail is dropped) and rank r takes slice r of each. Deterministic in (seed, epoch);
+    `start` skips the batches an interrupted epoch already trained on."""
+
+    BLOCK = 4
+
+    def __init__(self, clip_episodes: np.ndarray, batch_size: int, seed: int, rank: int = 0, world: int = 1,
+                 shuffle: bool = True):
+        if batch_size % world:
+            raise ValueError(f"batch_size {batch_size} must be divisible by the {world} data-parallel ranks")
+        self.clip_episodes, self.batch_size, self.seed = np.asarray(clip_episodes), batch_size, seed
+        self.rank, self.world, self.shuffle = rank, world, shuffle
+        self.epoch, self.start = 0, 0
+
+    def order(self) -> np.ndarray:
+        if not self.shuffle:
+            return np.arange(len(self.clip_episodes))
+        rng = np.random.default_rng([self.seed, self.epoch])
+        episodes = rng.permutation(np.unique(self.clip_episodes))
+        parts = []
+        for i in range(0, len(episodes), self.BLOCK):
+            clips = np.flatnonzero(np.isin(self.clip_episodes, episodes[i : i + self.BLOCK]))
+            parts.append(rng.permutation(clips))
+        return np.concatenate(parts)
+
+    def batches_per_epoch(self) -> int:
+        return len(self.clip_episodes) // self.batch_size if self.shuffle else math.ceil(len(self.clip_episodes) / self.batch_size)
+
+    def __len__(self) -> int:
+        return self.batches_per_epoch() - self.start
+
+    def __iter__(self) -> Iterator[list[int]]:
+        order, per_rank = self.order(), self.batch_size // self.world
+        for b in range(self.start, self.batches_per_epoch()):
+            batch = order[b * self.batch_size : (b + 1) * self.batch_size]
+            yield batch[self.rank * per_rank : (self.rank + 1) * per_rank].tolist() if self.shuffle else batch.tolist()
+
+
+def augment_images(obs: dict[str, torch.Tensor], generator: torch.Generator) -> dict[str, torch.Tensor]:
+    """The appendix's image augmentation: random scaling 0.9-1.1 (zoom about the centre, same size out)
+    and colour jitter (brightness, contrast, saturation 0.8-1.2), per image. uint8 in, uint8 out."""
+    out = dict(obs)
+    for name in CAMERA_NAMES:
+        if name not in obs:
+            continue
+        x = obs[name]
+        shape = x.shape
+        img = x.reshape(-1, *shape[-3:]).permute(0, 3, 1, 2).float() / 255.0  # (N, 3, H, W)
+        n = img.shape[0]
+        u = torch.rand(n, 4, generator=generator)
+        scale = 0.9 + 0.2 * u[:, 0]
+        theta = torch.zeros(n, 2, 3)
+        theta[:, 0, 0] = theta[:, 1, 1] = 1.0 / scale
+        grid = torch.nn.functional.affine_grid(theta, list(img.shape), align_corners=False)
+        img = torch.nn.functional.grid_sample(img, grid, padding_mode="border", align_corners=False)
+        brightness, contrast, saturation = (0.8 + 0.4 * u[:, i, None, None, None] for i in (1, 2, 3))
+        img = img * brightness
+        mean = img.mean(dim=(1, 2, 3), keepdim=True)
+        img = (img - mean) * contrast + mean
+        grey = img.mean(dim=1, keepdim=True)
+        img = (img - grey) * saturation + grey
+        out[name] = (img.clamp(0, 1) * 255).round().to(torch.uint8).permute(0, 2, 3, 1).reshape(shape)
+    return out
+
+
+# ----- stage 2: perception-feature cache -----
+
+def cache_key(checkpoint_sha: str, dataset: Mapping[str, Any], sensors: Mapping[str, Any]) -> str:
+    blob = json.dumps({"checkpoint": checkpoint_sha, "index": dataset["index_sha256"], "sensors": sensors}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+@torch.no_grad()
+def build_feature_cache(model: torch.nn.Module, root: str | os.PathLike, sensors: Mapping[str, Any], cache_dir: Path,
+                        batch_size: int = 32, workers: int = 1, progress: bool = True,
+                        select: Callable[[dict], bool] | None = None) -> None:
+    """Run the frozen perception of `model` over every frame of the dataset once: one float32 .npy per
+    episode and feature (memory-mapped when read), each episode's folder renamed into place when
+    complete, so an interrupted build resumes with the episodes it has not finished."""
+    from tqdm import tqdm
+
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    ds = ClipDataset(root, clip_len=1, render=SensorRenderer(dict(sensors)), cache_shards=1, select=select)
+    todo = [i for i, e in enumerate(ds.entries) if not (cache_dir / e["name"]).is_dir()]
+    clips = np.flatnonzero(np.isin(ds.clips[:, 0], todo))  # episode-major, frames in order
+    loader = DataLoader(torch.utils.data.Subset(ds, clips.tolist()), batch_size=batch_size, num_workers=workers)
+    model.eval()
+    pending: dict[int, list[dict[str, np.ndarray]]] = {}
+    with tqdm(total=len(clips), unit="frame", desc="perception cache", disable=not progress, dynamic_ncols=True) as bar:
+        for batch in loader:
+            obs, _ = to_model(batch)
+            flat = {k: v.flatten(0, 1) for k, v in model.prepare(obs, leading_dims=2).items()}
+            feats = model.perception(flat)
+            for j, episode in enumerate(batch["episode"].tolist()):
+                pending.setdefault(episode, []).append({f: getattr(feats, f)[j].numpy() for f in FEATURE_FIELDS})
+                if len(pending[episode]) == ds.entries[episode]["frames"]:
+                    _write_episode(cache_dir / ds.entries[episode]["name"], pending.pop(episode))
+            bar.update(len(batch["episode"]))
+
+
+def _write_episode(folder: Path, frames: list[dict[str, np.ndarray]]) -> None:
+    tmp = folder.with_name(folder.name + f".{os.getpid()}.tmp")
+    tmp.mkdir(parents=True, exist_ok=True)
+    for f in FEATURE_FIELDS:
+        np.save(tmp / f"{f}.npy", np.stack([fr[f] for fr in frames]))
+    os.replace(tmp, folder)
+
+
+class FeatureClips(Dataset):
+    """A `ClipDataset` (labels and measurements, no rendering) plus the cached perception features of
+    each clip's frames under `features_<field>` keys ((T, ...) float32)."""
+
+    def __init__(self, clips: ClipDataset, cache_dir: Path):
+        self.clips, self.cache_dir = clips, cache_dir
+        missing = [e["name"] for e in clips.entries if not (cache_dir / e["name"]).is_dir()]
+        if missing:
+            raise DatasetError(f"feature cache {cache_dir} lacks {len(missing)} episode(s), e.g. {missing[0]}")
+        self._arrays: dict[int, dict[str, np.ndarray]] = {}
+
+    def __len__(self) -> int:
+        return len(self.clips)
+
+    def features(self, episode: int) -> dict[str, np.ndarray]:
+        if episode not in self._arrays:
+            folder = self.cache_dir / self.clips.entries[episode]["name"]
+            self._arrays[episode] = {f: np.load(folder / f"{f}.npy", mmap_mode="r") for f in FEATURE_FIELDS}
+        return self._arrays[episode]
+
+    def __getitem__(self, i: int) -> dict[str, Any]:
+        item = self.clips[i]
+        frames = slice(item["start"], item["start"] + self.clips.clip_len)
+        for f, arr in self.features(item["episode"]).items():
+            item[f"features_{f}"] = torch.from_numpy(np.ascontiguousarray(arr[frames]))
+        return item
+
+    def __getstate__(self):  # loader workers open their own memory maps
+        return {**self.__dict__, "_arrays": {}}
+
+
+def batch_features(batch: Mapping[str, Any]) -> PerceptionFeatures | None:
+    """The cached features of a FeatureClips batch, leading (B, T) flattened to B*T as the model wants."""
+    if "features_bev" not in batch:
+        return None
+    return PerceptionFeatures(**{f: batch[f"features_{f}"].flatten(0, 1) for f in FEATURE_FIELDS})

@@ -1,0 +1,147 @@
+"""Validation metrics of ReasonNet's predictions, accumulated over batches (`Evaluation.update`).
+
+- waypoints: ADE / FDE (m) over the valid steps of clean frames;
+- occupancy (stage 2): per horizon (+0.5 ... +2 s), IoU at p = 0.5 and average precision, for all actors
+  and split into the actors the sensors see now (`visible`) and those they do not (`occluded`).
+  A cell is a positive of a group when its coverage is >= 0.5 and (for the split) a hidden actor does or
+  does not cover it; negatives are cells no actor covers; cells only partly covered are left out.
+  AP is computed from 1000-bin score histograms, so memory does not grow with the data;
+- BEV detection AP: predicted heat-map peaks (3 x 3 max-pool, score >= 0.05), matched in score order to
+  the nearest unmatched true object centre within MATCH_RADIUS cells;
+- light-state accuracy (4 classes) and stop-sign accuracy.
+"""
+from __future__ import annotations
+
+import torch
+
+from .losses import PEAK, Targets
+
+BINS = 1000
+MATCH_RADIUS = 2.0  # cells (= metres on the 1 m grid)
+PEAK_SCORE = 0.05
+GROUPS = ("all", "visible", "occluded")
+
+
+def average_precision(pos_hist: torch.Tensor, neg_hist: torch.Tensor) -> float:
+    """AP from per-bin counts of positives and negatives (bins ordered by increasing score)."""
+    tp = pos_hist.flip(0).cumsum(0).double()
+    fp = neg_hist.flip(0).cumsum(0).double()
+    total = tp[-1]
+    if total == 0:
+        return float("nan")
+    precision = tp / (tp + fp).clamp(min=1)
+    recall_step = torch.diff(tp, prepend=tp.new_zeros(1)) / total
+    return float((precision * recall_step).sum())
+
+
+def ranked_ap(scores: torch.Tensor, is_tp: torch.Tensor, positives: int) -> float:
+    if positives == 0:
+        return float("nan")
+    order = scores.argsort(descending=True)
+    tp = is_tp[order].double().cumsum(0)
+    precision = tp / torch.arange(1, len(tp) + 1, dtype=torch.double)
+    return float((precision * is_tp[order].double()).sum() / positives)
+
+
+def heat_peaks(heat: torch.Tensor) -> torch.Tensor:
+    """(N, H, W) heat -> (N, H, W) bool local maxima above PEAK_SCORE."""
+    pooled = torch.nn.functional.max_pool2d(heat[:, None], 3, 1, 1)[:, 0]
+    return (heat == pooled) & (heat >= PEAK_SCORE)
+
+
+class Evaluation:
+    """Accumulates the metrics of (outputs, targets) pairs with the same leading dims."""
+
+    def __init__(self, future_steps: int):
+        self.steps = future_steps
+        self.sums = {"ade": 0.0, "fde": 0.0, "wp_frames": 0, "light_ok": 0, "stop_ok": 0, "frames": 0}
+        self.occ = {g: torch.zeros(future_steps, 2, BINS, dtype=torch.long) for g in GROUPS}  # [step, pos/neg, bin]
+        self.iou = {g: torch.zeros(future_steps, 3, dtype=torch.long) for g in GROUPS}  # [step, tp/fp/fn]
+        self.det_scores: list[torch.Tensor] = []
+        self.det_tp: list[torch.Tensor] = []
+        self.det_positives = 0
+
+    @torch.no_grad()
+    def update(self, outputs: dict[str, torch.Tensor], targets: Targets) -> None:
+        lead = targets.light_state.shape
+        flat = lambda x: x.reshape(-1, *x.shape[len(lead):])  # noqa: E731
+        err = (flat(outputs["waypoints"]) - flat(targets.waypoints)).norm(dim=-1)  # (N, T_f)
+        valid = flat(targets.waypoint_valid)
+        full = valid.all(-1)  # frames whose every step is a clean, real target
+        self.sums["ade"] += float(err[full].mean(-1).sum())
+        self.sums["fde"] += float(err[full][:, -1].sum())
+        self.sums["wp_frames"] += int(full.sum())
+        self.sums["light_ok"] += int((flat(outputs["light_logits"]).argmax(-1) == flat(targets.light_state)).sum())
+        self.sums["stop_ok"] += int(((flat(outputs["stop_logit"]) > 0).long() == flat(targets.stop_sign)).sum())
+        self.sums["frames"] += int(targets.light_state.numel())
+        self._detection(flat(outputs["bev_map"])[:, 0], flat(targets.bev_map)[:, 0])
+        if "occupancy" in outputs:
+            self._occupancy(flat(outputs["occupancy"]), flat(targets.occupancy), flat(targets.future_valid),
+                            None if targets.occupancy_hidden is None else flat(targets.occupancy_hidden))
+
+    def _occupancy(self, pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, hidden: torch.Tensor | None) -> None:
+        bins = (pred.clamp(0, 1) * (BINS - 1)).round().long()
+        negative = (target == 0) & valid[..., None, None]
+        positive = (target >= 0.5) & valid[..., None, None]
+        groups = {"all": positive}
+        if hidden is not None:
+            groups.update(visible=positive & ~hidden, occluded=positive & hidden)
+        above = pred >= 0.5
+        for g, pos in groups.items():
+            for k in range(self.steps):
+                b, p, n = bins[:, k], pos[:, k], negative[:, k]
+                self.occ[g][k, 0] += torch.bincount(b[p], minlength=BINS)
+                self.occ[g][k, 1] += torch.bincount(b[n], minlength=BINS)
+                a = above[:, k]
+                self.iou[g][k] += torch.stack([(a & p).sum(), (a & n).sum(), (~a & p).sum()])
+
+    def _detection(self, heat: torch.Tensor, target_heat: torch.Tensor) -> None:
+        peaks = heat_peaks(heat)
+        for i in range(heat.shape[0]):
+            pred = peaks[i].nonzero().float()
+            truth = (target_heat[i] >= PEAK).nonzero().float()
+            scores = heat[i][peaks[i]]
+            self.det_positives += len(truth)
+            tp = torch.zeros(len(pred), dtype=torch.bool)
+            if len(truth) and len(pred):
+                dist = torch.cdist(pred, truth)
+                taken = torch.zeros(len(truth), dtype=torch.bool)
+                for j in scores.argsort(descending=True).tolist():
+                    d = dist[j].masked_fill(taken, float("inf"))
+                    best = int(d.argmin())
+                    if d[best] <= MATCH_RADIUS:
+                        taken[best] = tp[j] = True
+            self.det_scores.append(scores)
+            self.det_tp.append(tp)
+
+    def summary(self) -> dict[str, float]:
+        s, out = self.sums, {}
+        frames = max(s["frames"], 1)
+        out["waypoint_ade_m"] = s["ade"] / max(s["wp_frames"], 1)
+        out["waypoint_fde_m"] = s["fde"] / max(s["wp_frames"], 1)
+        out["light_accuracy"] = s["light_ok"] / frames
+        out["stop_sign_accuracy"] = s["stop_ok"] / frames
+        out["bev_detection_ap"] = ranked_ap(torch.cat(self.det_scores) if self.det_scores else torch.zeros(0),
+                                            torch.cat(self.det_tp) if self.det_tp else torch.zeros(0, dtype=torch.bool),
+                                            self.det_positives)
+        for g in GROUPS:
+            if not self.occ[g].any():
+                continue
+            for k in range(self.steps):
+                horizon = f"{0.5 * (k + 1):.1f}s"
+                tp, fp, fn = self.iou[g][k].tolist()
+                out[f"occupancy_iou_{g}_{horizon}"] = tp / max(tp + fp + fn, 1)
+                out[f"occupancy_ap_{g}_{horizon}"] = average_precision(self.occ[g][k, 0], self.occ[g][k, 1])
+        out["frames"] = s["frames"]
+        return out
+
+
+def metrics_table(columns: dict[str, dict[str, float]]) -> str:
+    """Markdown table: one row per metric, one column per evaluated model."""
+    names = list(columns)
+    keys = [k for k in next(iter(columns.values())) if k != "frames"]
+    lines = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
+    for k in keys:
+        lines.append(f"| {k} | " + " | ".join(f"{columns[n].get(k, float('nan')):.3f}" for n in names) + " |")
+    lines.append("| frames | " + " | ".join(str(int(columns[n].get("frames", 0))) for n in names) + " |")
+    return "\n".join(lines)
