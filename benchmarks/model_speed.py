@@ -1,10 +1,10 @@
-"""ReasonNet speed on this machine: parameter counts, training frames/s, streaming ms/frame.
+"""ReasonNet speed on this machine: parameter counts and streaming ms/frame (training: train_speed.py).
 
     python benchmarks/model_speed.py                 # tiny and small, 2 threads
-    python benchmarks/model_speed.py --configs paper --batch 1 --clip 2 --iters 1 --frames 3  # ~11 GB RAM at batch 2 x 4
+    python benchmarks/model_speed.py --configs paper --frames 3
 
-Inputs are synthetic tensors with the observation shapes of DESIGN §4 (front 224^2, other cameras
-128^2, 16384 LiDAR points). Training is one AdamW step per clip of (batch x clip) frames.
+Inputs are synthetic tensors with the env's default observation shapes (front 224^2, other cameras
+128^2, 16384 LiDAR points).
 """
 
 from __future__ import annotations
@@ -15,30 +15,12 @@ import time
 
 import torch
 
-from reasonnet_agent import ReasonNet, get_config, reasonnet_loss
-from reasonnet_agent.synthetic import synthetic_labels, synthetic_observation
+from reasonnet_agent import ReasonNet, get_config
+from reasonnet_agent.synthetic import synthetic_observation
 
 
 def count(params) -> str:
     return f"{sum(p.numel() for p in params) / 1e6:.2f}M"
-
-
-def training_fps(name: str, stage: int, batch: int, clip: int, iters: int) -> float:
-    cfg = get_config(name)
-    model = ReasonNet(cfg, stage=stage).train()
-    obs = synthetic_observation((batch, clip))
-    labels = synthetic_labels(cfg, (batch, clip))
-    opt = torch.optim.AdamW(model.param_groups(), weight_decay=cfg.weight_decay)
-    times = []
-    for _ in range(iters + 1):  # the first iteration warms up allocators and is not timed
-        start = time.perf_counter()
-        loss, _ = reasonnet_loss(model.forward_clip(obs), labels, cfg)
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
-        opt.step()
-        times.append(time.perf_counter() - start)
-    return batch * clip / statistics.median(times[1:])
 
 
 def streaming_ms(name: str, frames: int) -> float:
@@ -60,9 +42,6 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--configs", nargs="+", default=["tiny", "small"])
     parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--batch", type=int, default=2)
-    parser.add_argument("--clip", type=int, default=4)
-    parser.add_argument("--iters", type=int, default=3)
     parser.add_argument("--frames", type=int, default=30)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -70,15 +49,11 @@ def main() -> None:
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")
 
     print("\nparameters (total | stage 1 trains | stage 2 trains)")
-    for name in ("paper", "small", "tiny"):
+    for name in ("paper", "small", "cpu", "tiny"):
         model = ReasonNet(get_config(name))
         stage1, stage2 = ([p for m in model.stage_modules(s) for p in m.parameters()] for s in (1, 2))
         print(f"  {name:6s} {count(model.parameters()):>8s} | {count(stage1):>8s} | {count(stage2):>8s}")
 
-    print(f"\ntraining (batch {args.batch} x clip {args.clip}, frames/s)")
-    for name in args.configs:
-        fps = [training_fps(name, stage, args.batch, args.clip, args.iters) for stage in (1, 2)]
-        print(f"  {name:6s} stage 1 {fps[0]:6.1f}   stage 2 {fps[1]:6.1f}")
 
     print("\nstreaming inference (batch 1, memory full, ms/frame)")
     for name in args.configs:

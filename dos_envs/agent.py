@@ -1,4 +1,4 @@
-"""The one interface every agent the benchmark runs implements (DESIGN §8)."""
+"""The one interface every agent the benchmark runs implements (design §8)."""
 from __future__ import annotations
 
 from typing import Any

@@ -1,4 +1,4 @@
-"""Privileged training labels (DESIGN §5), computed from a recorded episode (a list of `Scene`s at 10 Hz).
+"""Privileged training labels (design §5), computed from a recorded episode (a list of `Scene`s at 10 Hz).
 
 Grid convention (used by every BEV label here and by everything that consumes them):
     ego frame of the labelled frame t: x forward, y left, metres.

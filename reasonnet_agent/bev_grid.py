@@ -4,7 +4,7 @@ Ego frame: x forward, y left (metres). The grid has H rows and W columns at `res
     row = floor((x + H_b) / resolution)          x in [-H_b, H * resolution - H_b)
     col = floor((y + W * resolution / 2) / resolution)   y in [-W/2, W/2) metres
 so row 0 is the rearmost strip and column 0 the rightmost one. Tensors are laid out (..., H, W) =
-(..., row, col), matching the labels of DESIGN §5 ("row index = x cell, col = y cell").
+(..., row, col), matching the labels of dos_envs/labels.py ("row index = x cell, col = y cell").
 """
 
 from __future__ import annotations

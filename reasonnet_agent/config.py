@@ -22,7 +22,7 @@ SELECTION_STRATEGIES = ("full", "object", "usage", "random")
 
 @dataclass(frozen=True)
 class ReasonNetConfig:
-    # --- BEV grid (DESIGN §5; conventions in reasonnet_agent/bev_grid.py) ---
+    # --- BEV grid (the labels of dos_envs/labels.py; conventions in reasonnet_agent/bev_grid.py) ---
     bev_h: int = 50  # H: cells along x (forward); row index
     bev_w: int = 50  # W: cells along y (left); column index
     bev_resolution: float = 1.0  # metres per cell
@@ -67,7 +67,7 @@ class ReasonNetConfig:
     gat_heads: int = 4
     occupancy_decoder_layers: int = 3  # K_opy
 
-    # --- losses (DESIGN §7) ---
+    # --- losses (the paper's appendix) ---
     weight_sign: float = 0.2
     weight_waypoints: float = 0.4
     weight_bev: float = 0.4

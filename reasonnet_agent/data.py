@@ -26,6 +26,7 @@ from torch.utils.data import DataLoader, Dataset, Sampler
 
 from dos_envs.contract import CAMERA_NAMES
 from experts.dataset.index import INDEX_NAME, read_index
+from experts.dataset.shard import file_sha256
 from experts.dataset.torch_dataset import ClipDataset, SensorRenderer
 
 from .losses import Targets
@@ -41,7 +42,8 @@ class DatasetError(ValueError):
 
 def dataset_identity(root: str | os.PathLike) -> dict[str, Any]:
     """What a checkpoint records of its training data: the root, the hash of its index (which holds
-    every shard's sha256) and its collection settings. Raises DatasetError for a missing or empty root."""
+    every shard's sha256) and its collection settings. Raises DatasetError for a missing or empty root
+    and for a shard that is missing or does not match its hash."""
     root = Path(root)
     index = root / INDEX_NAME
     if not root.is_dir():
@@ -54,6 +56,13 @@ def dataset_identity(root: str | os.PathLike) -> dict[str, Any]:
         raise DatasetError(f"dataset {root}: {e}") from None
     if not entries:
         raise DatasetError(f"dataset {root} is empty: its {INDEX_NAME} lists no episode")
+    for e in entries:  # a corrupt shard is named now, not deep inside a loader worker mid-epoch
+        shard = root / e["path"]
+        if not shard.is_file():
+            raise DatasetError(f"dataset {root}: shard {shard} listed in {INDEX_NAME} is missing")
+        if file_sha256(shard) != e["sha256"]:
+            raise DatasetError(f"dataset {root}: shard {shard} is corrupt (its sha256 differs from {INDEX_NAME}); "
+                               f"rerun the dos-collect command to re-collect it")
     settings_path = root / "dataset.json"
     settings = json.loads(settings_path.read_text()) if settings_path.is_file() else {}
     return {"root": str(root), "index_sha256": hashlib.sha256(index.read_bytes()).hexdigest(),
@@ -235,7 +244,7 @@ class FeatureClips(Dataset):
         item = self.clips[i]
         frames = slice(item["start"], item["start"] + self.clips.clip_len)
         for f, arr in self.features(item["episode"]).items():
-            item[f"features_{f}"] = torch.from_numpy(np.ascontiguousarray(arr[frames]))
+            item[f"features_{f}"] = torch.from_numpy(np.array(arr[frames]))  # a copy: the map is read-only
         return item
 
     def __getstate__(self):  # loader workers open their own memory maps

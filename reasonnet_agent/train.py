@@ -2,8 +2,8 @@
 
     dos-train --config configs/train/cpu_stage1.yaml [key=value ...] [--resume]   # perception
     dos-train --config configs/train/cpu_stage2.yaml                              # reasoning (init: stage 1)
-    dos-train eval --checkpoint runs/cpu_stage2/model.pt [--split val]             # validation metrics
-    dos-train eval --config configs/train/cpu_stage2.yaml --untrained             # same, untrained weights
+    dos-train eval --checkpoint runs/cpu_stage2/model.pt --untrained              # validation metrics, beside
+                                                                                  # an untrained model's
     dos-train plot --run runs/cpu_stage2                                          # curves.png
     torchrun --nproc_per_node 2 -m reasonnet_agent.train --config ...             # data-parallel (DDP)
 
@@ -36,7 +36,7 @@ import yaml
 from dos_envs.sensors.config import resolve_config
 
 from .checkpoint import CheckpointError, load_model, model_state, read_checkpoint, save_checkpoint
-from .config import get_config
+from .config import config_from_dict, get_config
 from .data import (DatasetError, EpisodeBlockSampler, FeatureClips, augment_images, batch_features, build_feature_cache,
                    cache_key, clip_dataset, dataset_identity, is_validation, to_model)
 from .losses import reasonnet_loss
@@ -390,20 +390,31 @@ class Logger:
 
 # ----- commands -----
 
-def evaluate(checkpoint: str | None, config: str | None, overrides: list[str], split: str, untrained: bool) -> dict[str, float]:
-    """Validation metrics of a checkpoint, or of an untrained model of a train config (perception and
-    reasoning freshly initialised), on a split of the run's dataset."""
-    if untrained:
-        tc = load_train_config(config, overrides)
-        torch.manual_seed(tc.seed)
-        cfg = get_config(tc.model, **tc.model_overrides) if tc.stage == 1 or not tc.init else load_model(tc.init)[0].cfg
-        model, sensors = ReasonNet(cfg, stage=tc.stage), tc.sensors or (read_checkpoint(tc.init)["sensors"] if tc.init else {})
-    else:
-        if not checkpoint:
-            raise ValueError("dos-train eval needs --checkpoint PATH (or --config ... --untrained)")
+def evaluate(checkpoint: str | None, config: str | None, overrides: list[str], split: str,
+             untrained: bool) -> dict[str, dict[str, float]]:
+    """Validation metrics on a split of the run's dataset: of a checkpoint, and/or (`untrained`) of a freshly
+    initialised model of the same train config (that of --config, else the checkpoint's). name -> metrics."""
+    if not checkpoint and not (untrained and config):
+        raise ValueError("dos-train eval needs --checkpoint PATH, or --config PATH --untrained")
+    columns = {}
+    if checkpoint:
         model, meta = load_model(checkpoint)
         tc = load_train_config(None, overrides, base=meta["train_config"])
-        sensors = meta["sensors"]
+        columns[Path(checkpoint).parent.name + "/" + Path(checkpoint).name] = _validate(tc, model, meta["sensors"], split)
+    if untrained:
+        tc = load_train_config(config, overrides) if config else tc
+        torch.manual_seed(tc.seed)
+        if tc.stage == 1:
+            cfg, sensors = get_config(tc.model, **tc.model_overrides), tc.sensors
+        else:
+            meta = read_checkpoint(tc.init)
+            cfg = dataclasses.replace(config_from_dict(meta["model_config"]), **tc.model_overrides)
+            sensors = meta["sensors"]
+        columns["untrained"] = _validate(tc, ReasonNet(cfg, stage=tc.stage), sensors, split)
+    return columns
+
+
+def _validate(tc: TrainConfig, model: ReasonNet, sensors: dict[str, Any], split: str) -> dict[str, float]:
     run = Run(tc, model=(model.eval(), sensors), splits=(split,))
     return run.validate(run.sets[split])
 
@@ -478,7 +489,8 @@ def main(argv: list[str] | None = None) -> None:
     if command == "eval":
         parser.add_argument("--checkpoint", help="a dos-train checkpoint (model.pt or checkpoints/last.pt)")
         parser.add_argument("--split", default="val", choices=("val", "train"))
-        parser.add_argument("--untrained", action="store_true", help="score a freshly initialised model of --config")
+        parser.add_argument("--untrained", action="store_true",
+                            help="also score a freshly initialised model of --config (default: the checkpoint's config)")
         parser.add_argument("--json", help="also write the metrics to this file")
     if command == "plot":
         parser.add_argument("--run", required=True, help="a run folder (out= of dos-train)")
@@ -487,10 +499,10 @@ def main(argv: list[str] | None = None) -> None:
         if command == "plot":
             print(plot(args.run))
         elif command == "eval":
-            metrics = evaluate(args.checkpoint, args.config, args.overrides, args.split, args.untrained)
-            print(metrics_table({"untrained" if args.untrained else Path(args.checkpoint).name: metrics}))
+            columns = evaluate(args.checkpoint, args.config, args.overrides, args.split, args.untrained)
+            print(metrics_table(columns))
             if args.json:
-                Path(args.json).write_text(json.dumps(metrics, indent=1))
+                Path(args.json).write_text(json.dumps(columns, indent=1))
         else:
             tc = load_train_config(args.config, args.overrides)
             dist = init_distributed()

@@ -1,4 +1,4 @@
-"""The four DOS environments (DESIGN §2): API conformance, determinism, cases, bad input, expert, info."""
+"""The four DOS environments (design §2): API conformance, determinism, cases, bad input, expert, info."""
 from __future__ import annotations
 
 import subprocess

@@ -1,4 +1,4 @@
-"""Privileged labels (DESIGN §5) on hand-placed scenes."""
+"""Privileged labels (design §5) on hand-placed scenes."""
 from __future__ import annotations
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""CARLA leaderboard 1.0 scoring (DESIGN §3): unit tests on hand-built event lists, plus one end-to-end run."""
+"""CARLA leaderboard 1.0 scoring (design §3): unit tests on hand-built event lists, plus one end-to-end run."""
 from __future__ import annotations
 
 import gymnasium as gym

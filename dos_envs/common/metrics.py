@@ -1,4 +1,4 @@
-"""CARLA leaderboard 1.0 scoring, computed from an episode's event list (DESIGN §3).
+"""CARLA leaderboard 1.0 scoring, computed from an episode's event list (design §3).
 
 The environment records raw events while it runs; `score_episode` turns them into the route's metrics,
 so a saved event list can be re-scored offline with exactly the same rules.

@@ -21,7 +21,7 @@ class ActorKind(IntEnum):
 
 
 class LightState(IntEnum):
-    """Traffic-light state, also the label class of DESIGN §5 (none/red/yellow/green)."""
+    """Traffic-light state, also the label class of design §5 (none/red/yellow/green)."""
 
     NONE = 0
     RED = 1

@@ -1,4 +1,4 @@
-"""dos-collect: drive the privileged expert through DOS scenarios and write the training dataset (DESIGN §6).
+"""dos-collect: drive the privileged expert through DOS scenarios and write the training dataset (design §6).
 
     dos-collect --scenarios all --episodes 100 --workers 8 --out data/        # procedural variants
     dos-collect --scenarios all --episodes 0 --cases train --case-repeats 20 --out data/   # train cases 0-4

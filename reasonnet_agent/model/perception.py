@@ -1,6 +1,6 @@
 """Perception module (paper §3.1): 2D image backbone + encoder, PointPillars 3D backbone, BEV decoder.
 
-Takes the raw observation dict of DESIGN §4 (batched) and returns BEV features on the feature grid
+Takes the raw observation dict of design §4 (batched) and returns BEV features on the feature grid
 (cfg.grid_h x cfg.grid_w), a traffic-sign feature and T_f waypoint features.
 """
 

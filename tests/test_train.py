@@ -1,0 +1,217 @@
+"""dos-train end to end on a tiny collected dataset: the real-batch adapter through both stages, the
+burn-in, the optimiser groups, checkpoints and --resume after SIGKILL, 2-process DDP, clear errors."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+from dos_envs.contract import NUM_LIGHT_STATES
+from dos_envs.labels import BEV_CHANNELS
+from experts.dataset.collect import Args, collect
+from experts.dataset.index import read_index
+from reasonnet_agent import ReasonNet, get_config
+from reasonnet_agent.checkpoint import CheckpointError, check_sensors, load_model
+from reasonnet_agent.data import clip_dataset, to_model
+from reasonnet_agent.losses import reasonnet_loss
+from reasonnet_agent.train import Run, load_train_config, main
+
+REPO = Path(__file__).resolve().parents[1]
+SENSORS = {"front": {"width": 48, "height": 48}, **{n: {"width": 32, "height": 32} for n in ("left", "right", "rear", "focus")},
+           "lidar": {"points": 1024, "channels": 8, "azimuth_steps": 128}}
+
+
+@pytest.fixture(scope="module")
+def root(tmp_path_factory) -> Path:
+    """Toy-env episodes of 40 frames: 4 procedural per scenario (number 0 is validation with val_every=4)."""
+    out = tmp_path_factory.mktemp("train_data")
+    collect(Args(out=str(out), scenarios="parked_cars,left_turn", episodes=4, noise_rate=0.05,
+                 env_factory="experts.dataset.toy:make_toy_env", expert="experts.dataset.toy:ToyExpert",
+                 env_config=json.dumps({"episode_steps": 40})))
+    return out
+
+
+def config_file(tmp: Path, root: Path, **kw) -> Path:
+    values = {"model": "tiny", "sensors": SENSORS, "data": str(root), "out": str(tmp / "run"), "epochs": 2,
+              "warmup_epochs": 0.5, "batch_size": 4, "lr_reference_batch": 4, "val_every": 4, "workers": 0,
+              "threads": 1, "log_every": 1, "checkpoint_every": 2, "loss_frames": 3, "frame_stride": 4, **kw}
+    path = tmp / f"train_{len(list(tmp.glob('train_*.yaml')))}.yaml"
+    path.write_text(yaml.safe_dump(values))
+    return path
+
+
+@pytest.fixture(scope="module")
+def stage1(root, tmp_path_factory) -> Path:
+    tmp = tmp_path_factory.mktemp("stage1")
+    main(["--config", str(config_file(tmp, root, max_steps=0, epochs=1))])
+    return tmp / "run" / "model.pt"
+
+
+def losses(run: Path) -> dict[int, float]:
+    with open(run / "train.csv") as f:
+        return {int(r["step"]): float(r["loss"]) for r in csv.DictReader(f) if r.get("loss")}
+
+
+def test_a_real_batch_goes_through_both_stages_and_the_loss(root):
+    cfg = get_config("tiny")
+    burn_in, loss_frames = cfg.burn_in, 3
+    ds = clip_dataset(root, "train", 4, burn_in + loss_frames, loss_frames, SENSORS)
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=2)))
+    obs, targets = to_model(batch, burn_in)
+    b, t, tf, h, w = 2, burn_in + loss_frames, cfg.future_steps, cfg.bev_h, cfg.bev_w
+    assert obs["front"].shape == (b, t, 48, 48, 3) and obs["left"].shape == (b, t, 32, 32, 3)
+    assert obs["lidar"].shape == (b, t, 1024, 4) and obs["lidar_mask"].shape == (b, t, 1024)
+    assert obs["speed"].shape == (b, t, 1) and obs["command"].shape == (b, t) and obs["target_point"].shape == (b, t, 2)
+    n = loss_frames
+    assert targets.waypoints.shape == (b, n, tf, 2) and targets.waypoint_valid.shape == (b, n, tf)
+    assert targets.bev_map.shape == (b, n, BEV_CHANNELS, h, w) and targets.occupancy.shape == (b, n, tf, h, w)
+    assert targets.occupancy_hidden.shape == (b, n, tf, h, w) and targets.occupancy_hidden.dtype == torch.bool
+    assert targets.light_state.shape == (b, n) and targets.stop_sign.shape == (b, n)
+    model = ReasonNet(cfg, stage=1).train()
+    obs1, targets1 = to_model({k: v[:, :1] if torch.is_tensor(v) and v.dim() >= 2 else v for k, v in batch.items()})
+    out = model(obs1)
+    assert {k: tuple(v.shape) for k, v in out.items()} == {
+        "waypoints": (b, 1, tf, 2), "bev_map": (b, 1, BEV_CHANNELS, h, w), "light_logits": (b, 1, NUM_LIGHT_STATES),
+        "stop_logit": (b, 1)}
+    loss, _ = reasonnet_loss(out, targets1, cfg)
+    loss.backward()
+    model.set_stage(2)
+    out = model(obs, burn_in=burn_in)
+    assert out["occupancy"].shape == (b, n, tf, h, w) and out["waypoints"].shape == (b, n, tf, 2)
+    loss, terms = reasonnet_loss(out, targets, cfg)
+    assert set(terms) == {"waypoints", "bev", "sign", "occupancy", "consistency"} and torch.isfinite(loss)
+    loss.backward()
+
+
+def test_burn_in_fills_the_memory_and_matches_streaming(root):
+    """The loss frames after a burn-in read the memory streaming inference has after the same frames."""
+    cfg = get_config("tiny")
+    ds = clip_dataset(root, "train", 4, cfg.burn_in + 2, 2, SENSORS)
+    obs, _ = to_model(torch.utils.data.default_collate([ds[0]]), cfg.burn_in)
+    torch.manual_seed(0)
+    model = ReasonNet(cfg, stage=2).eval()
+    with torch.no_grad():
+        clip = model(obs, burn_in=cfg.burn_in)
+    model.reset()
+    streamed = [model.step({k: v[0, i] for k, v in obs.items()}) for i in range(cfg.burn_in + 2)]
+    assert len(model.memory.short) == cfg.short_term_frames and model.memory.long_term_frames() == cfg.long_term_frames
+    for i in range(2):
+        torch.testing.assert_close(clip["occupancy"][:, i], streamed[cfg.burn_in + i]["occupancy"], atol=1e-5, rtol=1e-4)
+    paper = get_config("paper")
+    assert paper.burn_in == 12  # tau = 2, T_s = 4, T_l = 2: the first long-term cells appear at frame 8
+
+
+def test_optimiser_groups_scale_lr_with_batch_and_keep_norms_and_biases_out_of_decay(root, tmp_path):
+    run = Run(load_train_config(str(config_file(tmp_path, root)), ["batch_size=2", "lr=0.004", "lr_image_backbone=0.002"]))
+    groups = {g["name"]: g for g in run.optimizer.param_groups}
+    assert groups["rest"]["base_lr"] == pytest.approx(0.004 * 2 / 4) and groups["image_backbone"]["base_lr"] == pytest.approx(0.002 * 2 / 4)
+    names = {id(p): n for n, p in run.model.named_parameters()}
+    no_decay = [names[id(p)] for g in run.optimizer.param_groups if g["weight_decay"] == 0 for p in g["params"]]
+    decay = [names[id(p)] for g in run.optimizer.param_groups if g["weight_decay"] > 0 for p in g["params"]]
+    assert any(n.endswith(".bias") for n in no_decay) and any("norm" in n or ".1.weight" in n for n in no_decay)
+    assert all(not n.endswith(".bias") for n in decay) and "perception.sensor_embed" in no_decay
+    assert [run.lr_factor(s) for s in (0, run.warmup_steps - 1)] == pytest.approx([1 / run.warmup_steps, 1.0])
+    assert run.lr_factor(run.total_steps - 1) < 0.05
+
+
+def test_stage2_checkpoint_rebuilds_the_model_and_names_a_sensor_mismatch(root, stage1, tmp_path):
+    main(["--config", str(config_file(tmp_path, root, stage=2, init=str(stage1), epochs=1))])
+    model, meta = load_model(tmp_path / "run" / "model.pt")
+    assert meta["stage"] == 2 and model.cfg == get_config("tiny") and meta["dataset"]["index_sha256"]
+    val = json.loads((tmp_path / "run" / "val.json").read_text())
+    assert {"waypoint_ade_m", "bev_detection_ap", "occupancy_ap_occluded_2.0s", "light_accuracy"} <= set(val)
+    check_sensors(meta, SENSORS)
+    with pytest.raises(CheckpointError, match=r"front.width: trained 48, the environment 224"):
+        check_sensors(meta, {})
+    main(["eval", "--checkpoint", str(tmp_path / "run" / "model.pt"), "--untrained", "--json", str(tmp_path / "eval.json")])
+    columns = json.loads((tmp_path / "eval.json").read_text())
+    assert list(columns) == ["run/model.pt", "untrained"]
+    assert columns["run/model.pt"]["frames"] == columns["untrained"]["frames"] == val["frames"]
+    assert columns["run/model.pt"]["waypoint_ade_m"] == pytest.approx(val["waypoint_ade_m"])
+    main(["plot", "--run", str(tmp_path / "run")])
+    assert (tmp_path / "run" / "curves.png").stat().st_size > 10_000
+
+
+def test_resume_after_sigkill_gives_the_same_losses(root, stage1, tmp_path):
+    config = config_file(tmp_path, root, stage=2, init=str(stage1), epochs=3, checkpoint_every=1)
+    main(["--config", str(config), "out=" + str(tmp_path / "straight")])
+    reference = losses(tmp_path / "straight")
+    out = tmp_path / "killed"
+    cmd = [sys.executable, "-m", "reasonnet_agent.train", "--config", str(config), f"out={out}"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "train.csv").exists() or len(losses(out) if (out / "train.csv").exists() else {}) < 3:
+        time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it could be killed"
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert max(losses(out)) < max(reference)
+    main(["--config", str(config), f"out={out}", "--resume"])
+    resumed = losses(out)
+    assert sorted(resumed) == sorted(reference)
+    for step, value in reference.items():
+        assert resumed[step] == pytest.approx(value, rel=1e-5, abs=1e-6), step
+
+
+def _ddp_worker(rank: int, world: int, config: str, out: str, port: int) -> None:
+    os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
+    from reasonnet_agent.train import Run, init_distributed
+
+    dist = init_distributed()
+    run = Run(load_train_config(config, [f"out={out}"]), dist)
+    run.fit()
+    torch.save({n: p.detach().clone() for n, p in run.model.named_parameters() if p.requires_grad}, Path(out) / f"params{rank}.pt")
+    torch.distributed.destroy_process_group()
+
+
+def test_two_ddp_processes_agree_with_each_other_and_with_one_process(root, stage1, tmp_path):
+    config = config_file(tmp_path, root, stage=2, init=str(stage1), epochs=1, max_steps=3, val_every=4)
+    main(["--config", str(config), f"out={tmp_path / 'single'}"])
+    port = 29500 + os.getpid() % 1000
+    torch.multiprocessing.spawn(_ddp_worker, args=(2, str(config), str(tmp_path / "ddp"), port), nprocs=2)
+    p0, p1 = (torch.load(tmp_path / "ddp" / f"params{r}.pt") for r in (0, 1))
+    assert all(torch.equal(p0[n], p1[n]) for n in p0)
+    single, ddp = losses(tmp_path / "single"), losses(tmp_path / "ddp")
+    assert sorted(single) == sorted(ddp) == [1, 2, 3]
+    for step in single:
+        assert ddp[step] == pytest.approx(single[step], rel=1e-4), step
+
+
+def error_of(args: list[str], capsys) -> str:
+    with pytest.raises(SystemExit) as e:
+        main(args)
+    assert e.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1, lines
+    return lines[0]
+
+
+def test_bad_inputs_stop_with_one_clear_message(root, tmp_path, capsys):
+    config = str(config_file(tmp_path, root))
+    assert "does not exist" in error_of(["--config", config, f"data={tmp_path / 'nowhere'}"], capsys)
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "index.jsonl").write_text("")
+    assert "is empty" in error_of(["--config", config, f"data={empty}"], capsys)
+    corrupt = tmp_path / "corrupt"
+    shutil.copytree(root, corrupt)
+    shard = corrupt / read_index(corrupt)[1]["path"]
+    data = bytearray(shard.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shard.write_bytes(bytes(data))
+    message = error_of(["--config", config, f"data={corrupt}"], capsys)
+    assert "corrupt" in message and str(shard) in message
+    assert "unknown train config key(s) ['learning_rate']" in error_of(["--config", config, "learning_rate=1"], capsys)
+    assert "stage 2 starts from a stage-1 checkpoint" in error_of(["--config", config, "stage=2"], capsys)
+    assert "no checkpoint at" in error_of(["--config", config, "stage=2", f"init={tmp_path / 'none.pt'}"], capsys)
+    assert "unknown sensor config key 'front.pixels'" in error_of(["--config", config, "sensors.front.pixels=3"], capsys)
