@@ -114,8 +114,8 @@ def main() -> None:
         print(f"\nloaders on {args.root}, {args.workers} worker(s), frames/s")
         ds = clip_dataset(args.root, "train", 8, 1, 1, SENSORS)
         print(f"  stage 1 (sensors re-rendered)  {loader_fps(ds, args.batch, args.workers, args.seconds, 1):8.1f}")
-        caches = sorted((Path(args.root) / "feature_cache").glob("*"), key=lambda p: p.stat().st_mtime)
-        if caches:
+        caches = sorted((Path(args.root) / "feature_cache").glob("*"), key=lambda p: len(list(p.iterdir())))
+        if caches:  # the most complete cache (dos-train writes one per perception checkpoint)
             t = get_config("cpu").burn_in + args.loss_frames
             clips = FeatureClips(clip_dataset(args.root, "train", 8, t, args.loss_frames, None), caches[-1])
             print(f"  stage 2 (cached features)      {loader_fps(clips, args.batch, args.workers, args.seconds, args.loss_frames):8.1f}")

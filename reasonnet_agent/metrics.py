@@ -137,11 +137,19 @@ class Evaluation:
 
 
 def metrics_table(columns: dict[str, dict[str, float]]) -> str:
-    """Markdown table: one row per metric, one column per evaluated model."""
+    """Markdown table, one column per evaluated model; the occupancy metrics of the four horizons share
+    a row ("+0.5 / +1.0 / +1.5 / +2.0 s")."""
     names = list(columns)
-    keys = [k for k in next(iter(columns.values())) if k != "frames"]
+    rows: dict[str, list[str]] = {}
+    for key in next(iter(columns.values())):
+        if key == "frames":
+            continue
+        parts = key.rsplit("_", 1)
+        row = f"{parts[0]} (+0.5 / 1 / 1.5 / 2 s)" if key.startswith("occupancy_") else key
+        rows.setdefault(row, []).append(key)
     lines = ["| metric | " + " | ".join(names) + " |", "|---|" + "---|" * len(names)]
-    for k in keys:
-        lines.append(f"| {k} | " + " | ".join(f"{columns[n].get(k, float('nan')):.3f}" for n in names) + " |")
+    for row, keys in rows.items():
+        cells = [" / ".join(f"{columns[n].get(k, float('nan')):.3f}" for k in keys) for n in names]
+        lines.append(f"| {row} | " + " | ".join(cells) + " |")
     lines.append("| frames | " + " | ".join(str(int(columns[n].get("frames", 0))) for n in names) + " |")
     return "\n".join(lines)

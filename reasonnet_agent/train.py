@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import datetime
 import json
 import math
 import os
@@ -135,7 +136,8 @@ def init_distributed() -> Dist:
     if world == 1:
         return Dist()
     backend = "nccl" if torch.cuda.is_available() else "gloo"
-    torch.distributed.init_process_group(backend)
+    # Rank 0 builds the stage-2 feature cache while the others wait at a barrier: allow for it.
+    torch.distributed.init_process_group(backend, timeout=datetime.timedelta(hours=2))
     dist = Dist(torch.distributed.get_rank(), world, int(os.environ.get("LOCAL_RANK", "0")))
     if backend == "nccl":
         torch.cuda.set_device(dist.local_rank)
@@ -450,22 +452,26 @@ def plot(run_dir: str) -> Path:
     series = lambda key: [(int(r["step"]), float(r[key])) for r in rows if r.get(key) not in (None, "")]  # noqa: E731
     losses = [k for k in rows[0] if k.startswith("loss")] if rows else []
     keys = list(dict.fromkeys(k for r in rows for k in r))
-    val = [k for k in keys if k.startswith("val_") and ("ap_occluded" in k or "ap_visible" in k or k in (
-        "val_waypoint_ade_m", "val_bev_detection_ap", "val_light_accuracy"))]
-    fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
+    panels = [("validation: signs, BEV, occupancy AP (visible actors)",
+               lambda k: k in ("val_light_accuracy", "val_bev_detection_ap") or k.startswith("val_occupancy_ap_visible")),
+              ("validation: occupancy AP (occluded actors)", lambda k: k.startswith("val_occupancy_ap_occluded")),
+              ("validation: waypoint ADE / FDE (m)", lambda k: k in ("val_waypoint_ade_m", "val_waypoint_fde_m"))]
+    fig, axes = plt.subplots(1, 4, figsize=(20, 4.5))
     for k in losses:
-        xs, ys = zip(*series(k)) if series(k) else ((), ())
-        axes[0].plot(xs, ys, label=k)
-    axes[0].set(title="training loss", xlabel="step", yscale="log")
-    axes[0].legend(fontsize=7)
-    for k in val:
         if series(k):
             xs, ys = zip(*series(k))
-            axes[1 if "ade" not in k else 2].plot(xs, ys, marker="o", label=k[4:])
-    axes[1].set(title="validation (higher is better)", xlabel="step")
-    axes[1].legend(fontsize=6)
-    axes[2].set(title="validation waypoint ADE (m)", xlabel="step")
-    axes[2].legend(fontsize=7)
+            axes[0].plot(xs, ys, label=k)
+    axes[0].set(title="training loss (log; negative values not drawn)", xlabel="step", yscale="log")
+    axes[0].legend(fontsize=7)
+    for ax, (title, wanted) in zip(axes[1:], panels):
+        for k in (k for k in keys if wanted(k) and series(k)):
+            xs, ys = zip(*series(k))
+            ax.plot(xs, ys, marker="o", label=k[4:])
+        ax.set(title=title, xlabel="step")
+        if ax.lines:
+            ax.legend(fontsize=7)
+        else:
+            ax.text(0.5, 0.5, "not predicted in this stage", ha="center", transform=ax.transAxes)
     fig.suptitle(str(Path(run_dir)))
     fig.tight_layout()
     out = Path(run_dir) / "curves.png"
