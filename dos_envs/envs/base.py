@@ -6,7 +6,6 @@ separate random streams, so they are the same family but never the same scene.
 """
 from __future__ import annotations
 
-import copy
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -18,7 +17,9 @@ from dos_envs.common.metrics import Event, score_episode
 from dos_envs.common.path import Path
 from dos_envs.common.render import render_top_down
 from dos_envs.common.scene import ActorKind, Ground, LightState
+from dos_envs.common.schema import Flag, Integer, Number, Positive, Section
 from dos_envs.common.world import World
+from dos_envs.sensors.config import SENSOR_NAMES, SENSOR_SCHEMA
 
 NUM_CASES = 25
 COMMANDS = ("follow", "left", "right", "straight")  # navigation command index = position here
@@ -34,16 +35,45 @@ class Episode:
     junction_s: float | None = None  # route s where the junction starts (None on a plain street)
 
 
-def _merge(base: dict, override: dict, where: str = "config") -> dict:
-    out = copy.deepcopy(base)
-    for key, value in override.items():
-        if key not in base:
-            raise ValueError(f"unknown {where} key {key!r}; valid keys: {sorted(base)}")
-        if isinstance(base[key], dict) and isinstance(value, dict) and key != "sensors":
-            out[key] = _merge(base[key], value, f"{where}.{key}")
-        else:
-            out[key] = value
-    return out
+# The env config: every key's default, type and range (see dos_envs.common.schema). Ranges are wide but
+# physical: a zero or negative limit would end every episode at its first step, speeds beyond the
+# observation space's 50 m/s could not be observed, and so on.
+ENV_SCHEMA = Section({
+    "simulation_frequency": Integer(20, 1, 1000),  # [Hz]
+    "policy_frequency": Integer(10, 1, 1000),  # [Hz], the paper records at 10 Hz
+    # overrides of dos_envs.sensors.DEFAULT_SENSOR_CONFIG; {"enabled": False} turns all off
+    "sensors": Section({"enabled": Flag(True), **SENSOR_SCHEMA.fields}),
+    "max_acceleration": Positive(4.0, 50.0),  # [m/s^2] at action[0] = +1
+    "max_deceleration": Positive(8.0, 50.0),  # [m/s^2] at action[0] = -1
+    "max_steering": Number(0.6, 0.0, 1.5, open_low=True),  # [rad] front wheel angle at action[1] = ±1
+    "max_speed": Positive(15.0, 50.0),  # [m/s] the ego's speed limiter (54 km/h, urban); no scenario is escaped by speeding
+    "collision_terminates": Flag(False),  # CARLA continues the route after a collision
+    "blocked_speed": Positive(0.1, 5.0),  # [m/s] below this the ego counts as standing
+    "blocked_time": Positive(25.0, 3600.0),  # [s] standing this long ends the route as blocked
+    "timeout_factor": Positive(2.5, 100.0),  # route timeout = factor × free-flow time + 10 s
+    "off_route_distance": Positive(3.0, 100.0),  # [m] lateral distance from the route counted as off-route driving
+    "max_route_deviation": Positive(12.0, 1000.0),  # [m] beyond this the route ends ("far off route")
+    "target_lookahead": Positive(15.0, 100.0),  # [m] the target point lies this far ahead along the route
+    "command_distance": Positive(25.0, 1000.0),  # [m] the turn command is given this far before the junction
+    "render": Section({"size": Integer(480, 16, 4096), "meters": Positive(64.0, 10000.0)}),
+})
+
+
+def resolve_env_config(config: dict | None) -> dict:
+    """`config` merged into the defaults and checked (ValueError naming key, value and allowed range).
+
+    `config["sensors"]` comes back as the full sensor config; its master switch `enabled: False` turns off
+    every sensor the override does not itself enable."""
+    resolved = ENV_SCHEMA.resolve(config)
+    sim_hz, pol_hz = resolved["simulation_frequency"], resolved["policy_frequency"]
+    if sim_hz % pol_hz:
+        raise ValueError(f"config 'simulation_frequency' ({sim_hz}) must be a multiple of policy_frequency ({pol_hz})")
+    sensors = resolved["sensors"]
+    if not sensors.pop("enabled"):
+        asked = (config or {}).get("sensors") or {}
+        for name in SENSOR_NAMES:
+            sensors[name]["enabled"] = bool(asked.get(name, {}).get("enabled", False))
+    return resolved
 
 
 class PrivilegedInfo(dict):
@@ -70,43 +100,18 @@ class DOSEnv(gym.Env):
 
     @classmethod
     def default_config(cls) -> dict:
-        return {
-            "simulation_frequency": 20,  # [Hz]
-            "policy_frequency": 10,  # [Hz], the paper records at 10 Hz
-            "sensors": {},  # overrides of dos_envs.sensors.DEFAULT_SENSOR_CONFIG; {"enabled": False} turns all off
-            "max_acceleration": 4.0,  # [m/s^2] at action[0] = +1
-            "max_deceleration": 8.0,  # [m/s^2] at action[0] = -1
-            "max_steering": 0.6,  # [rad] front wheel angle at action[1] = ±1
-            "max_speed": 15.0,  # [m/s] the ego's speed limiter (54 km/h, urban); no scenario is escaped by speeding
-            "collision_terminates": False,  # CARLA continues the route after a collision
-            "blocked_speed": 0.1,  # [m/s] below this the ego counts as standing
-            "blocked_time": 25.0,  # [s] standing this long ends the route as blocked
-            "timeout_factor": 2.5,  # route timeout = factor × free-flow time + 10 s
-            "off_route_distance": 3.0,  # [m] lateral distance from the route counted as off-route driving
-            "max_route_deviation": 12.0,  # [m] beyond this the route ends ("far off route")
-            "target_lookahead": 15.0,  # [m] the target point lies this far ahead along the route
-            "command_distance": 25.0,  # [m] the turn command is given this far before the junction
-            "render": {"size": 480, "meters": 64.0},
-        }
+        """The default config (the defaults of `ENV_SCHEMA`)."""
+        return ENV_SCHEMA.defaults()
 
     def __init__(self, config: dict | None = None, render_mode: str | None = None):
         super().__init__()
-        self.config = _merge(self.default_config(), config or {})
+        self.config = resolve_env_config(config)
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        sim_hz, pol_hz = self.config["simulation_frequency"], self.config["policy_frequency"]
-        if pol_hz <= 0 or sim_hz < pol_hz or sim_hz % pol_hz:
-            raise ValueError(f"simulation_frequency ({sim_hz}) must be a positive multiple of policy_frequency ({pol_hz})")
         from dos_envs.sensors import SensorSuite  # noqa: PLC0415 (heavy import kept local to construction)
 
-        sensor_cfg = self.config["sensors"]
-        if sensor_cfg.get("enabled", True) is False:
-            sensor_cfg = {k: v for k, v in sensor_cfg.items() if k != "enabled"}
-            from dos_envs.sensors import SENSOR_NAMES  # noqa: PLC0415
-
-            sensor_cfg = {**{n: {"enabled": False} for n in SENSOR_NAMES}, **sensor_cfg}
-        self.sensors = SensorSuite(sensor_cfg)
+        self.sensors = SensorSuite(self.config["sensors"])
         self.observation_space = spaces.Dict({
             **self.sensors.observation_space.spaces,
             "speed": spaces.Box(0.0, 50.0, (1,), np.float32),
@@ -141,6 +146,8 @@ class DOSEnv(gym.Env):
     # -- gym API --------------------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, dict):
+            raise ValueError(f"reset options must be a dict such as {{'case': 5}} (or None), got {options!r}")
         options = dict(options or {})
         case = options.pop("case", None)
         if options:
@@ -149,7 +156,7 @@ class DOSEnv(gym.Env):
             self.params = self.case_params(case)
         else:
             self.params = self.procedural_params(int(self.np_random.integers(2**31)) if seed is None else seed)
-        self.case = case
+        self.case = None if case is None else int(case)  # a numpy integer would not serialise in the metrics
         self.episode = self.build(self.params)
         world = self.episode.world
         world.ego.MAX_SPEED = self.config["max_speed"]  # highway-env's Vehicle enforces it softly
@@ -166,6 +173,7 @@ class DOSEnv(gym.Env):
         self._min_speed_near_stop: dict[str, float] = {}
         self._steps = 0
         self._done_reason = ""
+        self._ended = False
         self.timeout_s = self.config["timeout_factor"] * self.route_length / self.episode.free_speed + 10.0
         return self._observe()
 
@@ -174,8 +182,13 @@ class DOSEnv(gym.Env):
         return self.route.length - self._start_s
 
     def step(self, action):
+        """One policy step. Once the episode has ended (terminated or truncated), stepping again raises
+        RuntimeError until `reset()`: the route is scored at its end, so a longer drive would give metrics
+        that differ from the ones reported in the final `info["metrics"]`."""
         if self.episode is None:
             raise RuntimeError("call reset() before step()")
+        if self._ended:
+            raise RuntimeError(f"the episode has ended ({self._done_reason}); call reset() before step()")
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (2,):
             raise ValueError(f"action must have shape (2,) = (acceleration/brake, steering), got shape {action.shape}")
@@ -201,6 +214,7 @@ class DOSEnv(gym.Env):
             truncated, self._done_reason = True, "timeout"
         obs, info = self._observe()
         if terminated or truncated:
+            self._ended = True
             info["metrics"] = self.metrics()
         return obs, 0.0, terminated, truncated, info
 
