@@ -8,6 +8,10 @@ from __future__ import annotations
 
 import json
 import os
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +30,9 @@ from dos_envs.common.parallel import imap_unordered
 from experts.baselines import ConstantSpeedAgent
 
 EVENT_LOG = "DOS_TEST_EVENT_LOG"  # file the fake env appends "make" / "reset <case>" lines to
-CRASH = "DOS_TEST_CRASH"  # "raise:<case>" or "exit:<case>", comma-separated: how and where CrashingAgent fails
+# "raise:<case>", "exit:<case>", "hang:<case>" (sleeps for an hour), "deaf:<case>" (hangs ignoring SIGALRM) or
+# "slow:<case>" (0.05 s per step), comma-separated: how and where CrashingAgent fails
+CRASH = "DOS_TEST_CRASH"
 
 FAKE_IDS = {"parked_cars": "dos-test/FakeParked-v0", "left_turn": "dos-test/FakeTurn-v0"}
 CRASHING_AGENT = f"{__name__}:CrashingAgent"
@@ -123,6 +129,13 @@ class CrashingAgent(ConstantSpeedAgent):
             if info["case"] == int(case):
                 if how == "exit":
                     os._exit(3)  # the worker process dies without a Python exception
+                if how in ("hang", "deaf"):
+                    if how == "deaf":  # like a hang inside C code: the worker's alarm cannot interrupt it
+                        signal.signal(signal.SIGALRM, signal.SIG_IGN)
+                    time.sleep(3600)
+                if how == "slow":
+                    time.sleep(0.05)
+                    continue
                 raise RuntimeError(f"agent bug on case {case}")
         return super().act(obs, info)
 
@@ -339,3 +352,113 @@ def test_workers_keep_their_scenario_while_it_lasts() -> None:
     assert queue.pop("a") == episode("b", 1)  # "a" is used up: switch
     assert queue.pop("b") == episode("b", 2)
     assert not queue and queue.pop("b") is None
+
+
+# -- hardening: wall-clock limit, output folder checks and lock, unreadable records, scenario names ----------
+def test_hung_agent_episode_becomes_an_error_naming_the_limit(events: Path, tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(CRASH, "hang:1")
+    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1, 2], workers=1, episode_timeout=3,
+                   out=tmp_path / "out")
+    started = time.monotonic()
+    summary = run_benchmark(spec)
+    assert time.monotonic() - started < 30
+    assert [error["episode"] for error in summary.errors] == ["parked_cars/case1_rep0"]
+    error = _record(tmp_path / "out", "parked_cars", 1)["error"]
+    assert "EpisodeTimeout: the episode exceeded its wall-clock limit of 3 s (--episode-timeout)" in error
+    assert "time.sleep(3600)" in error  # the traceback shows where the agent hung
+    assert summary.rows[0].episodes == 2  # the same worker went on with case 2
+
+
+def test_agent_deaf_to_the_alarm_is_killed_a_little_after_the_limit(events: Path, tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv(CRASH, "deaf:0")
+    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1], workers=1, episode_timeout=2,
+                   out=tmp_path / "out")
+    summary = run_benchmark(spec)
+    assert [error["episode"] for error in summary.errors] == ["parked_cars/case0_rep0"]
+    error = _record(tmp_path / "out", "parked_cars", 0)["error"]
+    assert "wall-clock limit of 2 s (--episode-timeout); its worker did not stop and was killed" in error
+    assert summary.rows[0].episodes == 1  # a fresh worker ran case 1
+
+
+@pytest.mark.parametrize("timeout", ["0", "-1", "nan", "inf"])
+def test_episode_timeout_must_be_positive_and_finite(events: Path, timeout: str, capsys) -> None:
+    with pytest.raises(SystemExit):
+        main(["--episode-timeout", timeout])
+    assert "episode_timeout must be a number of seconds > 0" in capsys.readouterr().err
+
+
+def _refused_before_any_episode(events: Path, out: str, capsys) -> str:
+    assert main(["--agent", "constant-speed", "--scenarios", "parked_cars", "--cases", "0", "--out", out]) == 2
+    err = capsys.readouterr().err
+    assert not _resets(events) and "Traceback" not in err and len(err.strip().splitlines()) == 1, err
+    return err
+
+
+def test_out_that_is_a_file_is_refused_in_one_line(events: Path, tmp_path: Path, capsys) -> None:
+    (tmp_path / "taken").write_text("not a folder")
+    assert "is a file, not a folder" in _refused_before_any_episode(events, str(tmp_path / "taken"), capsys)
+    err = _refused_before_any_episode(events, str(tmp_path / "taken" / "sub"), capsys)
+    assert "cannot write to output folder" in err and "Not a directory" in err
+
+
+def test_unwritable_out_is_refused_in_one_line(events: Path, capsys) -> None:
+    try:
+        os.mkdir("/sys/dos-bench-out")
+    except OSError:  # as expected: /sys refuses new folders, even to root
+        pass
+    else:
+        os.rmdir("/sys/dos-bench-out")
+        pytest.skip("/sys takes new folders here: no unwritable place to test with")
+    assert "cannot write to output folder" in _refused_before_any_episode(events, "/sys/dos-bench-out", capsys)
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
+def test_read_only_out_is_refused_in_one_line(events: Path, tmp_path: Path, capsys) -> None:
+    (tmp_path / "ro").mkdir(mode=0o555)
+    err = _refused_before_any_episode(events, str(tmp_path / "ro"), capsys)
+    assert "cannot write to output folder" in err and "Permission denied" in err
+
+
+def _hold_lock(folder: Path) -> subprocess.Popen:
+    """A process holding `folder`'s lock until it is killed."""
+    code = ("import sys, time; from dos_envs.common.process import lock_folder\n"
+            "with lock_folder(sys.argv[1]):\n    print('locked', flush=True); time.sleep(3600)")
+    holder = subprocess.Popen([sys.executable, "-c", code, str(folder)], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "locked"
+    return holder
+
+
+def test_out_held_by_a_live_run_is_refused_and_a_dead_runs_lock_does_not_block(events: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    holder = _hold_lock(out)
+    spec = dict(agent="constant-speed", scenarios="parked_cars", cases=[0], workers=1, out=out)
+    try:
+        with pytest.raises(RunError, match=rf"{out} is in use by another run \(pid {holder.pid}: "):
+            run_benchmark(RunSpec(**spec))
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait()
+    assert not _resets(events)
+    assert run_benchmark(RunSpec(**spec)).ran == 1  # the killed holder's lock went with it
+
+
+def test_record_that_is_a_json_list_is_run_again(events: Path, tmp_path: Path) -> None:
+    spec = dict(agent="constant-speed", scenarios="parked_cars", cases=[0, 1], workers=1, out=tmp_path / "out")
+    run_benchmark(RunSpec(**spec))
+    path = tmp_path / "out" / "episodes" / "parked_cars" / "case0_rep0.json"
+    path.write_text("[1, 2, 3]\n")
+    again = run_benchmark(RunSpec(**spec))
+    assert (again.ran, again.skipped, again.errors) == (1, 1, [])
+    assert _record(tmp_path / "out", "parked_cars", 0)["agent"] == "constant-speed"
+
+
+def test_scenarios_are_accepted_by_env_id_and_its_name() -> None:
+    spec = RunSpec(scenarios="ParkedCars,dos/LeftTurn-v0,dos_envs:dos/SuddenBrake-v0,red_light_runner",
+                   cases=[5], video="ParkedCars:5,dos/LeftTurn-v0:5")
+    assert spec.scenarios == ("parked_cars", "left_turn", "sudden_brake", "red_light_runner")
+    assert spec.video == ("parked_cars:5", "left_turn:5")
+    with pytest.raises(ValueError, match="unknown scenario 'Parked'"):
+        RunSpec(scenarios="Parked")

@@ -3,10 +3,13 @@ from __future__ import annotations
 
 import contextlib
 import random
+import signal
 import sys
+import threading
 import time
 import traceback
 from pathlib import Path
+from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
@@ -22,12 +25,22 @@ MAX_EPISODE_STEPS = 20_000
 DEFAULT_POLICY_HZ = 10
 
 
+class EpisodeTimeout(RuntimeError):
+    """The episode ran past its wall-clock limit (`RunSpec.episode_timeout`, `--episode-timeout`)."""
+
+
+def timeout_message(limit_s: float) -> str:
+    return f"the episode exceeded its wall-clock limit of {limit_s:g} s (--episode-timeout)"
+
+
 class EpisodeRunner:
     """Runs episodes for one worker: one agent for all of them, and one env kept while consecutive episodes
     share its scenario (and render mode). Every outcome, exceptions included, ends up as a record on disk."""
 
-    def __init__(self, recipe: AgentRecipe, identity: AgentIdentity, store: RecordStore) -> None:
+    def __init__(self, recipe: AgentRecipe, identity: AgentIdentity, store: RecordStore,
+                 time_limit: float | None = None) -> None:
         self.recipe = recipe
+        self.time_limit = time_limit
         self.identity = identity
         self.store = store
         self.agent: Agent | None = None
@@ -39,7 +52,8 @@ class EpisodeRunner:
         start = time.perf_counter()
         steps = 0
         try:
-            metrics, steps = self._drive(episode)
+            with _alarm(self.time_limit):
+                metrics, steps = self._drive(episode)
             error = None
         except Exception:
             metrics, error = None, traceback.format_exc()
@@ -97,6 +111,28 @@ class EpisodeRunner:
             with contextlib.suppress(Exception):
                 self.env.close()
         self.env, self.env_key = None, None
+
+
+@contextlib.contextmanager
+def _alarm(limit_s: float | None) -> Iterator[None]:
+    """Raise EpisodeTimeout in the block once `limit_s` wall-clock seconds have passed (SIGALRM: it interrupts
+    Python code and sleeps, so a hung agent's episode becomes an error record with the traceback of where it
+    hung, and the worker goes on). Only the main thread can take signals; elsewhere, and for code that never
+    returns to the interpreter, the local pool's parent kills the worker a little after the limit."""
+    if limit_s is None or threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def expire(signum, frame):  # noqa: ARG001
+        raise EpisodeTimeout(timeout_message(limit_s))
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, limit_s)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
 
 
 def _seed_global_rngs(seed: int) -> None:

@@ -15,6 +15,8 @@ multi-node cluster the output folder must be on a filesystem every node shares (
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,17 +24,26 @@ from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
 
 from dos_envs.benchmark.agents import AgentRecipe
-from dos_envs.benchmark.episode import EpisodeRunner
+from dos_envs.benchmark.episode import EpisodeRunner, timeout_message
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, episode_record
 from dos_envs.common.parallel import BACKENDS, imap_unordered
+from dos_envs.common.process import die_with_parent
 
 # spawn: a fresh interpreter per worker, safe with torch and threads, and the same on every OS.
 START_METHOD = "spawn"
 
 
-def _worker_main(conn: Connection, recipe: AgentRecipe, identity: AgentIdentity, store: RecordStore) -> None:
+def kill_grace_s(limit_s: float) -> float:
+    """How long after an episode's wall-clock limit the parent kills a worker that has not answered (the
+    worker's own alarm should have ended the episode at the limit; this catches hangs it cannot interrupt)."""
+    return min(30.0, 1.0 + 0.1 * limit_s)
+
+
+def _worker_main(conn: Connection, recipe: AgentRecipe, identity: AgentIdentity, store: RecordStore,
+                 time_limit: float | None, parent_pid: int) -> None:
     """Worker loop: receive an Episode, run and record it, answer whether it errored; None means stop."""
-    runner = EpisodeRunner(recipe, identity, store)
+    die_with_parent(parent_pid)
+    runner = EpisodeRunner(recipe, identity, store, time_limit)
     try:
         while (episode := conn.recv()) is not None:
             record = runner.run(episode)
@@ -71,6 +82,7 @@ class _Worker:
     process: BaseProcess
     conn: Connection
     episode: Episode | None = None  # the episode it is running, None once told to stop
+    deadline: float = float("inf")  # time.monotonic() past which its episode is killed
 
 
 def run_episodes(
@@ -82,11 +94,13 @@ def run_episodes(
     on_done: Callable[[Episode, bool], None],
     backend: str = "local",
     ray_address: str | None = None,
+    time_limit: float | None = None,
 ) -> None:
     """Run every episode in up to `workers` processes (local) or as Ray tasks (ray: on `ray_address`, or on a
-    new local instance with `workers` CPUs); call `on_done(episode, errored)` as each is recorded."""
+    new local instance with `workers` CPUs); call `on_done(episode, errored)` as each is recorded. An episode
+    running past `time_limit` seconds (None: no limit) is recorded as an error naming the limit."""
     if backend == "ray":
-        tasks = [(episode, recipe, identity, store) for episode in episodes]
+        tasks = [(episode, recipe, identity, store, time_limit) for episode in episodes]
         _run_on_ray(tasks, workers, on_done, ray_address)
         return
     if backend != "local":
@@ -102,11 +116,14 @@ def run_episodes(
         worker.conn.send(worker.episode)
         if worker.episode is not None:
             busy.append(worker)
+            if time_limit is not None:
+                worker.deadline = time.monotonic() + time_limit + kill_grace_s(time_limit)
 
     def launch() -> None:
         parent_conn, child_conn = context.Pipe()
         process = context.Process(
-            target=_worker_main, args=(child_conn, recipe, identity, store), name="dos-bench-worker", daemon=True
+            target=_worker_main, args=(child_conn, recipe, identity, store, time_limit, os.getpid()),
+            name="dos-bench-worker", daemon=True,
         )
         process.start()
         child_conn.close()  # so that the parent's end reads EOF when the worker dies
@@ -117,7 +134,20 @@ def run_episodes(
         for _ in range(min(workers, len(episodes))):
             launch()
         while busy:
-            ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy]))
+            next_deadline = min(w.deadline for w in busy)
+            timeout = None if next_deadline == float("inf") else max(0.0, next_deadline - time.monotonic())
+            ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout))
+            overdue = [w for w in busy if w.deadline <= time.monotonic() and not ready & {w.conn, w.process.sentinel}]
+            for worker in overdue:  # hung past the limit where its own alarm could not stop it: kill it
+                busy.remove(worker)
+                worker.process.kill()
+                worker.process.join()
+                assert worker.episode is not None and time_limit is not None
+                _record_error(identity, worker.episode, store,
+                              f"{timeout_message(time_limit)}; its worker did not stop and was killed")
+                on_done(worker.episode, True)
+                if queue:
+                    launch()
             for worker in [w for w in busy if w.conn in ready or w.process.sentinel in ready]:
                 busy.remove(worker)
                 episode = worker.episode
@@ -149,13 +179,13 @@ def _record_error(identity: AgentIdentity, episode: Episode, store: RecordStore,
     store.write(episode_record(identity, episode, metrics=None, steps=0, wall_time_s=0.0, error=error), episode)
 
 
-_RayTask = tuple[Episode, AgentRecipe, AgentIdentity, RecordStore]
+_RayTask = tuple[Episode, AgentRecipe, AgentIdentity, RecordStore, "float | None"]
 
 
 def _ray_episode(task: _RayTask) -> tuple[Episode, bool]:
     """One Ray task: run and record one episode with its own agent and env; answer whether it errored."""
-    episode, recipe, identity, store = task
-    runner = EpisodeRunner(recipe, identity, store)
+    episode, recipe, identity, store, time_limit = task
+    runner = EpisodeRunner(recipe, identity, store, time_limit)
     try:
         return episode, runner.run(episode)["error"] is not None
     finally:
@@ -164,7 +194,7 @@ def _ray_episode(task: _RayTask) -> tuple[Episode, bool]:
 
 def _ray_task_failed(task: _RayTask, exc: Exception) -> tuple[Episode, bool]:
     """A task that did not come back (its worker died, or recording raised): an error of its episode."""
-    episode, _, identity, store = task
+    episode, _, identity, store, _ = task
     kind = type(exc).__name__
     error = f"{kind}: {exc}".strip() + f"\nthe Ray task running {episode.name} failed ({kind})"
     _record_error(identity, episode, store, error)

@@ -4,16 +4,20 @@ decide which recorded episodes a rerun may keep.
     <out>/episodes/<scenario>/case<k>_rep<r>.json   one record per episode (metrics, or the error traceback)
     <out>/videos/<scenario>_case<k>_rep<r>.gif      top-down videos of the episodes asked for
     <out>/summary.csv, <out>/summary.json           the table (written by `summary.py`)
+    <out>/.lock                                     held by the run using the folder (`RecordStore.exclusive`)
 """
 from __future__ import annotations
 
 import contextlib
 import json
 import os
+import tempfile
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
+
+from dos_envs.common.process import FolderBusy, lock_folder
 
 
 class RunError(RuntimeError):
@@ -119,20 +123,37 @@ class RecordStore:
         write_json(self.record_path(episode), record)
 
     def read(self, episode: Episode) -> dict[str, Any] | None:
-        """The episode's record, or None when there is none (or it cannot be parsed, so it is run again)."""
-        try:
-            return json.loads(self.record_path(episode).read_text())
-        except (FileNotFoundError, json.JSONDecodeError):
-            return None
+        """The episode's record, or None when there is none (or it is not a JSON object, so it runs again)."""
+        return _read_record(self.record_path(episode))
+
+    @contextlib.contextmanager
+    def exclusive(self) -> Iterator[None]:
+        """Check that the output folder can be written, then hold its lock (`lock_folder`) for the block.
+
+        Raises RunError, before any episode runs, when the folder is a file, cannot be created or written
+        (read-only, no permission), or another live run holds it: two runs writing one folder would mix
+        their records (the owner check alone runs only at start-up). A dead run's lock does not block."""
+        if self.out_dir.exists() and not self.out_dir.is_dir():
+            raise RunError(f"output folder {self.out_dir} is a file, not a folder; choose another --out")
+        with contextlib.ExitStack() as stack:
+            try:
+                self.episodes_dir.mkdir(parents=True, exist_ok=True)
+                with tempfile.TemporaryFile(dir=self.episodes_dir):  # can records really be written here?
+                    pass
+                stack.enter_context(lock_folder(self.out_dir))
+            except FolderBusy as err:
+                raise RunError(str(err)) from None
+            except OSError as err:
+                raise RunError(f"cannot write to output folder {self.out_dir}: {err.strerror or err}; "
+                               f"choose another --out") from None
+            yield
 
     def check_owner(self, identity: AgentIdentity) -> None:
         """Refuse an output folder holding records of another agent: mixing them would corrupt the table."""
         for path in sorted(self.episodes_dir.glob("*/*.json")):
-            try:
-                agent = json.loads(path.read_text()).get("agent")
-            except json.JSONDecodeError:
-                continue
-            if agent != identity.agent:
+            record = _read_record(path)
+            agent = None if record is None else record.get("agent")
+            if record is not None and agent != identity.agent:
                 raise RunError(
                     f"{self.out_dir} holds episodes of agent {agent!r} (e.g. {path}), not {identity.agent!r}; "
                     f"choose another --out"
@@ -148,3 +169,12 @@ class RecordStore:
             and identity.matches(record)
             and (not episode.video or self.video_path(episode).is_file())
         )
+
+
+def _read_record(path: Path) -> dict[str, Any] | None:
+    """A record file's JSON object; None when missing, unparsable or not an object (e.g. a list)."""
+    try:
+        record = json.loads(path.read_text())
+    except (FileNotFoundError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    return record if isinstance(record, dict) else None

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import sys
@@ -28,6 +29,7 @@ from dos_envs.benchmark.pool import run_episodes
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
 from dos_envs.benchmark.summary import Summary, table_row
 from dos_envs.common.parallel import BACKENDS
+from dos_envs.common.process import sigterm_as_interrupt
 
 SPLITS: dict[str, tuple[int, ...]] = {
     "train": tuple(dos_envs.TRAIN_CASES),
@@ -35,6 +37,7 @@ SPLITS: dict[str, tuple[int, ...]] = {
     "all": tuple(range(dos_envs.NUM_CASES)),
 }
 ALL = "all"
+DEFAULT_EPISODE_TIMEOUT_S = 900.0  # an expert episode takes seconds; a slow learned agent with sensors, minutes
 
 
 def default_workers() -> int:
@@ -54,7 +57,9 @@ class RunSpec:
 
     agent: str = _option("expert", f"{', '.join(AGENTS)}; or module:Class; or sb3:[ALGO:]model.zip")
     agent_kwargs: dict[str, Any] = _option(help="JSON object of agent constructor arguments", default_factory=dict)
-    scenarios: Sequence[str] = _option((ALL,), f"comma-separated: {', '.join(dos_envs.SCENARIOS)}; or all")
+    scenarios: Sequence[str] = _option(
+        (ALL,), f"comma-separated: {', '.join(dos_envs.SCENARIOS)} (or env IDs: ParkedCars, dos/ParkedCars-v0); or all"
+    )
     split: str = _option("eval", "case split: train (0-4), eval (5-24) or all (0-24)")
     cases: Sequence[int] | None = _option(
         None, f"comma-separated cases 0..{dos_envs.NUM_CASES - 1} (overrides --split)"
@@ -70,16 +75,17 @@ class RunSpec:
         None, "backend ray: the cluster to connect to from one of its nodes, e.g. auto or <head-ip>:6379 (default: "
         "$RAY_ADDRESS, else a new local instance); --out must then be on a filesystem all its nodes share"
     )
+    episode_timeout: float = _option(
+        DEFAULT_EPISODE_TIMEOUT_S,
+        "wall-clock limit of one episode in seconds (agent and env together); an episode past it is recorded "
+        "as an error naming the limit, and the run goes on",
+    )
     out: str | Path | None = _option(None, "output folder; reruns on it resume (default: results/<agent>)")
     video: Sequence[str] = _option((), "save GIFs of these episodes: scenario:case,... or all")
 
     def __post_init__(self) -> None:
-        scenario_names = list(dos_envs.SCENARIOS)
         scenarios = _items(self.scenarios)
-        self.scenarios = tuple(scenario_names if ALL in scenarios else dict.fromkeys(scenarios))
-        for name in self.scenarios:
-            if name not in dos_envs.SCENARIOS:
-                raise ValueError(f"unknown scenario {name!r}; valid: {', '.join([*scenario_names, ALL])}")
+        self.scenarios = tuple(dos_envs.SCENARIOS if ALL in scenarios else dict.fromkeys(map(_scenario, scenarios)))
         if self.split not in SPLITS:
             raise ValueError(f"unknown split {self.split!r}; valid: {', '.join(SPLITS)}")
         self.cases = tuple(SPLITS[self.split] if self.cases is None else dict.fromkeys(self.cases))
@@ -87,6 +93,9 @@ class RunSpec:
             _check_case(case)
         if self.repeats < 1 or self.workers < 1:
             raise ValueError(f"repeats and workers must be at least 1, got {self.repeats} and {self.workers}")
+        timeout = self.episode_timeout
+        if isinstance(timeout, bool) or not isinstance(timeout, (int, float)) or not 0 < timeout < math.inf:
+            raise ValueError(f"episode_timeout must be a number of seconds > 0, got {timeout!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"unknown backend {self.backend!r}; valid: {', '.join(BACKENDS)}")
         if self.ray_address is not None and self.backend != "ray":
@@ -101,9 +110,10 @@ class RunSpec:
             return tuple(f"{scenario}:{case}" for scenario in self.scenarios for case in self.cases)
         resolved = []
         for item in items:
-            scenario, _, case = item.partition(":")
+            scenario, _, case = item.rpartition(":")
             try:
                 case_number = int(case)
+                scenario = dos_envs.scenario_name(scenario)
             except ValueError:
                 raise ValueError(f"video item {item!r} is not 'scenario:case' (e.g. parked_cars:5) or 'all'") from None
             if scenario not in self.scenarios or case_number not in self.cases:
@@ -127,6 +137,14 @@ class RunSpec:
         ]
 
 
+def _scenario(name: str) -> str:
+    try:
+        return dos_envs.scenario_name(name)
+    except ValueError:
+        valid = ", ".join([*dos_envs.SCENARIOS, ALL])
+        raise ValueError(f"unknown scenario {name!r}; valid: {valid} (or their env IDs, e.g. ParkedCars)") from None
+
+
 def _check_case(case: int) -> None:
     if not 0 <= case < dos_envs.NUM_CASES:
         raise ValueError(f"case {case} is outside 0..{dos_envs.NUM_CASES - 1}")
@@ -141,20 +159,23 @@ def scenario_label(scenario: str) -> str:
 def run_benchmark(spec: RunSpec) -> Summary:
     """Run the episodes of `spec` not already recorded under `spec.out`, then write and return the summary.
 
-    Raises `AgentError` for an agent that cannot be built and `RunError` when `spec.out` holds another agent's
-    episodes. Episodes that crash are recorded as errors and listed in `Summary.errors`; they never stop the run.
+    Raises `AgentError` for an agent that cannot be built and `RunError` when `spec.out` cannot be written,
+    is in use by another run (the run holds the folder's lock from before the owner check to after the
+    summary), or holds another agent's episodes. Episodes that crash or pass `spec.episode_timeout` are
+    recorded as errors and listed in `Summary.errors`; they never stop the run.
     """
     recipe = resolve_agent(spec.agent, spec.agent_kwargs)
     identity = AgentIdentity.of(spec.agent, spec.agent_kwargs, recipe.cls.env_config, recipe.cls.privileged)
     assert isinstance(spec.out, Path)
     store = RecordStore(spec.out)
-    store.check_owner(identity)
-    episodes = spec.episodes()
-    pending = [episode for episode in episodes if not store.is_done(episode, identity)]
-    if pending:
-        _run_with_progress(pending, recipe, identity, store, spec)
-    summary = _summarise(spec, identity.privileged, store, episodes, ran=len(pending))
-    summary.write()
+    with store.exclusive():
+        store.check_owner(identity)
+        episodes = spec.episodes()
+        pending = [episode for episode in episodes if not store.is_done(episode, identity)]
+        if pending:
+            _run_with_progress(pending, recipe, identity, store, spec)
+        summary = _summarise(spec, identity.privileged, store, episodes, ran=len(pending))
+        summary.write()
     return summary
 
 
@@ -170,7 +191,8 @@ def _run_with_progress(
             progress.set_postfix_str(f"last={episode.name}, errors={errors}")
             progress.update()
 
-        run_episodes(pending, recipe, identity, store, spec.workers, on_done, spec.backend, spec.ray_address)
+        run_episodes(pending, recipe, identity, store, spec.workers, on_done, spec.backend, spec.ray_address,
+                     spec.episode_timeout)
 
 
 def _summarise(spec: RunSpec, privileged: bool, store: RecordStore, episodes: list[Episode], ran: int) -> Summary:
@@ -226,6 +248,7 @@ def build_parser() -> argparse.ArgumentParser:
     add("workers", default_workers(), type=int)
     add("backend", fields["backend"].default, choices=list(BACKENDS))
     add("ray_address", None)
+    add("episode_timeout", fields["episode_timeout"].default, type=float, metavar="SECONDS")
     add("out", None)
     add("video", "", type=_items)
     return parser
@@ -267,7 +290,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     """The `dos-bench` command; returns the exit status (1 when any episode errored)."""
     spec = parse_args(argv)
     try:
-        summary = run_benchmark(spec)
+        with sigterm_as_interrupt():
+            summary = run_benchmark(spec)
     except (AgentError, RunError) as err:
         print(f"dos-bench: error: {err}", file=sys.stderr)
         return 2

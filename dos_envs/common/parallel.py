@@ -16,6 +16,8 @@ Failures: without `on_error`, the first job that raises (or, on Ray, whose worke
 Ray that covers a dead worker (`ray.exceptions.WorkerCrashedError`, `OutOfMemoryError`, ...) as well as `fn`
 raising (`RayTaskError`). `max_retries` is Ray's number of retries of a task whose worker died (None: Ray's
 default); pass 0 to charge a crash to its job at once.
+
+Local workers die with the calling process (`dos_envs.common.process.die_with_parent`), however it ends.
 """
 from __future__ import annotations
 
@@ -25,6 +27,8 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import TypeVar
+
+from dos_envs.common.process import die_with_parent
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -50,7 +54,8 @@ def _local(fn: Callable[[T], R], items: list[T], workers: int, on_error: OnError
         for item in items:
             yield _call(fn, item, on_error)
         return
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=die_with_parent, initargs=(os.getpid(),)) as ex:
         pending = {ex.submit(fn, item): item for item in items}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)

@@ -1,0 +1,88 @@
+"""Process hygiene shared by `dos-bench` and `dos-collect`: an exclusive lock on an output folder, workers that
+die with their parent, and SIGTERM handled like Ctrl-C.
+
+Folder lock: `lock_folder(folder)` holds `fcntl.flock` on `<folder>/.lock` for as long as the block runs.
+The kernel releases the lock when the holder's file is closed, which includes the holder dying in any way
+(SIGKILL, out of memory), so a crashed run never leaves a stale lock behind and no pid file needs cleaning.
+A second run on the same folder fails at once with `FolderBusy`, naming the holder's pid and command as
+the holder wrote them into the lock file. The lock file is opened close-on-exec, so worker processes do
+not inherit it: the lock ends with the run's main process, even if some worker were to outlive it.
+(On NFS, Linux implements `flock` with byte-range locks, so it also holds between cluster nodes.)
+
+Workers: `die_with_parent(parent_pid)`, called first thing in a worker process, asks the kernel to SIGKILL
+the worker when its parent dies (Linux `prctl(PR_SET_PDEATHSIG)`), and falls back to a thread that polls
+the parent pid once a second elsewhere. Without it, a SIGKILLed `dos-collect` left pool workers that
+finished their shards and then sat idle forever, and a SIGTERMed `dos-bench` left its workers running.
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import fcntl
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+LOCK_NAME = ".lock"
+_PR_SET_PDEATHSIG = 1
+
+
+class FolderBusy(RuntimeError):
+    """Another live process holds the folder's lock."""
+
+
+@contextlib.contextmanager
+def lock_folder(folder: str | os.PathLike) -> Iterator[Path]:
+    """Hold an exclusive lock on `folder` (which must exist) for the block; raise `FolderBusy` if another
+    process holds it. Yields the lock file's path."""
+    path = Path(folder) / LOCK_NAME
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 4096, 0).decode(errors="replace").strip() or "unknown"
+            raise FolderBusy(f"{folder} is in use by another run ({holder}); wait for it to end or choose "
+                             f"another folder") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()}: {' '.join(sys.argv)}\n".encode(), 0)
+        yield path
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """Make this (worker) process exit when the process `parent_pid` that started it dies."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent_pid:  # the parent died before the request was in place
+        os._exit(1)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(1.0)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+
+
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises KeyboardInterrupt in the main thread, so `finally` clauses stop the
+    workers and the command ends as after Ctrl-C (its records resumable) instead of dying on the spot."""
+
+    def interrupt(signum, frame):  # noqa: ARG001
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
