@@ -3,16 +3,20 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
 import time
+import zipfile
 from dataclasses import asdict
 from pathlib import Path
 
 import pytest
 
-from experts.dataset.collect import Args, collect
+from dos_envs.common.process import lock_folder
+from experts.dataset.collect import Args, collect, episode_specs
+from experts.dataset.collect import main as collect_main
 from experts.dataset.index import INDEX_NAME, read_index
 from experts.dataset.shard import file_sha256
 
@@ -115,3 +119,96 @@ def test_real_parked_cars_episode_with_the_privileged_expert(tmp_path):
 
     item = ClipDataset(tmp_path)[0]
     assert item["bev_map"][:, 0].amax() == 1.0  # parked cars are in view
+
+
+# -- hardening: resume verifies shards, repeated index lines, argument checks, the folder lock -----------------
+def _corrupt(path: Path, where: str) -> None:
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as zf:
+        members = {info.filename: info for info in zf.infolist()}
+        directory = zf.start_dir
+    if where == "truncated":
+        del data[len(data) // 2:]
+    elif where == "empty":
+        data.clear()
+    else:
+        if where.startswith("zipdir"):  # the central directory's first header: its CRC field, or "made by"
+            offset = directory + (16 if where == "zipdir_crc" else 4)
+        else:  # the middle of a member's compressed data
+            info = members[f"{where}.npy"]
+            offset = info.header_offset + 30 + len(info.filename) + info.compress_size // 2
+        data[offset] ^= 0x40
+    path.write_bytes(bytes(data))
+
+
+@pytest.mark.parametrize("indexed", [True, False], ids=["indexed", "unindexed"])
+@pytest.mark.parametrize("where", ["bev_map", "actor_position", "meta", "zipdir_crc", "zipdir_version", "truncated",
+                                   "empty"])
+def test_resume_collects_a_corrupt_shard_again(reference, tmp_path, where, indexed):
+    shutil.copytree(reference, tmp_path, dirs_exist_ok=True)
+    entry = read_index(tmp_path)[3]
+    _corrupt(tmp_path / entry["path"], where)
+    if not indexed:  # as a collector killed between writing the shard and indexing it leaves it
+        index = tmp_path / INDEX_NAME
+        index.write_text("".join(line + "\n" for line in index.read_text().splitlines() if entry["name"] not in line))
+    collect(toy_args(tmp_path))
+    assert_same_dataset(tmp_path, reference)
+
+
+def test_a_repeated_index_line_counts_once(reference, tmp_path, capsys):
+    shutil.copytree(reference, tmp_path, dirs_exist_ok=True)
+    index = tmp_path / INDEX_NAME
+    lines = index.read_text().splitlines()
+    index.write_text("\n".join([*lines, lines[0], lines[2]]) + "\n")
+    entries = read_index(tmp_path)
+    assert sorted(entries, key=lambda e: e["name"]) == read_index(reference)  # each episode once
+    collect_main(["stats", "--out", str(tmp_path)])
+    repeated = capsys.readouterr().out
+    collect_main(["stats", "--out", str(reference)])
+    assert repeated == capsys.readouterr().out and "episodes 8," in repeated
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--episodes", "-1"], "--episodes must be an integer >= 0, got -1"),
+    (["--case-repeats", "-3"], "--case-repeats must be an integer >= 1, got -3"),
+    (["--workers", "0"], "--workers must be an integer >= 1, got 0"),
+    (["--noise-rate", "5"], "--noise-rate must be a number in [0.0, 1.0], got 5.0"),
+    (["--noise-rate", "nan"], "--noise-rate must be a number in [0.0, 1.0], got nan"),
+    (["--noise-steer", "-1"], "--noise-steer must be a number >= 0.0, got -1.0"),
+    (["--cases", "eval"], "--cases must be 'train' or a comma list of train cases [0, 1, 2, 3, 4], got 'eval'"),
+    (["--cases", "7"], "cases [7] are eval-split cases"),
+    (["--scenarios", "nowhere"], "--scenarios: unknown scenario 'nowhere'; valid: parked_cars (dos/ParkedCars-v0)"),
+    (["--env-config", "not json"], "--env-config is not valid JSON"),
+    (["--env-config", "[1]"], "--env-config must be a JSON object"),
+    (["--env-config", '{"max_speed": -5}'], "--env-config: config 'max_speed' must be a number in (0.0, 50.0], got -5"),
+    (["--env-config", '{"sensors": {"enabled": "false"}}'], "config 'sensors.enabled' must be true or false"),
+    (["--expert", "experts.nowhere:Expert"], "--expert or --env-factory cannot be loaded"),
+    (["--ray-address", "auto"], "--ray-address needs --backend ray"),
+])
+def test_bad_arguments_are_refused_in_one_line_before_anything_is_written(tmp_path, capsys, argv, message):
+    out = tmp_path / "data"
+    assert collect_main(["--out", str(out), "--episodes", "1", "--scenarios", "parked_cars", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("dos-collect: error: ") and message in err and len(err.strip().splitlines()) == 1, err
+    assert not out.exists()
+
+
+def test_corrected_command_runs_after_a_refused_one(tmp_path):
+    args = toy_args(tmp_path / "data")
+    assert collect_main(as_argv(Args(**{**asdict(args), "env_config": "not json"}))) == 2
+    assert collect_main(as_argv(args)) == 0
+    assert len(read_index(tmp_path / "data")) == 8
+
+
+def test_out_that_is_a_file_or_held_by_another_collector_is_refused(reference, tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    assert collect_main(as_argv(toy_args(tmp_path / "file"))) == 2
+    assert capsys.readouterr().err.strip() == f"dos-collect: error: output folder {tmp_path / 'file'} is a file, not a folder"
+    with lock_folder(reference):
+        assert collect_main(as_argv(toy_args(reference))) == 2
+    assert f"{reference} is in use by another run (pid {os.getpid()}" in capsys.readouterr().err
+
+
+def test_scenarios_by_env_id_or_its_name():
+    specs = episode_specs(Args(scenarios="ParkedCars,dos/RedLightRunner-v0", episodes=1))
+    assert [s.scenario for s in specs] == ["parked_cars", "red_light_runner"]

@@ -11,13 +11,12 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import tempfile
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from dos_envs.common.process import FolderBusy, lock_folder
+from dos_envs.common.process import FolderError, exclusive_folder
 
 
 class RunError(RuntimeError):
@@ -128,25 +127,17 @@ class RecordStore:
 
     @contextlib.contextmanager
     def exclusive(self) -> Iterator[None]:
-        """Check that the output folder can be written, then hold its lock (`lock_folder`) for the block.
+        """Check that the output folder can be written, then hold its lock (`exclusive_folder`) for the block.
 
         Raises RunError, before any episode runs, when the folder is a file, cannot be created or written
         (read-only, no permission), or another live run holds it: two runs writing one folder would mix
         their records (the owner check alone runs only at start-up). A dead run's lock does not block."""
-        if self.out_dir.exists() and not self.out_dir.is_dir():
-            raise RunError(f"output folder {self.out_dir} is a file, not a folder; choose another --out")
-        with contextlib.ExitStack() as stack:
-            try:
-                self.episodes_dir.mkdir(parents=True, exist_ok=True)
-                with tempfile.TemporaryFile(dir=self.episodes_dir):  # can records really be written here?
-                    pass
-                stack.enter_context(lock_folder(self.out_dir))
-            except FolderBusy as err:
-                raise RunError(str(err)) from None
-            except OSError as err:
-                raise RunError(f"cannot write to output folder {self.out_dir}: {err.strerror or err}; "
-                               f"choose another --out") from None
-            yield
+        try:
+            with exclusive_folder(self.out_dir):
+                self.episodes_dir.mkdir(exist_ok=True)
+                yield
+        except FolderError as err:
+            raise RunError(f"{err}; choose another --out") from None
 
     def check_owner(self, identity: AgentIdentity) -> None:
         """Refuse an output folder holding records of another agent: mixing them would corrupt the table."""

@@ -23,6 +23,7 @@ import fcntl
 import os
 import signal
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Iterator
@@ -32,8 +33,32 @@ LOCK_NAME = ".lock"
 _PR_SET_PDEATHSIG = 1
 
 
-class FolderBusy(RuntimeError):
+class FolderError(RuntimeError):
+    """An output folder that cannot be used; the message is one line naming the folder and why."""
+
+
+class FolderBusy(FolderError):
     """Another live process holds the folder's lock."""
+
+
+@contextlib.contextmanager
+def exclusive_folder(folder: str | os.PathLike) -> Iterator[Path]:
+    """Create `folder` if needed, check that files can be written in it, and hold its lock for the block.
+
+    Raises `FolderError` before the block runs when `folder` is a file, cannot be created or written
+    (read-only filesystem, permissions, a file in its path), or `FolderBusy` when another run holds it."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise FolderError(f"output folder {folder} is a file, not a folder")
+    with contextlib.ExitStack() as stack:
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryFile(dir=folder):  # can files really be written here?
+                pass
+            stack.enter_context(lock_folder(folder))
+        except OSError as err:
+            raise FolderError(f"cannot write to output folder {folder}: {err.strerror or err}") from None
+        yield folder
 
 
 @contextlib.contextmanager
@@ -47,8 +72,7 @@ def lock_folder(folder: str | os.PathLike) -> Iterator[Path]:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             holder = os.pread(fd, 4096, 0).decode(errors="replace").strip() or "unknown"
-            raise FolderBusy(f"{folder} is in use by another run ({holder}); wait for it to end or choose "
-                             f"another folder") from None
+            raise FolderBusy(f"{folder} is in use by another run ({holder}) until it ends") from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()}: {' '.join(sys.argv)}\n".encode(), 0)
         yield path

@@ -9,8 +9,13 @@ Episodes are defined by their seeds: episode `number` of `scenario` gets its env
 from (--seed, scenario, source, number, repeat) alone, so the dataset does not depend on the number of
 workers, the backend or the order episodes finish in. Each finished episode becomes one shard, written
 atomically; rerunning the same command skips the shards that exist and continues, so a killed collection
-resumed ends identical to an uninterrupted one. Only the train-split cases (0-4) can be collected; the eval
-cases (5-24) are refused.
+resumed ends identical to an uninterrupted one (a resume re-hashes every shard and collects the corrupt
+ones again, see `index.py`). Only the train-split cases (0-4) can be collected; the eval cases (5-24) are
+refused.
+
+Every argument is checked (`check_args`) before anything is written, and a refusal is one line on stderr
+(exit status 2). The output folder is held exclusively while a collection runs (`exclusive_folder`), so a
+second collector on it is refused, and the pool workers die with the collector, however it ends.
 
 Noise: from time to time (--noise-rate per step) a burst of --noise-duration seconds adds a triangular
 ramp to a random peak offset to the executed controls; the recorded `expert_action` stays the expert's
@@ -21,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import json
+import math
 import sys
 import time
 from collections.abc import Sequence
@@ -31,8 +37,9 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from dos_envs import EVAL_CASES, SCENARIOS, TRAIN_CASES
+from dos_envs import EVAL_CASES, SCENARIOS, TRAIN_CASES, scenario_name
 from dos_envs.common.parallel import BACKENDS, imap_unordered
+from dos_envs.common.process import FolderError, exclusive_folder, sigterm_as_interrupt
 from experts.dataset.args import parse_args
 from experts.dataset.index import SHARD_DIR, append_entry, reconcile, summarize
 from experts.dataset.recorder import EpisodeRecorder
@@ -48,15 +55,16 @@ class Args:
     """Collect the privileged expert's driving (with recovery noise) into per-episode shards."""
 
     out: str = field(default="data", metadata={"help": "dataset root (shards/, index.jsonl, dataset.json)"})
-    scenarios: str = field(default="all", metadata={"help": f"'all' or a comma list of {', '.join(SCENARIOS)}"})
-    episodes: int = field(default=10, metadata={"help": "procedural episodes per scenario"})
+    scenarios: str = field(default="all", metadata={
+        "help": f"'all' or a comma list of {', '.join(SCENARIOS)} (or env IDs: ParkedCars, dos/ParkedCars-v0)"})
+    episodes: int = field(default=10, metadata={"help": "procedural episodes per scenario (0 or more)"})
     cases: str = field(default="", metadata={"help": "'train' (cases 0-4) or a comma list of train cases"})
     case_repeats: int = field(default=1, metadata={"help": "episodes per train case (each with its own noise)"})
     seed: int = field(default=0, metadata={"help": "base seed all episode seeds derive from"})
     workers: int = field(default=1, metadata={"help": "parallel episode workers"})
     backend: str = field(default="local", metadata={"help": f"one of {BACKENDS}"})
     ray_address: str | None = field(default=None, metadata={"help": "Ray cluster address (default: local)"})
-    noise_rate: float = field(default=0.01, metadata={"help": "probability per step that a noise burst starts"})
+    noise_rate: float = field(default=0.01, metadata={"help": "probability per step that a noise burst starts, in [0, 1]"})
     noise_duration: float = field(default=1.5, metadata={"help": "longest noise burst (s)"})
     noise_steer: float = field(default=0.4, metadata={"help": "std of a burst's peak steering offset"})
     noise_accel: float = field(default=0.4, metadata={"help": "std of a burst's peak acceleration offset"})
@@ -112,6 +120,10 @@ def make_dos_env(scenario: str, config: dict[str, Any]):
     return gym.make(SCENARIOS[scenario][0], config=config)
 
 
+class ArgumentError(ValueError):
+    """Arguments that cannot make a collection; the message is the one line `dos-collect` prints."""
+
+
 def load_object(path: str) -> Any:
     module, _, attr = path.partition(":")
     return getattr(importlib.import_module(module), attr)
@@ -120,19 +132,23 @@ def load_object(path: str) -> Any:
 def parse_cases(text: str) -> list[int]:
     if not text:
         return []
-    cases = list(TRAIN_CASES) if text == "train" else [int(c) for c in text.split(",")]
+    try:
+        cases = list(TRAIN_CASES) if text == "train" else [int(c) for c in text.split(",")]
+    except ValueError:
+        raise ArgumentError(f"--cases must be 'train' or a comma list of train cases {list(TRAIN_CASES)}, "
+                            f"got {text!r}") from None
     bad = [c for c in cases if c not in TRAIN_CASES]
     if bad:
         kind = "eval-split" if all(c in EVAL_CASES for c in bad) else "unknown"
-        raise ValueError(f"cases {bad} are {kind} cases; only the train split {list(TRAIN_CASES)} may be collected")
+        raise ArgumentError(f"cases {bad} are {kind} cases; only the train split {list(TRAIN_CASES)} may be collected")
     return cases
 
 
 def episode_specs(args: Args) -> list[EpisodeSpec]:
-    names = list(SCENARIOS) if args.scenarios == "all" else args.scenarios.split(",")
-    unknown = [n for n in names if n not in SCENARIOS]
-    if unknown:
-        raise ValueError(f"unknown scenarios {unknown}; choose from {list(SCENARIOS)}")
+    try:
+        names = list(SCENARIOS) if args.scenarios == "all" else [scenario_name(n) for n in args.scenarios.split(",")]
+    except ValueError as err:
+        raise ArgumentError(f"--scenarios: {err}") from None
     specs = [EpisodeSpec(n, "procedural", i) for n in names for i in range(args.episodes)]
     specs += [EpisodeSpec(n, "case", c, r) for n in names for c in parse_cases(args.cases)
               for r in range(args.case_repeats)]
@@ -203,20 +219,69 @@ def check_settings(root: Path, settings: dict[str, Any]) -> None:
         stored = json.loads(path.read_text())
         if stored != settings:
             diff = {k: (stored.get(k), settings.get(k)) for k in settings if stored.get(k) != settings.get(k)}
-            raise ValueError(f"{root} holds a dataset collected with other settings (stored, asked): {diff}")
+            raise ArgumentError(f"{root} holds a dataset collected with other settings (stored, asked): {diff}")
     else:
         path.write_text(json.dumps(settings, indent=1, sort_keys=True) + "\n")
 
 
+def check_args(args: Args) -> list[EpisodeSpec]:
+    """Check every argument (nothing is written); returns the episodes asked. Raises ArgumentError."""
+
+    def number(name: str, low: float, high: float = math.inf, integer: bool = False) -> None:
+        value = getattr(args, name)
+        kind = int if integer else (int, float)
+        if isinstance(value, bool) or not isinstance(value, kind) or not (math.isfinite(value) and low <= value <= high):
+            allowed = f"an integer >= {low}" if integer else (f"a number in [{low}, {high}]" if high < math.inf
+                                                              else f"a number >= {low}")
+            raise ArgumentError(f"--{name.replace('_', '-')} must be {allowed}, got {value!r}")
+
+    number("episodes", 0, integer=True)
+    number("case_repeats", 1, integer=True)
+    number("workers", 1, integer=True)
+    number("max_steps", 1, integer=True)
+    number("noise_rate", 0.0, 1.0)
+    for name in ("noise_duration", "noise_steer", "noise_accel"):
+        number(name, 0.0)
+    if args.backend not in BACKENDS:
+        raise ArgumentError(f"--backend must be one of {', '.join(BACKENDS)}, got {args.backend!r}")
+    if args.ray_address is not None and args.backend != "ray":
+        raise ArgumentError("--ray-address needs --backend ray")
+    try:
+        env_config = json.loads(args.env_config)
+    except json.JSONDecodeError as err:
+        raise ArgumentError(f"--env-config is not valid JSON ({err}): {args.env_config!r}") from None
+    if not isinstance(env_config, dict):
+        raise ArgumentError(f"--env-config must be a JSON object such as '{{\"max_speed\": 12}}', got {args.env_config!r}")
+    try:
+        expert_cls = load_object(args.expert)
+        load_object(args.env_factory)
+    except (ImportError, AttributeError, ValueError) as err:
+        raise ArgumentError(f"--expert or --env-factory cannot be loaded: {err}") from None
+    if args.env_factory == Args.env_factory:  # the DOS envs: check the config with their schema now
+        from dos_envs.envs.base import resolve_env_config  # noqa: PLC0415
+
+        try:
+            resolve_env_config({**getattr(expert_cls, "env_config", {}), **env_config})
+        except ValueError as err:
+            raise ArgumentError(f"--env-config: {err}") from None
+    return episode_specs(args)
+
+
 def collect(args: Args) -> dict[str, dict[str, Any]]:
-    """Collect every episode of `args` not yet in `args.out`; returns the final index (name -> entry)."""
-    root = Path(args.out)
-    root.mkdir(parents=True, exist_ok=True)
+    """Collect every episode of `args` not yet in `args.out`; returns the final index (name -> entry).
+
+    Raises ArgumentError (nothing written) for bad arguments, FolderError when the output folder cannot be
+    written or another collection holds it."""
+    specs = check_args(args)
+    with exclusive_folder(args.out) as root:
+        return _collect(args, root, specs)
+
+
+def _collect(args: Args, root: Path, specs: list[EpisodeSpec]) -> dict[str, dict[str, Any]]:
     settings = {k: getattr(args, k) for k in CONTENT_SETTINGS}
     check_settings(root, settings)
     remove_stale_tmp(root)
     done = reconcile(root)
-    specs = episode_specs(args)
     todo = [Job(spec, settings, str(root)) for spec in specs if spec.name not in done]
     print(f"{len(specs)} episodes asked, {len(specs) - len(todo)} already in {root}, collecting {len(todo)} "
           f"with {args.workers} worker(s) on {args.backend}", file=sys.stderr)
@@ -227,17 +292,28 @@ def collect(args: Args) -> dict[str, dict[str, Any]]:
             frames += entry["frames"]
             bar.set_postfix(frames=frames, fps=f"{frames / (time.perf_counter() - start):.1f}")
             bar.update()
-    return reconcile(root)
+    return reconcile(root, verify=False)  # the new shards were hashed as they were written
 
 
-def main(argv: Sequence[str] | None = None) -> None:
+def main(argv: Sequence[str] | None = None) -> int:
+    """The `dos-collect` command; returns the exit status (2: refused, 130: interrupted, rerun to resume)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] == ["stats"]:
         from experts.dataset.stats import main as stats_main
 
         return stats_main(argv[1:])
-    collect(parse_args(Args, argv))
+    args = parse_args(Args, argv)
+    try:
+        with sigterm_as_interrupt():
+            collect(args)
+    except (ArgumentError, FolderError) as err:
+        print(f"dos-collect: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"\ndos-collect: interrupted; rerun the same command to resume in {args.out}", file=sys.stderr)
+        return 130
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

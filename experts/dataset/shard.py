@@ -98,28 +98,47 @@ def file_sha256(path: str | os.PathLike) -> str:
     return h.hexdigest()
 
 
+def shard_bytes(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> bytes:
+    """The bytes of the shard holding `arrays` + `meta`: a function of the content alone (see above)."""
+    members = dict(arrays)
+    members["meta"] = np.frombuffer(json.dumps(dict(meta), sort_keys=True).encode(), dtype=np.uint8)
+    raw = io.BytesIO()
+    with zipfile.ZipFile(raw, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
+        for key in sorted(members):
+            info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_EPOCH)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            buf = io.BytesIO()
+            np.lib.format.write_array(buf, np.ascontiguousarray(members[key]), allow_pickle=False)
+            zf.writestr(info, buf.getvalue())
+    return raw.getvalue()
+
+
 def write_shard(path: str | os.PathLike, arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> str:
     """Write `arrays` + `meta` to `path` atomically and deterministically; returns the file's sha256."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    members = dict(arrays)
-    members["meta"] = np.frombuffer(json.dumps(dict(meta), sort_keys=True).encode(), dtype=np.uint8)
+    data = shard_bytes(arrays, meta)
     tmp = path.with_name(f"{path.name}.{os.getpid()}{TMP_SUFFIX}")
     try:
         with open(tmp, "wb") as raw:
-            with zipfile.ZipFile(raw, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
-                for key in sorted(members):
-                    info = zipfile.ZipInfo(f"{key}.npy", date_time=_ZIP_EPOCH)
-                    info.compress_type = zipfile.ZIP_DEFLATED
-                    buf = io.BytesIO()
-                    np.lib.format.write_array(buf, np.ascontiguousarray(members[key]), allow_pickle=False)
-                    zf.writestr(info, buf.getvalue())
+            raw.write(data)
             raw.flush()
             os.fsync(raw.fileno())
         os.replace(tmp, path)
     finally:
         tmp.unlink(missing_ok=True)
-    return file_sha256(path)
+    return hashlib.sha256(data).hexdigest()
+
+
+def verify_shard(path: str | os.PathLike) -> Shard:
+    """Read the shard at `path` and check that its bytes are exactly those its content serialises to; raises
+    ShardError otherwise. This is as strong as comparing with a stored sha256 (a flipped byte anywhere, in an
+    array, the metadata or the zip directory, is found, even where the zip CRCs do not cover it), for a shard
+    that has no hash to compare with yet: one written by a collector killed before it indexed the shard."""
+    shard = Shard(path)
+    if hashlib.sha256(shard_bytes(shard.arrays, shard.meta)).hexdigest() != file_sha256(path):
+        raise ShardError(f"corrupt shard {shard.path}: its bytes differ from its content's serialisation")
+    return shard
 
 
 _READ_ERRORS = (zipfile.BadZipFile, zlib.error, EOFError, ValueError, KeyError, OSError, json.JSONDecodeError)
