@@ -54,14 +54,23 @@ def _local(fn: Callable[[T], R], items: list[T], workers: int, on_error: OnError
         for item in items:
             yield _call(fn, item, on_error)
         return
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                             initializer=die_with_parent, initargs=(os.getpid(),)) as ex:
+    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=die_with_parent, initargs=(os.getpid(),))
+    try:
         pending = {ex.submit(fn, item): item for item in items}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 item = pending.pop(future)
                 yield _result(future.result, item, on_error)
+    except BaseException:
+        # Interrupted (Ctrl-C, SIGTERM), a job raised, or the consumer stopped early: stop now. A plain
+        # shutdown would first run every job still queued, and the workers would outlive the caller meanwhile.
+        for process in list((ex._processes or {}).values()):
+            process.terminate()
+        ex.shutdown(wait=True, cancel_futures=True)
+        raise
+    ex.shutdown()
 
 
 def _ray(fn: Callable[[T], R], items: list[T], workers: int, ray_address: str | None,
