@@ -148,3 +148,31 @@ def test_two_agents_on_one_out_started_a_second_apart_do_not_mix(tmp_path: Path)
     assert len(records) == 4 and {r["agent"] for r in records} == {winner}
     summary = json.loads((Path(out) / "summary.json").read_text())
     assert summary["agent"] == winner and summary["rows"][-1]["episodes"] == 4
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
+def test_dos_bench_ray_workers_die_with_it(tmp_path: Path, sig: signal.Signals) -> None:
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'dos-reasonnet[ray]')")
+    proc = _bench(["--agent", CRASHING_AGENT, "--scenarios", "parked_cars", "--cases", "0,1", "--workers", "2",
+                   "--backend", "ray", "--out", str(tmp_path / "out")], **{CRASH: "hang:0,hang:1"})
+
+    def tasks_running() -> bool:  # Ray names a worker process after the task it runs
+        return sum(_cmdline(pid).startswith(b"ray::_ray_call") for pid in descendants(proc.pid)) == 2
+
+    started = _wait_for_workers(proc, 2, ready=tasks_running)
+    started |= descendants(proc.pid)
+    proc.send_signal(sig)
+    proc.wait(timeout=60)
+    if sig == signal.SIGTERM:  # the driver shuts its local Ray instance down
+        _assert_all_gone(started)
+    else:  # the episode workers, the raylet and the GCS go with the driver; Ray's own per-node agents
+        # (dashboard and runtime-env agents, which run no episode) notice by themselves, in a minute or two
+        _assert_all_gone({pid for pid in started if not _cmdline(pid).startswith((b"ray::DashboardAgent",
+                                                                                  b"ray::RuntimeEnvAgent"))})

@@ -370,6 +370,25 @@ def test_hung_agent_episode_becomes_an_error_naming_the_limit(events: Path, tmp_
     assert summary.rows[0].episodes == 2  # the same worker went on with case 2
 
 
+def test_hung_agent_episode_on_ray_becomes_an_error_naming_the_limit(events: Path, tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    ray = pytest.importorskip("ray", reason="Ray is not installed (pip install 'dos-reasonnet[ray]')")
+    tests_dir = str(Path(__file__).resolve().parent)  # Ray workers import this module (see the Ray test above)
+    monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [tests_dir, os.environ.get("PYTHONPATH")])))
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    monkeypatch.setenv(CRASH, "hang:1")
+    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1], workers=2, episode_timeout=5,
+                   backend="ray", out=tmp_path / "out")
+    if ray.is_initialized():
+        ray.shutdown()
+    try:
+        summary = run_benchmark(spec)
+    finally:
+        ray.shutdown()
+    assert [error["episode"] for error in summary.errors] == ["parked_cars/case1_rep0"]
+    assert "wall-clock limit of 5 s" in _record(tmp_path / "out", "parked_cars", 1)["error"]
+
+
 def test_agent_deaf_to_the_alarm_is_killed_a_little_after_the_limit(events: Path, tmp_path: Path,
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(CRASH, "deaf:0")

@@ -17,7 +17,8 @@ Ray that covers a dead worker (`ray.exceptions.WorkerCrashedError`, `OutOfMemory
 raising (`RayTaskError`). `max_retries` is Ray's number of retries of a task whose worker died (None: Ray's
 default); pass 0 to charge a crash to its job at once.
 
-Local workers die with the calling process (`dos_envs.common.process.die_with_parent`), however it ends.
+Local workers die with the calling process (`dos_envs.common.process.die_with_parent`), however it ends;
+Ray workers with their raylet.
 """
 from __future__ import annotations
 
@@ -84,8 +85,8 @@ def _ray(fn: Callable[[T], R], items: list[T], workers: int, ray_address: str | 
         ray.init(address=ray_address, num_cpus=None if connect else workers, include_dashboard=False,
                  log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": _package_path()}})
     options = {"num_cpus": 1} if max_retries is None else {"num_cpus": 1, "max_retries": max_retries}
-    remote = ray.remote(**options)(fn)
-    pending = {remote.remote(item): item for item in items}
+    remote = ray.remote(**options)(_ray_call)
+    pending = {remote.remote(fn, item): item for item in items}
     try:
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
@@ -95,6 +96,12 @@ def _ray(fn: Callable[[T], R], items: list[T], workers: int, ray_address: str | 
     finally:  # interrupted (or a job raised): do not leave the remaining tasks running on the cluster
         for ref in pending:
             ray.cancel(ref)
+
+
+def _ray_call(fn: Callable[[T], R], item: T) -> R:
+    """A Ray task: `fn(item)` in a worker that dies with its raylet (see `die_with_parent`)."""
+    die_with_parent(os.getppid())
+    return fn(item)
 
 
 def _call(fn: Callable[[T], R], item: T, on_error: OnError | None) -> R:

@@ -13,6 +13,10 @@ Workers: `die_with_parent(parent_pid)`, called first thing in a worker process, 
 the worker when its parent dies (Linux `prctl(PR_SET_PDEATHSIG)`), and falls back to a thread that polls
 the parent pid once a second elsewhere. Without it, a SIGKILLed `dos-collect` left pool workers that
 finished their shards and then sat idle forever, and a SIGTERMed `dos-bench` left its workers running.
+A Ray task's worker is tied to its node's raylet the same way; the raylet of a local Ray instance already
+dies with the driver that started it (Ray's fate sharing), and the tasks' workers now go with it at once
+instead of some seconds later. (Ray's own per-node agents, which run no episode, take a minute or two
+to notice by themselves.)
 """
 from __future__ import annotations
 
@@ -80,8 +84,13 @@ def lock_folder(folder: str | os.PathLike) -> Iterator[Path]:
         os.close(fd)  # releases the lock
 
 
+_watched_parents: set[int] = set()
+
+
 def die_with_parent(parent_pid: int) -> None:
-    """Make this (worker) process exit when the process `parent_pid` that started it dies."""
+    """Make this (worker) process exit when the process `parent_pid` that started it dies (idempotent)."""
+    if parent_pid in _watched_parents:
+        return
     if sys.platform.startswith("linux"):
         with contextlib.suppress(OSError, AttributeError):
             libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
@@ -95,6 +104,7 @@ def die_with_parent(parent_pid: int) -> None:
         os._exit(1)
 
     threading.Thread(target=watch, name="die-with-parent", daemon=True).start()
+    _watched_parents.add(parent_pid)
 
 
 @contextlib.contextmanager
