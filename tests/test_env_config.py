@@ -9,6 +9,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from dos_envs import scenario_name
 from dos_envs.common.schema import Flag, Number, Section
 from dos_envs.envs.base import ENV_SCHEMA, resolve_env_config
 
@@ -115,3 +116,18 @@ def test_step_after_the_episode_ended_raises_until_reset():
         env.step(np.zeros(2, np.float32))
     env.reset(options={"case": 5})
     env.step(np.zeros(2, np.float32))  # a new episode steps again
+
+
+# -- scenario names as the CLIs take them ------------------------------------------------------------------------
+@pytest.mark.parametrize("name", ["parked_cars", "ParkedCars", "dos/ParkedCars-v0", "dos_envs:dos/ParkedCars-v0",
+                                  "parkedcars"])
+def test_scenario_name_accepts_env_ids_and_their_names(name):
+    assert scenario_name(name) == "parked_cars"
+
+
+def test_dashboard_refuses_an_unknown_scenario_naming_the_valid_ones(capsys):
+    from dos_envs.tools.dashboard import main
+
+    with pytest.raises(SystemExit):
+        main(["--scenario", "Parked"])
+    assert "unknown scenario 'Parked'; valid: parked_cars (dos/ParkedCars-v0)" in capsys.readouterr().err

@@ -30,7 +30,7 @@ from dos_envs.sensors.dashboard import dashboard_image
 
 @dataclass
 class Args:
-    scenario: str = "parked_cars"  # parked_cars, sudden_brake, left_turn, red_light_runner
+    scenario: str = "parked_cars"  # parked_cars, sudden_brake, left_turn, red_light_runner (or ParkedCars, dos/ParkedCars-v0)
     case: int = 5  # 0..24
     step: str = "auto"  # a 10 Hz step index, or "auto" (the hazard's last hidden frame before it enters the path)
     agent: str = "visible"  # the driver of the episode (a registered agent name)
@@ -89,8 +89,10 @@ def main(argv: list[str] | None = None) -> None:
         else:
             parser.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
     args = Args(**vars(parser.parse_args(argv)))
-    if args.scenario not in dos_envs.SCENARIOS:
-        parser.error(f"unknown scenario {args.scenario!r}; choose from {', '.join(dos_envs.SCENARIOS)}")
+    try:
+        args.scenario = dos_envs.scenario_name(args.scenario)
+    except ValueError as err:
+        parser.error(str(err))
     env_id = dos_envs.SCENARIOS[args.scenario][0]
     agent = resolve_agent(args.agent).build()
     env = gym.make(env_id, config=agent.env_config)
