@@ -2,8 +2,9 @@
 `dos-bench` runs of different agents on one `--out`, started a second apart, do not mix their records.
 
 `dos-bench` runs on the fake env of `test_runner.py` (a driver script points the scenarios at it, as the
-`events` fixture does in-process); `dos-collect` on the toy env, slowed down so that its workers are busy
-when the signal comes. Descendants are found through /proc (Linux).
+`events` fixture does in-process) with agents that hang, so that its workers are busy when the signal
+comes; `dos-collect` on the toy env, slowed down for the same reason. Descendants are found through /proc
+(Linux).
 """
 from __future__ import annotations
 
@@ -87,7 +88,9 @@ def _wait_for_workers(proc: subprocess.Popen, count: int, ready=lambda: True, ti
     raise AssertionError(f"fewer than {count} workers after {timeout} s")
 
 
-def _assert_all_gone(pids: set[int], timeout: float = 20.0) -> None:
+def _assert_all_gone(pids: set[int], timeout: float = 60.0) -> None:
+    """All of `pids` end within `timeout` (generous: a worker still importing when its parent dies notices
+    only once its imports are done, which takes long on a loaded machine; an orphan never ends)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and any(map(_alive, pids)):
         time.sleep(0.1)
@@ -96,18 +99,22 @@ def _assert_all_gone(pids: set[int], timeout: float = 20.0) -> None:
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
-def test_dos_bench_workers_die_with_it(tmp_path: Path, sig: signal.Signals) -> None:
-    out = tmp_path / "out"
+def test_dos_bench_workers_die_with_it_and_a_rerun_is_complete(tmp_path: Path, sig: signal.Signals) -> None:
+    out, events = tmp_path / "out", tmp_path / "events.log"
     proc = _bench(["--agent", CRASHING_AGENT, "--scenarios", "parked_cars", "--cases", "0,1,2,3", "--workers", "2",
-                   "--out", str(out)], **{CRASH: "hang:0,hang:1,hang:2,hang:3"})
-    workers = _wait_for_workers(proc, 2)
-    time.sleep(1.0)  # let them reach the hanging episodes
-    workers |= descendants(proc.pid)
+                   "--out", str(out)], **{CRASH: "hang:0,hang:1,hang:2,hang:3", "DOS_TEST_EVENT_LOG": str(events)})
+    # both workers in their (hanging) episodes: the fake env logs "reset <case>"
+    workers = _wait_for_workers(proc, 2, ready=lambda: events.exists() and events.read_text().count("reset") == 2)
     proc.send_signal(sig)
     proc.wait(timeout=30)
     _assert_all_gone(workers)
     if sig == signal.SIGTERM:
         assert proc.returncode == 130 and "interrupted; rerun the same command to resume" in proc.stderr.read()
+    rerun = _bench(["--agent", CRASHING_AGENT, "--scenarios", "parked_cars", "--cases", "0,1,2,3", "--workers", "2",
+                    "--out", str(out)])  # the agent is fixed
+    assert rerun.wait(timeout=300) == 0, rerun.stderr.read()
+    records = [json.loads(p.read_text()) for p in sorted(out.glob("episodes/*/*.json"))]
+    assert len(records) == 4 and all(r["error"] is None for r in records)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "SIGKILL"])
@@ -115,11 +122,11 @@ def test_dos_collect_workers_die_with_it_and_a_rerun_is_complete(tmp_path: Path,
     args = toy_args(tmp_path / "data", workers=2, env_config={"step_delay": 0.05})  # ~1.3 s per episode
     index = tmp_path / "data" / "index.jsonl"
     proc = _collect(as_argv(args))
-    workers = _wait_for_workers(proc, 2, ready=lambda: index.exists() and index.read_text().count("\n") >= 1)
+    workers = _wait_for_workers(proc, 2, ready=lambda: index.exists() and index.read_text().count("\n") >= 2)
     proc.send_signal(sig)
     proc.wait(timeout=30)
     _assert_all_gone(workers)
-    assert 1 <= len(list((tmp_path / "data").rglob("*.npz"))) < 8  # stopped mid-way
+    assert 2 <= len(list((tmp_path / "data").rglob("*.npz"))) < 8  # stopped mid-way
     rerun = _collect(as_argv(args))
     assert rerun.wait(timeout=300) == 0
     lines = index.read_text().splitlines()

@@ -357,15 +357,14 @@ def test_workers_keep_their_scenario_while_it_lasts() -> None:
 # -- hardening: wall-clock limit, output folder checks and lock, unreadable records, scenario names ----------
 def test_hung_agent_episode_becomes_an_error_naming_the_limit(events: Path, tmp_path: Path,
                                                               monkeypatch: pytest.MonkeyPatch) -> None:
+    # The limit is generous for the fake env's episodes (0.1 s) even on a loaded machine: only case 1 hangs.
     monkeypatch.setenv(CRASH, "hang:1")
-    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1, 2], workers=1, episode_timeout=3,
+    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1, 2], workers=1, episode_timeout=10,
                    out=tmp_path / "out")
-    started = time.monotonic()
     summary = run_benchmark(spec)
-    assert time.monotonic() - started < 30
     assert [error["episode"] for error in summary.errors] == ["parked_cars/case1_rep0"]
     error = _record(tmp_path / "out", "parked_cars", 1)["error"]
-    assert "EpisodeTimeout: the episode exceeded its wall-clock limit of 3 s (--episode-timeout)" in error
+    assert "EpisodeTimeout: the episode exceeded its wall-clock limit of 10 s (--episode-timeout)" in error
     assert "time.sleep(3600)" in error  # the traceback shows where the agent hung
     assert summary.rows[0].episodes == 2  # the same worker went on with case 2
 
@@ -392,12 +391,14 @@ def test_hung_agent_episode_on_ray_becomes_an_error_naming_the_limit(events: Pat
 def test_agent_deaf_to_the_alarm_is_killed_a_little_after_the_limit(events: Path, tmp_path: Path,
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(CRASH, "deaf:0")
-    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1], workers=1, episode_timeout=2,
+    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1], workers=1, episode_timeout=6,
                    out=tmp_path / "out")
+    started = time.monotonic()
     summary = run_benchmark(spec)
+    assert time.monotonic() - started < 3600  # the deaf agent sleeps for an hour
     assert [error["episode"] for error in summary.errors] == ["parked_cars/case0_rep0"]
     error = _record(tmp_path / "out", "parked_cars", 0)["error"]
-    assert "wall-clock limit of 2 s (--episode-timeout); its worker did not stop and was killed" in error
+    assert "wall-clock limit of 6 s (--episode-timeout); its worker did not stop and was killed" in error
     assert summary.rows[0].episodes == 1  # a fresh worker ran case 1
 
 

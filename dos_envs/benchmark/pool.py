@@ -31,6 +31,7 @@ from dos_envs.common.process import die_with_parent
 
 # spawn: a fresh interpreter per worker, safe with torch and threads, and the same on every OS.
 START_METHOD = "spawn"
+STARTED = "started"  # what a worker answers first when it receives an episode
 
 
 def kill_grace_s(limit_s: float) -> float:
@@ -46,6 +47,7 @@ def _worker_main(conn: Connection, recipe: AgentRecipe, identity: AgentIdentity,
     runner = EpisodeRunner(recipe, identity, store, time_limit)
     try:
         while (episode := conn.recv()) is not None:
+            conn.send(STARTED)  # the parent's clock for the episode starts now, not at the dispatch
             record = runner.run(episode)
             conn.send(record["error"] is not None)
     finally:
@@ -82,7 +84,7 @@ class _Worker:
     process: BaseProcess
     conn: Connection
     episode: Episode | None = None  # the episode it is running, None once told to stop
-    deadline: float = float("inf")  # time.monotonic() past which its episode is killed
+    deadline: float = float("inf")  # time.monotonic() past which its episode is killed (set once it started)
 
 
 def run_episodes(
@@ -114,10 +116,9 @@ def run_episodes(
         """Send the worker its next episode, or None (stop) when none is left."""
         worker.episode = queue.pop(worker.episode.scenario if worker.episode else None)
         worker.conn.send(worker.episode)
+        worker.deadline = float("inf")
         if worker.episode is not None:
             busy.append(worker)
-            if time_limit is not None:
-                worker.deadline = time.monotonic() + time_limit + kill_grace_s(time_limit)
 
     def launch() -> None:
         parent_conn, child_conn = context.Pipe()
@@ -149,18 +150,23 @@ def run_episodes(
                 if queue:
                     launch()
             for worker in [w for w in busy if w.conn in ready or w.process.sentinel in ready]:
-                busy.remove(worker)
                 episode = worker.episode
                 assert episode is not None
                 try:
-                    errored = worker.conn.recv()
+                    answer = worker.conn.recv()
                 except (EOFError, ConnectionError):
+                    busy.remove(worker)
                     _record_worker_death(worker, episode, identity, store)
                     on_done(episode, True)
                     if queue:
                         launch()
                     continue
-                on_done(episode, errored)
+                if answer == STARTED:
+                    if time_limit is not None:
+                        worker.deadline = time.monotonic() + time_limit + kill_grace_s(time_limit)
+                    continue
+                busy.remove(worker)
+                on_done(episode, answer)
                 dispatch(worker)
     finally:
         for worker in busy:  # only when interrupted: the others were told to stop

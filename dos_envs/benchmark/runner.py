@@ -29,7 +29,7 @@ from dos_envs.benchmark.pool import run_episodes
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
 from dos_envs.benchmark.summary import Summary, table_row
 from dos_envs.common.parallel import BACKENDS
-from dos_envs.common.process import sigterm_as_interrupt
+from dos_envs.common.process import run_command
 
 SPLITS: dict[str, tuple[int, ...]] = {
     "train": tuple(dos_envs.TRAIN_CASES),
@@ -289,15 +289,9 @@ def parse_args(argv: Sequence[str] | None = None) -> RunSpec:
 def main(argv: Sequence[str] | None = None) -> int:
     """The `dos-bench` command; returns the exit status (1 when any episode errored)."""
     spec = parse_args(argv)
-    try:
-        with sigterm_as_interrupt():
-            summary = run_benchmark(spec)
-    except (AgentError, RunError) as err:
-        print(f"dos-bench: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"\ndos-bench: interrupted; rerun the same command to resume in {spec.out}", file=sys.stderr)
-        return 130
+    summary, status = run_command("dos-bench", spec.out, (AgentError, RunError), lambda: run_benchmark(spec))
+    if summary is None:
+        return status
     print(f"\nAgent {summary.agent}: {summary.ran} episodes run, {summary.skipped} kept from earlier runs.")
     print(summary.table())
     print(f"\nRecords in {summary.out_dir / 'episodes'}; summary in {summary.out_dir / 'summary.csv'} and .json")

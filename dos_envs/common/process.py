@@ -30,8 +30,11 @@ import sys
 import tempfile
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import TypeVar
+
+T = TypeVar("T")
 
 LOCK_NAME = ".lock"
 _PR_SET_PDEATHSIG = 1
@@ -120,3 +123,18 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def run_command(prog: str, out: object, refusals: tuple[type[Exception], ...], work: Callable[[], T]) -> tuple[T | None, int]:
+    """A command's `work()` with SIGTERM handled like Ctrl-C: (its result, 0); or (None, 2) after printing a
+    refusal (one of `refusals`) in one line; or (None, 130) after an interrupt, with the hint to resume in
+    `out`."""
+    try:
+        with sigterm_as_interrupt():
+            return work(), 0
+    except refusals as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return None, 2
+    except KeyboardInterrupt:
+        print(f"\n{prog}: interrupted; rerun the same command to resume in {out}", file=sys.stderr)
+        return None, 130

@@ -19,6 +19,7 @@ from dos_envs.common.render import render_top_down
 from dos_envs.common.scene import ActorKind, Ground, LightState
 from dos_envs.common.schema import Flag, Integer, Number, Positive, Section
 from dos_envs.common.world import World
+from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.config import SENSOR_NAMES, SENSOR_SCHEMA
 
 NUM_CASES = 25
@@ -41,7 +42,7 @@ class Episode:
 ENV_SCHEMA = Section({
     "simulation_frequency": Integer(20, 1, 1000),  # [Hz]
     "policy_frequency": Integer(10, 1, 1000),  # [Hz], the paper records at 10 Hz
-    # overrides of dos_envs.sensors.DEFAULT_SENSOR_CONFIG; {"enabled": False} turns all off
+    # the sensor rig (dos_envs.sensors.config.SENSOR_SCHEMA) and its master switch: {"enabled": False} turns all off
     "sensors": Section({"enabled": Flag(True), **SENSOR_SCHEMA.fields}),
     "max_acceleration": Positive(4.0, 50.0),  # [m/s^2] at action[0] = +1
     "max_deceleration": Positive(8.0, 50.0),  # [m/s^2] at action[0] = -1
@@ -109,8 +110,6 @@ class DOSEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
-        from dos_envs.sensors import SensorSuite  # noqa: PLC0415 (heavy import kept local to construction)
-
         self.sensors = SensorSuite(self.config["sensors"])
         self.observation_space = spaces.Dict({
             **self.sensors.observation_space.spaces,

@@ -39,7 +39,7 @@ from tqdm import tqdm
 
 from dos_envs import EVAL_CASES, SCENARIOS, TRAIN_CASES, scenario_name
 from dos_envs.common.parallel import BACKENDS, imap_unordered
-from dos_envs.common.process import FolderError, exclusive_folder, sigterm_as_interrupt
+from dos_envs.common.process import FolderError, exclusive_folder, run_command
 from experts.dataset.args import parse_args
 from experts.dataset.index import SHARD_DIR, append_entry, reconcile, summarize
 from experts.dataset.recorder import EpisodeRecorder
@@ -303,16 +303,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         return stats_main(argv[1:])
     args = parse_args(Args, argv)
-    try:
-        with sigterm_as_interrupt():
-            collect(args)
-    except (ArgumentError, FolderError) as err:
-        print(f"dos-collect: error: {err}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"\ndos-collect: interrupted; rerun the same command to resume in {args.out}", file=sys.stderr)
-        return 130
-    return 0
+    return run_command("dos-collect", args.out, (ArgumentError, FolderError), lambda: collect(args))[1]
 
 
 if __name__ == "__main__":
