@@ -28,6 +28,7 @@ def make(config: dict | None = None) -> gym.Env:
     ({"max_route_deviation": -1}, "max_route_deviation", "(0.0, 1000.0]"),
     ({"max_speed": -5}, "max_speed", "(0.0, 50.0]"),
     ({"max_speed": math.inf}, "max_speed", "(0.0, 50.0]"),
+    ({"max_speed": 10**400}, "max_speed", "(0.0, 50.0]"),
     ({"render": {"size": -5}}, "render.size", "[16, 4096]"),
     ({"render": {"size": 0}}, "render.size", "[16, 4096]"),
     ({"simulation_frequency": 20.0}, "simulation_frequency", "an integer in [1, 1000]"),

@@ -26,6 +26,13 @@ from typing import Any
 import numpy as np
 
 
+def _finite(value: Any) -> bool:
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an integer too large for a float
+        return False
+
+
 def _fail(where: str, key: str, expected: str, value: Any) -> None:
     raise ValueError(f"{where} '{key}' must be {expected}, got {value!r}")
 
@@ -49,7 +56,7 @@ class Number:
 
     def check(self, where: str, key: str, value: Any) -> float | int:
         kind = numbers.Integral if self.integer else numbers.Real
-        ok = isinstance(value, kind) and not isinstance(value, bool) and math.isfinite(value)
+        ok = isinstance(value, kind) and not isinstance(value, bool) and _finite(value)
         if ok:
             ok = (value > self.low if self.open_low else value >= self.low) and (
                 value < self.high if self.open_high else value <= self.high)
