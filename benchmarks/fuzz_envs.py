@@ -157,12 +157,14 @@ def read_results(paths: list[Path]) -> dict[int, dict]:
     return results
 
 
-def report(results: dict[int, dict], sensors: bool | None = None) -> str:
+def report(results: dict[int, dict]) -> str:
     rows = list(results.values())
+    modes = {r.get("sensors") for r in rows}
+    sensors = "on" if modes == {True} else "off" if modes == {False} else "mixed"
     failed = [r for r in rows if r["failures"]]
     checks = Counter(f for r in rows for f in dict.fromkeys(r["failures"]))
     lines = [
-        f"episodes {len(rows)} (sensors {'on' if sensors else 'off' if sensors is not None else '?'}), "
+        f"episodes {len(rows)} (sensors {sensors}), "
         f"steps {sum(r['steps'] for r in rows)}, episodes with a failed check {len(failed)}",
         "  by scenario: " + ", ".join(f"{k} {v}" for k, v in sorted(Counter(r["scenario"] for r in rows).items())),
         "  by policy:   " + ", ".join(f"{k} {v}" for k, v in sorted(Counter(r["policy"] for r in rows).items())),
@@ -211,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
             if n % 100 == 0:
                 print(f"  {n}/{len(todo)} in {time.perf_counter() - start:.0f} s", file=sys.stderr)
     chunk = {i: results[i] for i in range(args.start, args.start + args.episodes) if i in results}
-    print(report(chunk, args.sensors))
+    print(report(chunk))
     return 1 if any(r["failures"] for r in chunk.values()) else 0
 
 
