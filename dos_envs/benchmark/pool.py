@@ -15,6 +15,8 @@ multi-node cluster the output folder must be on a filesystem every node shares (
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,19 +24,30 @@ from multiprocessing.connection import Connection, wait
 from multiprocessing.process import BaseProcess
 
 from dos_envs.benchmark.agents import AgentRecipe
-from dos_envs.benchmark.episode import EpisodeRunner
+from dos_envs.benchmark.episode import EpisodeRunner, timeout_message
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, episode_record
 from dos_envs.common.parallel import BACKENDS, imap_unordered
+from dos_envs.common.process import die_with_parent
 
 # spawn: a fresh interpreter per worker, safe with torch and threads, and the same on every OS.
 START_METHOD = "spawn"
+STARTED = "started"  # what a worker answers first when it receives an episode
 
 
-def _worker_main(conn: Connection, recipe: AgentRecipe, identity: AgentIdentity, store: RecordStore) -> None:
+def kill_grace_s(limit_s: float) -> float:
+    """How long after an episode's wall-clock limit the parent kills a worker that has not answered (the
+    worker's own alarm should have ended the episode at the limit; this catches hangs it cannot interrupt)."""
+    return min(30.0, 1.0 + 0.1 * limit_s)
+
+
+def _worker_main(conn: Connection, recipe: AgentRecipe, identity: AgentIdentity, store: RecordStore,
+                 time_limit: float | None, parent_pid: int) -> None:
     """Worker loop: receive an Episode, run and record it, answer whether it errored; None means stop."""
-    runner = EpisodeRunner(recipe, identity, store)
+    die_with_parent(parent_pid)
+    runner = EpisodeRunner(recipe, identity, store, time_limit)
     try:
         while (episode := conn.recv()) is not None:
+            conn.send(STARTED)  # the parent's clock for the episode starts now, not at the dispatch
             record = runner.run(episode)
             conn.send(record["error"] is not None)
     finally:
@@ -71,6 +84,7 @@ class _Worker:
     process: BaseProcess
     conn: Connection
     episode: Episode | None = None  # the episode it is running, None once told to stop
+    deadline: float = float("inf")  # time.monotonic() past which its episode is killed (set once it started)
 
 
 def run_episodes(
@@ -82,11 +96,13 @@ def run_episodes(
     on_done: Callable[[Episode, bool], None],
     backend: str = "local",
     ray_address: str | None = None,
+    time_limit: float | None = None,
 ) -> None:
     """Run every episode in up to `workers` processes (local) or as Ray tasks (ray: on `ray_address`, or on a
-    new local instance with `workers` CPUs); call `on_done(episode, errored)` as each is recorded."""
+    new local instance with `workers` CPUs); call `on_done(episode, errored)` as each is recorded. An episode
+    running past `time_limit` seconds (None: no limit) is recorded as an error naming the limit."""
     if backend == "ray":
-        tasks = [(episode, recipe, identity, store) for episode in episodes]
+        tasks = [(episode, recipe, identity, store, time_limit) for episode in episodes]
         _run_on_ray(tasks, workers, on_done, ray_address)
         return
     if backend != "local":
@@ -100,13 +116,15 @@ def run_episodes(
         """Send the worker its next episode, or None (stop) when none is left."""
         worker.episode = queue.pop(worker.episode.scenario if worker.episode else None)
         worker.conn.send(worker.episode)
+        worker.deadline = float("inf")
         if worker.episode is not None:
             busy.append(worker)
 
     def launch() -> None:
         parent_conn, child_conn = context.Pipe()
         process = context.Process(
-            target=_worker_main, args=(child_conn, recipe, identity, store), name="dos-bench-worker", daemon=True
+            target=_worker_main, args=(child_conn, recipe, identity, store, time_limit, os.getpid()),
+            name="dos-bench-worker", daemon=True,
         )
         process.start()
         child_conn.close()  # so that the parent's end reads EOF when the worker dies
@@ -117,20 +135,38 @@ def run_episodes(
         for _ in range(min(workers, len(episodes))):
             launch()
         while busy:
-            ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy]))
-            for worker in [w for w in busy if w.conn in ready or w.process.sentinel in ready]:
+            next_deadline = min(w.deadline for w in busy)
+            timeout = None if next_deadline == float("inf") else max(0.0, next_deadline - time.monotonic())
+            ready = set(wait([w.conn for w in busy] + [w.process.sentinel for w in busy], timeout))
+            overdue = [w for w in busy if w.deadline <= time.monotonic() and not ready & {w.conn, w.process.sentinel}]
+            for worker in overdue:  # hung past the limit where its own alarm could not stop it: kill it
                 busy.remove(worker)
+                worker.process.kill()
+                worker.process.join()
+                assert worker.episode is not None and time_limit is not None
+                _record_error(identity, worker.episode, store,
+                              f"{timeout_message(time_limit)}; its worker did not stop and was killed")
+                on_done(worker.episode, True)
+                if queue:
+                    launch()
+            for worker in [w for w in busy if w.conn in ready or w.process.sentinel in ready]:
                 episode = worker.episode
                 assert episode is not None
                 try:
-                    errored = worker.conn.recv()
+                    answer = worker.conn.recv()
                 except (EOFError, ConnectionError):
+                    busy.remove(worker)
                     _record_worker_death(worker, episode, identity, store)
                     on_done(episode, True)
                     if queue:
                         launch()
                     continue
-                on_done(episode, errored)
+                if answer == STARTED:
+                    if time_limit is not None:
+                        worker.deadline = time.monotonic() + time_limit + kill_grace_s(time_limit)
+                    continue
+                busy.remove(worker)
+                on_done(episode, answer)
                 dispatch(worker)
     finally:
         for worker in busy:  # only when interrupted: the others were told to stop
@@ -149,13 +185,13 @@ def _record_error(identity: AgentIdentity, episode: Episode, store: RecordStore,
     store.write(episode_record(identity, episode, metrics=None, steps=0, wall_time_s=0.0, error=error), episode)
 
 
-_RayTask = tuple[Episode, AgentRecipe, AgentIdentity, RecordStore]
+_RayTask = tuple[Episode, AgentRecipe, AgentIdentity, RecordStore, "float | None"]
 
 
 def _ray_episode(task: _RayTask) -> tuple[Episode, bool]:
     """One Ray task: run and record one episode with its own agent and env; answer whether it errored."""
-    episode, recipe, identity, store = task
-    runner = EpisodeRunner(recipe, identity, store)
+    episode, recipe, identity, store, time_limit = task
+    runner = EpisodeRunner(recipe, identity, store, time_limit)
     try:
         return episode, runner.run(episode)["error"] is not None
     finally:
@@ -164,7 +200,7 @@ def _ray_episode(task: _RayTask) -> tuple[Episode, bool]:
 
 def _ray_task_failed(task: _RayTask, exc: Exception) -> tuple[Episode, bool]:
     """A task that did not come back (its worker died, or recording raised): an error of its episode."""
-    episode, _, identity, store = task
+    episode, _, identity, store, _ = task
     kind = type(exc).__name__
     error = f"{kind}: {exc}".strip() + f"\nthe Ray task running {episode.name} failed ({kind})"
     _record_error(identity, episode, store, error)

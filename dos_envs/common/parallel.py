@@ -16,6 +16,9 @@ Failures: without `on_error`, the first job that raises (or, on Ray, whose worke
 Ray that covers a dead worker (`ray.exceptions.WorkerCrashedError`, `OutOfMemoryError`, ...) as well as `fn`
 raising (`RayTaskError`). `max_retries` is Ray's number of retries of a task whose worker died (None: Ray's
 default); pass 0 to charge a crash to its job at once.
+
+Local workers die with the calling process (`dos_envs.common.process.die_with_parent`), however it ends;
+Ray workers with their raylet.
 """
 from __future__ import annotations
 
@@ -25,6 +28,8 @@ from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import TypeVar
+
+from dos_envs.common.process import die_with_parent
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -50,13 +55,23 @@ def _local(fn: Callable[[T], R], items: list[T], workers: int, on_error: OnError
         for item in items:
             yield _call(fn, item, on_error)
         return
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as ex:
+    ex = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                             initializer=die_with_parent, initargs=(os.getpid(),))
+    try:
         pending = {ex.submit(fn, item): item for item in items}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
             for future in done:
                 item = pending.pop(future)
                 yield _result(future.result, item, on_error)
+    except BaseException:
+        # Interrupted (Ctrl-C, SIGTERM), a job raised, or the consumer stopped early: stop now. A plain
+        # shutdown would first run every job still queued, and the workers would outlive the caller meanwhile.
+        for process in list((ex._processes or {}).values()):
+            process.terminate()
+        ex.shutdown(wait=True, cancel_futures=True)
+        raise
+    ex.shutdown()
 
 
 def _ray(fn: Callable[[T], R], items: list[T], workers: int, ray_address: str | None,
@@ -70,8 +85,8 @@ def _ray(fn: Callable[[T], R], items: list[T], workers: int, ray_address: str | 
         ray.init(address=ray_address, num_cpus=None if connect else workers, include_dashboard=False,
                  log_to_driver=False, runtime_env={"env_vars": {"PYTHONPATH": _package_path()}})
     options = {"num_cpus": 1} if max_retries is None else {"num_cpus": 1, "max_retries": max_retries}
-    remote = ray.remote(**options)(fn)
-    pending = {remote.remote(item): item for item in items}
+    remote = ray.remote(**options)(_ray_call)
+    pending = {remote.remote(fn, item): item for item in items}
     try:
         while pending:
             done, _ = ray.wait(list(pending), num_returns=1)
@@ -81,6 +96,12 @@ def _ray(fn: Callable[[T], R], items: list[T], workers: int, ray_address: str | 
     finally:  # interrupted (or a job raised): do not leave the remaining tasks running on the cluster
         for ref in pending:
             ray.cancel(ref)
+
+
+def _ray_call(fn: Callable[[T], R], item: T) -> R:
+    """A Ray task: `fn(item)` in a worker that dies with its raylet (see `die_with_parent`)."""
+    die_with_parent(os.getppid())
+    return fn(item)
 
 
 def _call(fn: Callable[[T], R], item: T, on_error: OnError | None) -> R:
