@@ -510,6 +510,8 @@ def main(argv: list[str] | None = None) -> None:
             if args.json:
                 Path(args.json).write_text(json.dumps(columns, indent=1))
         else:
+            if not args.config:
+                raise ValueError("dos-train needs --config configs/train/<name>.yaml (e.g. configs/train/cpu_stage1.yaml)")
             tc = load_train_config(args.config, args.overrides)
             dist = init_distributed()
             try:

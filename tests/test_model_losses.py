@@ -134,3 +134,19 @@ def test_shape_mismatch_between_outputs_and_targets_is_an_error():
                "stop_logit": torch.zeros(2, 1)}  # waypoints (1, 2, T_f, 2) against targets (2, 1, T_f, 2)
     with pytest.raises(ValueError, match="'waypoints' has shape \\(1, 2, 4, 2\\) but target 'waypoints' has shape \\(2, 1, 4, 2\\)"):
         reasonnet_loss(outputs, labels, CFG)
+
+
+def test_consistency_footprint_is_the_simulated_ego():
+    """The footprint the consistency loss sweeps is the env's ego box (one definition in dos_envs.contract)."""
+    import gymnasium as gym
+
+    from dos_envs.contract import EGO_LENGTH, EGO_SIZE, EGO_WIDTH
+    from reasonnet_agent.losses import footprint_points
+
+    points = footprint_points(torch.tensor([[[5.0, 0.0]] * CFG.future_steps]), CFG)[0, 0]
+    assert (points[:, 0].max() - points[:, 0].min()).item() == pytest.approx(EGO_LENGTH)
+    assert (points[:, 1].max() - points[:, 1].min()).item() == pytest.approx(EGO_WIDTH)
+    env = gym.make("dos_envs:dos/ParkedCars-v0", config={"sensors": {"enabled": False}})
+    _, info = env.reset(options={"case": 0})
+    assert tuple(info["privileged"]["scene"].ego_extent) == pytest.approx(EGO_SIZE)
+    env.close()
