@@ -1,7 +1,8 @@
 # Stage 2 (temporal + global reasoning) of the `cpu` model: frozen stage-1 perception, its features cached
 # once per frame; clips of 12 burn-in frames (tau x (T_s + T_l)) and 16 supervised frames.
 # torchrun --standalone --nproc_per_node 2 -m reasonnet_agent.train --config configs/train/cpu_stage2.yaml
-# (or dos-train --config ...: the same losses in one process, about half as fast on 2 cores)
+# (dos-train --config ... gives the same losses in one process; on 2 cores, 2 torch threads beside the loader
+# worker oversubscribe them: at most 46 supervised frames/s there against 177 for two 1-thread processes)
 model: cpu
 # Occupancy targets are sparse (~2 % of cells, far fewer for occluded actors): with the paper's BCE the
 # decoder settles below p = 0.5 everywhere in a CPU-sized run; the focal variant weighs the positives.
