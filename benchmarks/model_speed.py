@@ -38,9 +38,28 @@ def streaming_ms(name: str, frames: int) -> float:
     return 1000 * statistics.median(times[warmup:])
 
 
+def agent_ms(frames: int, threads: int) -> float:
+    """Median ms of `ReasonNetAgent.act` (model step + controller) with the shipped checkpoint, memory full,
+    on synthetic observations of the checkpoint's sensor sizes."""
+    from reasonnet_agent.agent import ReasonNetAgent
+
+    agent = ReasonNetAgent(threads=threads)
+    cams = agent.sensors
+    clip = synthetic_observation((40 + frames,), front=cams["front"]["width"], side=cams["left"]["width"],
+                                 points=cams["lidar"]["points"])
+    agent.reset()
+    times = []
+    for t in range(40 + frames):
+        obs = {k: v[t].numpy() for k, v in clip.items()}
+        start = time.perf_counter()
+        agent.act(obs, {})
+        times.append(time.perf_counter() - start)
+    return 1000 * statistics.median(times[40:])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--configs", nargs="+", default=["tiny", "small"])
+    parser.add_argument("--configs", nargs="+", default=["tiny", "cpu", "small"])
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--frames", type=int, default=30)
     args = parser.parse_args()
@@ -54,10 +73,12 @@ def main() -> None:
         stage1, stage2 = ([p for m in model.stage_modules(s) for p in m.parameters()] for s in (1, 2))
         print(f"  {name:6s} {count(model.parameters()):>8s} | {count(stage1):>8s} | {count(stage2):>8s}")
 
-
     print("\nstreaming inference (batch 1, memory full, ms/frame)")
     for name in args.configs:
         print(f"  {name:6s} {streaming_ms(name, args.frames):7.1f}")
+
+    print(f"\nReasonNetAgent.act, shipped checkpoints/cpu.pt (model + controller, ms/step): "
+          f"{agent_ms(args.frames, args.threads):.1f}")
 
 
 if __name__ == "__main__":

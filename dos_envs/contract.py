@@ -20,3 +20,25 @@ EGO_LENGTH, EGO_WIDTH = EGO_SIZE[0], EGO_SIZE[1]
 CAMERA_NAMES: tuple[str, ...] = ("front", "left", "right", "rear", "focus")
 LIDAR_NAME = "lidar"
 MEASUREMENT_KEYS: tuple[str, ...] = ("speed", "command", "target_point")
+
+# Action scaling: action[0] = +1 is MAX_ACCELERATION, -1 is MAX_DECELERATION (m/s^2); action[1] = ±1 is
+# ±MAX_STEERING (rad, front wheel, positive to the left). These are the env config's defaults (keys
+# max_acceleration, max_deceleration, max_steering); the two functions below are the one mapping.
+MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING = 4.0, 8.0, 0.6
+
+
+def action_to_controls(action, max_acceleration: float = MAX_ACCELERATION, max_deceleration: float = MAX_DECELERATION,
+                       max_steering: float = MAX_STEERING) -> tuple[float, float]:
+    """An action in [-1, 1]^2 (clipped) -> (acceleration m/s^2, front-wheel angle rad)."""
+    a = min(max(float(action[0]), -1.0), 1.0)
+    s = min(max(float(action[1]), -1.0), 1.0)
+    return a * (max_acceleration if a >= 0 else max_deceleration), s * max_steering
+
+
+def controls_to_action(accel: float, steer: float, max_acceleration: float = MAX_ACCELERATION,
+                       max_deceleration: float = MAX_DECELERATION, max_steering: float = MAX_STEERING):
+    """(acceleration m/s^2, front-wheel angle rad) -> the action in [-1, 1]^2 that asks for them (saturated)."""
+    import numpy as np
+
+    a = accel / (max_acceleration if accel >= 0 else max_deceleration)
+    return np.clip(np.array([a, steer / max_steering], dtype=np.float32), -1.0, 1.0)

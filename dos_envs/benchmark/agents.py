@@ -26,6 +26,7 @@ AGENTS: dict[str, str] = {
     "tracking": "experts.baselines:TrackingAgent",
     "social": "experts.baselines:SocialAgent",
     "tracking+social": "experts.baselines:TrackingSocialAgent",
+    "reasonnet": "reasonnet_agent.agent:ReasonNetAgent",
 }
 
 SB3_PREFIX = "sb3:"
@@ -54,6 +55,13 @@ class AgentRecipe:
 
     def build(self) -> Agent:
         return self.cls(**self.kwargs)
+
+    @property
+    def env_config(self) -> dict[str, Any]:
+        """The agent's env config: `env_config_for(**kwargs)` where the class defines it (it depends on the
+        arguments, e.g. a checkpoint's sensors), else the class attribute `env_config`."""
+        hook = getattr(self.cls, "env_config_for", None)
+        return hook(**self.kwargs) if hook is not None else self.cls.env_config
 
 
 def resolve_agent(name: str, kwargs: dict[str, Any] | None = None) -> AgentRecipe:

@@ -19,7 +19,8 @@ from dos_envs.common.render import render_top_down
 from dos_envs.common.scene import ActorKind, Ground, LightState
 from dos_envs.common.schema import Flag, Integer, Number, Positive, Section
 from dos_envs.common.world import World
-from dos_envs.contract import COMMANDS, NUM_CASES
+from dos_envs.contract import (COMMANDS, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, NUM_CASES,
+                               action_to_controls)
 from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.config import SENSOR_NAMES, SENSOR_SCHEMA
 
@@ -42,9 +43,9 @@ ENV_SCHEMA = Section({
     "policy_frequency": Integer(10, 1, 1000),  # [Hz], the paper records at 10 Hz
     # the sensor rig (dos_envs.sensors.config.SENSOR_SCHEMA) and its master switch: {"enabled": False} turns all off
     "sensors": Section({"enabled": Flag(True), **SENSOR_SCHEMA.fields}),
-    "max_acceleration": Positive(4.0, 50.0),  # [m/s^2] at action[0] = +1
-    "max_deceleration": Positive(8.0, 50.0),  # [m/s^2] at action[0] = -1
-    "max_steering": Number(0.6, 0.0, 1.5, open_low=True),  # [rad] front wheel angle at action[1] = ±1
+    "max_acceleration": Positive(MAX_ACCELERATION, 50.0),  # [m/s^2] at action[0] = +1
+    "max_deceleration": Positive(MAX_DECELERATION, 50.0),  # [m/s^2] at action[0] = -1
+    "max_steering": Number(MAX_STEERING, 0.0, 1.5, open_low=True),  # [rad] front wheel angle at action[1] = ±1
     "max_speed": Positive(15.0, 50.0),  # [m/s] the ego's speed limiter (54 km/h, urban); no scenario is escaped by speeding
     "collision_terminates": Flag(False),  # CARLA continues the route after a collision
     "blocked_speed": Positive(0.1, 5.0),  # [m/s] below this the ego counts as standing
@@ -191,10 +192,8 @@ class DOSEnv(gym.Env):
             raise ValueError(f"action must have shape (2,) = (acceleration/brake, steering), got shape {action.shape}")
         if not np.all(np.isfinite(action)):
             raise ValueError(f"action contains NaN or inf: {action.tolist()}")
-        action = np.clip(action, -1.0, 1.0)
         cfg = self.config
-        accel = action[0] * (cfg["max_acceleration"] if action[0] >= 0 else cfg["max_deceleration"])
-        steer = action[1] * cfg["max_steering"]
+        accel, steer = action_to_controls(action, cfg["max_acceleration"], cfg["max_deceleration"], cfg["max_steering"])
         world = self.episode.world
         dt = 1.0 / cfg["simulation_frequency"]
         terminated = False

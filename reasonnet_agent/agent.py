@@ -1,0 +1,61 @@
+"""`ReasonNetAgent`: a trained ReasonNet checkpoint driving a DOS env through the benchmark's Agent API.
+
+    dos-bench --agent reasonnet                                          # the shipped checkpoints/cpu.pt
+    dos-bench --agent reasonnet --agent-kwargs '{"checkpoint": "runs/cpu_stage2/model.pt"}'
+
+It drives from the observation alone (it never reads `info`), streaming one frame per 10 Hz step with the
+model's memory reset in `reset()`. The env must render the sensors the checkpoint was trained with: the agent
+declares them (`env_config_for`, read by the runner), and an observation of another size is an error naming
+both.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from dos_envs.agent import Agent
+from dos_envs.contract import CAMERA_NAMES
+
+from .checkpoint import load_model, read_checkpoint
+from .controller import Controller, ControllerConfig
+
+DEFAULT_CHECKPOINT = str(Path(__file__).resolve().parents[1] / "checkpoints" / "cpu.pt")
+
+
+class ReasonNetAgent(Agent):
+    privileged = False
+
+    def __init__(self, checkpoint: str = DEFAULT_CHECKPOINT, threads: int = 1, controller: dict[str, Any] | None = None):
+        torch.set_num_threads(threads)
+        self.model, meta = load_model(checkpoint, stage=2)
+        self.sensors = meta["sensors"]
+        self.controller = Controller(self.model.cfg, ControllerConfig.from_dict(controller or {}))
+        self.checked = False
+
+    @classmethod
+    def env_config_for(cls, checkpoint: str = DEFAULT_CHECKPOINT, **_: Any) -> dict[str, Any]:
+        """The env config this agent needs: the checkpoint's sensors."""
+        return {"sensors": read_checkpoint(checkpoint)["sensors"]}
+
+    def reset(self) -> None:
+        self.model.reset()
+        self.controller.reset()
+
+    def check_observation(self, obs: dict[str, np.ndarray]) -> None:
+        expected = {name: (self.sensors[name]["height"], self.sensors[name]["width"], 3) for name in CAMERA_NAMES}
+        expected["lidar"] = (self.sensors["lidar"]["points"], 4)
+        for key, shape in expected.items():
+            got = tuple(np.shape(obs[key])) if key in obs else None
+            if got != shape:
+                raise ValueError(f"observation {key!r} is {got}, the checkpoint was trained with {shape}: make the env "
+                                 f"with the checkpoint's sensors (ReasonNetAgent.env_config_for)")
+        self.checked = True
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
+        if not self.checked:
+            self.check_observation(obs)
+        out = self.model.step(obs)
+        return self.controller.step(out, speed=float(np.asarray(obs["speed"]).reshape(-1)[0]))

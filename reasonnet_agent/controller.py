@@ -1,0 +1,159 @@
+"""From ReasonNet's predictions to the env's action (paper §3.3's controller, after InterFuser and LBC).
+
+Two PID controllers: lateral on the heading to an aim point `aim_distance` metres along the predicted
+waypoints, longitudinal on the speed the first waypoint implies (its distance per 0.5 s). Rules on top, each a
+brake request with a reason:
+- a predicted red or yellow light: a comfortable stop (`stop_deceleration`);
+- a predicted stop sign: brake to a full stop, hold `stop_hold_s`, then ignore stop signs for `stop_ignore_s`;
+- emergency stop (`max_deceleration`): the ego's current box meets occupancy above `occupancy_threshold` at the
+  first horizon, or the ego's footprint at a future waypoint meets a BEV object above `bev_threshold`.
+The output maps (acceleration, wheel angle) to the action with `dos_envs.contract.controls_to_action`.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+import torch
+
+from dos_envs.contract import EGO_LENGTH, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, controls_to_action
+from dos_envs.labels import FUTURE_DT
+
+from .bev_grid import ego_to_sample_grid
+from .config import ReasonNetConfig
+from .losses import footprint_points
+
+RED, YELLOW = 1, 2  # dos_envs.common.scene.LightState
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    aim_distance: float = 4.0  # m along the waypoints (from the ego's front) for the lateral aim point
+    turn_kp: float = 1.25
+    turn_ki: float = 0.3
+    turn_kd: float = 0.2
+    speed_kp: float = 1.5  # m/s^2 per m/s of speed error
+    speed_ki: float = 0.2
+    speed_kd: float = 0.1
+    pid_window: int = 20  # steps the integral term averages
+    max_speed: float = 12.0  # m/s, cap on the speed the waypoints ask for
+    brake_speed: float = 0.4  # m/s: asked speeds below this are a stop
+    brake_ratio: float = 1.1  # brake when the ego is this much faster than asked
+    stop_deceleration: float = 4.0  # m/s^2 for lights, stop signs and slowing down
+    light_threshold: float = 0.5  # probability of red + yellow that means "stop for the light"
+    stop_sign_threshold: float = 0.5
+    stop_hold_s: float = 1.0
+    stop_ignore_s: float = 4.0
+    occupancy_threshold: float = 0.5
+    bev_threshold: float = 0.5
+    frame_rate: float = 10.0
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> "ControllerConfig":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise TypeError(f"unknown controller key(s) {unknown}; valid keys: {sorted(known)}")
+        return cls(**values)
+
+
+class PID:
+    """PID with the integral taken as the mean error over a window (as InterFuser's controller)."""
+
+    def __init__(self, kp: float, ki: float, kd: float, window: int):
+        self.kp, self.ki, self.kd = kp, ki, kd
+        self.errors: deque[float] = deque(maxlen=window)
+
+    def reset(self) -> None:
+        self.errors.clear()
+
+    def step(self, error: float) -> float:
+        derivative = error - self.errors[-1] if self.errors else 0.0
+        self.errors.append(error)
+        return self.kp * error + self.ki * float(np.mean(self.errors)) + self.kd * derivative
+
+
+def aim_point(waypoints: np.ndarray, distance: float) -> np.ndarray:
+    """The point `distance` metres along the polyline origin -> waypoints (the last one if it is shorter)."""
+    points = np.vstack([[0.0, 0.0], waypoints])
+    seg = np.diff(points, axis=0)
+    lengths = np.hypot(seg[:, 0], seg[:, 1])
+    cum = np.concatenate([[0.0], np.cumsum(lengths)])
+    if cum[-1] <= distance or cum[-1] < 1e-6:
+        return points[-1]
+    i = int(np.searchsorted(cum, distance) - 1)
+    t = (distance - cum[i]) / max(lengths[i], 1e-9)
+    return points[i] + t * seg[i]
+
+
+class Controller:
+    """Stateful per episode (PID memories, the stop-sign state): `reset()` at every episode start."""
+
+    def __init__(self, model_cfg: ReasonNetConfig, cfg: ControllerConfig = ControllerConfig()):
+        self.model_cfg, self.cfg = model_cfg, cfg
+        self.turn = PID(cfg.turn_kp, cfg.turn_ki, cfg.turn_kd, cfg.pid_window)
+        self.speed = PID(cfg.speed_kp, cfg.speed_ki, cfg.speed_kd, cfg.pid_window)
+        self.reset()
+
+    def reset(self) -> None:
+        self.turn.reset()
+        self.speed.reset()
+        self.stopped_s = 0.0  # time spent at rest while a stop sign is predicted
+        self.ignore_stop_s = 0.0  # remaining time stop signs are ignored after a completed stop
+        self.last: dict[str, Any] = {}
+
+    # -- the rules --
+    def emergency(self, out: dict[str, torch.Tensor], waypoints: np.ndarray) -> str | None:
+        cfg, mc = self.cfg, self.model_cfg
+        wp = torch.as_tensor(waypoints, dtype=torch.float32)[None]  # (1, T_f, 2)
+        h, w = mc.bev_h * mc.bev_resolution, mc.bev_w * mc.bev_resolution
+        if "occupancy" in out:
+            here = footprint_points(torch.zeros(1, 1, 2), mc)  # the ego's current box
+            grid = ego_to_sample_grid(here, mc.bev_back, h, w).view(1, 1, -1, 2)
+            occ = torch.nn.functional.grid_sample(out["occupancy"][:, :1].float(), grid, align_corners=False)
+            if float(occ.max()) > cfg.occupancy_threshold:
+                return "occupancy under the ego"
+        path = footprint_points(wp, mc)  # (1, T_f, S, 2): the ego's box at each future waypoint
+        in_front = (path[..., 0] >= EGO_LENGTH / 2).view(-1)  # the path ahead of the ego's front bumper
+        grid = ego_to_sample_grid(path, mc.bev_back, h, w).view(1, 1, -1, 2)
+        heat = torch.nn.functional.grid_sample(out["bev_map"][:, :1].float(), grid, align_corners=False).view(-1)
+        if float((heat * in_front).max()) > cfg.bev_threshold:
+            return "object on the planned path"
+        return None
+
+    def step(self, out: dict[str, torch.Tensor], speed: float) -> np.ndarray:
+        """out: the model's outputs of one frame (leading batch dim 1); speed: the ego's speed (m/s)."""
+        cfg, dt = self.cfg, 1.0 / self.cfg.frame_rate
+        waypoints = out["waypoints"][0].detach().cpu().numpy().astype(np.float64)  # (T_f, 2) ego frame
+        # lateral: heading to the aim point, counted from the ego's front (where the camera and bumper are)
+        aim = aim_point(waypoints, cfg.aim_distance + EGO_LENGTH / 2)
+        angle = math.atan2(aim[1], aim[0]) if np.hypot(*aim) > 0.5 else 0.0
+        steer = float(np.clip(self.turn.step(angle), -MAX_STEERING, MAX_STEERING))
+        # longitudinal: the speed the first waypoint implies
+        desired = min(float(np.hypot(*waypoints[0])) / FUTURE_DT, cfg.max_speed)
+        light = torch.softmax(out["light_logits"][0].float(), -1)
+        stop_sign = float(torch.sigmoid(out["stop_logit"].float().reshape(-1)[0]))
+        reason = self.emergency(out, waypoints)
+        decel = MAX_DECELERATION if reason else 0.0
+        if reason is None and float(light[RED] + light[YELLOW]) > cfg.light_threshold:
+            reason, decel = "light", cfg.stop_deceleration
+        self.ignore_stop_s = max(self.ignore_stop_s - dt, 0.0)
+        if reason is None and stop_sign > cfg.stop_sign_threshold and self.ignore_stop_s == 0.0:
+            self.stopped_s = self.stopped_s + dt if speed < 0.1 else 0.0
+            if self.stopped_s >= cfg.stop_hold_s:
+                self.ignore_stop_s, self.stopped_s = cfg.stop_ignore_s, 0.0
+            else:
+                reason, decel = "stop sign", cfg.stop_deceleration
+        if reason is None and (desired < cfg.brake_speed or speed > cfg.brake_ratio * desired):
+            reason, decel = "slowing down", cfg.stop_deceleration if desired < cfg.brake_speed else 1.0
+        if reason is None:
+            accel = float(np.clip(self.speed.step(desired - speed), 0.0, MAX_ACCELERATION))
+        else:
+            self.speed.reset()
+            accel = -decel if speed > 0.05 else 0.0
+        self.last = {"desired_speed": desired, "aim": aim, "steer": steer, "accel": accel, "brake": reason,
+                     "stop_sign": stop_sign, "light": light.tolist()}
+        return controls_to_action(accel, steer)

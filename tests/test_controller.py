@@ -1,0 +1,113 @@
+"""ReasonNet's controller on hand-made predictions, and the agent driving one episode end to end."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from dos_envs.contract import MAX_DECELERATION, action_to_controls
+from reasonnet_agent import get_config
+from reasonnet_agent.controller import Controller
+
+CFG = get_config("tiny")
+H, W = CFG.bev_h, CFG.bev_w
+
+
+def prediction(speed_ahead: float = 8.0, curve: float = 0.0, light: int = 0, stop: bool = False,
+               object_at: tuple[float, float] | None = None) -> dict[str, torch.Tensor]:
+    """Waypoints at `speed_ahead` m/s bending left with curvature `curve` (1/m); a clear map unless an object
+    sits at ego-frame `object_at`."""
+    s = speed_ahead * 0.5 * np.arange(1, 5)
+    wp = np.stack([np.sin(curve * s) / curve if curve else s, (1 - np.cos(curve * s)) / curve if curve else 0 * s], 1)
+    bev = torch.zeros(1, 8, H, W)
+    if object_at is not None:
+        row, col = int(object_at[0] + CFG.bev_back), int(object_at[1] + W / 2)
+        bev[0, 0, row - 1 : row + 2, col - 1 : col + 2] = 1.0
+    light_logits = torch.full((1, 4), -5.0)
+    light_logits[0, light] = 5.0
+    return {"waypoints": torch.tensor(wp, dtype=torch.float32)[None], "bev_map": bev, "light_logits": light_logits,
+            "stop_logit": torch.tensor([5.0 if stop else -5.0]), "occupancy": torch.zeros(1, 4, H, W)}
+
+
+def drive(controller: Controller, make, speed: float, steps: int, dt: float = 0.1):
+    """Integrate the ego's speed and travelled distance under the controller's actions."""
+    speeds, distance = [], 0.0
+    for i in range(steps):
+        accel, _ = action_to_controls(controller.step(make(i, distance), speed))
+        speed = max(speed + accel * dt, 0.0)
+        distance += speed * dt
+        speeds.append(speed)
+    return np.array(speeds), distance
+
+
+def test_clear_road_accelerates_to_the_target_speed_and_holds_it():
+    speeds, _ = drive(Controller(CFG), lambda i, d: prediction(8.0), speed=0.0, steps=150)
+    assert speeds[20] > 4.0 and abs(speeds[-50:] - 8.0).max() < 0.5
+
+
+def test_an_object_ahead_on_the_path_brakes_hard():
+    c = Controller(CFG)
+    accel, _ = action_to_controls(c.step(prediction(8.0, object_at=(9.0, 0.0)), speed=8.0))
+    assert accel == pytest.approx(-MAX_DECELERATION) and c.last["brake"] == "object on the planned path"
+    accel, _ = action_to_controls(Controller(CFG).step(prediction(8.0, object_at=(9.0, 8.0)), speed=8.0))
+    assert accel >= 0  # beside the path: no reason to brake
+
+
+def test_occupancy_under_the_ego_is_an_emergency_stop():
+    out = prediction(8.0)
+    out["occupancy"][0, 0, int(CFG.bev_back) - 1 : int(CFG.bev_back) + 2, W // 2 - 1 : W // 2 + 1] = 0.9
+    c = Controller(CFG)
+    assert action_to_controls(c.step(out, 5.0))[0] == pytest.approx(-MAX_DECELERATION)
+
+
+def test_a_red_light_stops_the_ego_before_the_line():
+    line = 20.0  # red predicted from 20 m before the line at 8 m/s
+    speeds, distance = drive(Controller(CFG), lambda i, d: prediction(8.0, light=1), speed=8.0, steps=60)
+    assert speeds[-1] == 0.0 and distance < line
+
+
+def test_a_stop_sign_gives_a_full_stop_then_it_goes():
+    speeds, _ = drive(Controller(CFG), lambda i, d: prediction(8.0, stop=True), speed=6.0, steps=80)
+    stopped = np.flatnonzero(speeds == 0.0)
+    assert len(stopped) >= 10  # held at rest (stop_hold_s = 1 s)
+    assert speeds[-1] > 2.0 and stopped[-1] < len(speeds) - 1  # then moves off
+
+
+def test_a_left_bend_steers_left_and_a_right_bend_right():
+    _, left = action_to_controls(Controller(CFG).step(prediction(8.0, curve=0.05), 8.0))
+    _, right = action_to_controls(Controller(CFG).step(prediction(8.0, curve=-0.05), 8.0))
+    assert left > 0.02 and right < -0.02
+
+
+def test_the_agent_drives_an_episode_from_the_observation_alone(tmp_path):
+    """An untrained tiny model in a checkpoint: one episode end to end, valid actions, bounded memory."""
+    import gymnasium as gym
+
+    from reasonnet_agent import ReasonNet
+    from reasonnet_agent.agent import ReasonNetAgent
+    from reasonnet_agent.checkpoint import model_state, save_checkpoint
+    from dos_envs.sensors.config import resolve_config
+
+    sensors = resolve_config({"front": {"width": 48, "height": 48}, **{n: {"width": 32, "height": 32} for n in ("left", "right", "rear", "focus")},
+                              "lidar": {"points": 1024, "channels": 8, "azimuth_steps": 128}})
+    path = tmp_path / "tiny.pt"
+    save_checkpoint(path, {**model_state(ReasonNet(CFG, stage=2), CFG, sensors, 2), "train_config": {}, "dataset": {}})
+    agent = ReasonNetAgent(str(path))
+    env = gym.make("dos_envs:dos/ParkedCars-v0", config=ReasonNetAgent.env_config_for(str(path)))
+    obs, _ = env.reset(options={"case": 0})
+    agent.reset()
+    for _ in range(60):
+        action = agent.act(obs, {})
+        assert action.shape == (2,) and np.all(np.abs(action) <= 1) and np.all(np.isfinite(action))
+        obs, _, terminated, truncated, _ = env.step(action)
+        assert agent.model.memory.num_frames() <= CFG.max_memory_frames
+        if terminated or truncated:
+            break
+    env.close()
+    wrong = gym.make("dos_envs:dos/ParkedCars-v0")
+    obs, _ = wrong.reset(options={"case": 0})
+    agent.reset()
+    agent.checked = False
+    with pytest.raises(ValueError, match=r"'front' is \(224, 224, 3\), the checkpoint was trained with \(48, 48, 3\)"):
+        agent.act(obs, {})
+    wrong.close()
