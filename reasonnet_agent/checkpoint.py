@@ -8,7 +8,6 @@ step and the random-number states.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import os
 from pathlib import Path
 from typing import Any
@@ -53,10 +52,6 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     if not isinstance(state, dict) or state.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a ReasonNet checkpoint of format {FORMAT}")
     return state
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def model_state(model: ReasonNet, cfg: ReasonNetConfig, sensors: dict[str, Any], stage: int) -> dict[str, Any]:

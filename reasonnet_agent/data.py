@@ -179,9 +179,14 @@ def augment_images(obs: dict[str, torch.Tensor], generator: torch.Generator) -> 
 
 # ----- stage 2: perception-feature cache -----
 
-def cache_key(checkpoint_sha: str, dataset: Mapping[str, Any], sensors: Mapping[str, Any]) -> str:
-    blob = json.dumps({"checkpoint": checkpoint_sha, "index": dataset["index_sha256"], "sensors": sensors}, sort_keys=True)
-    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+def cache_key(model: torch.nn.Module, dataset: Mapping[str, Any], sensors: Mapping[str, Any]) -> str:
+    """Names a feature cache by what its content depends on: the perception weights, the dataset, the sensors."""
+    h = hashlib.sha256()
+    for name, t in sorted(model.perception.state_dict().items()):
+        h.update(name.encode())
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    h.update(json.dumps({"index": dataset["index_sha256"], "sensors": sensors}, sort_keys=True).encode())
+    return h.hexdigest()[:16]
 
 
 @torch.no_grad()

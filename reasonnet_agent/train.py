@@ -170,6 +170,7 @@ class Run:
         self.burn_in = self.cfg.burn_in if tc.stage == 2 else 0
         clip_len, stride = (self.burn_in + tc.loss_frames, tc.loss_frames) if tc.stage == 2 else (1, tc.frame_stride)
         if tc.stage == 2 and tc.cache_features:
+            self.cache_dir = Path(tc.data) / "feature_cache" / cache_key(self.model, self.dataset, self.sensors)
             self._build_cache(splits)
         self.sets = {split: self._dataset(split, clip_len, stride) for split in splits}
         self.train_set, self.val_set = self.sets.get("train"), self.sets.get("val")
@@ -217,10 +218,6 @@ class Run:
         if tc.sensors and resolve_config(tc.sensors) != sensors:
             raise CheckpointError("sensors= differs from the stage-1 checkpoint's sensors; leave it out in stage 2")
         return model.to(self.device).train(), sensors
-
-    @property
-    def cache_dir(self) -> Path:
-        return Path(self.tc.data) / "feature_cache" / cache_key(perception_sha(self.model), self.dataset, self.sensors)
 
     def _build_cache(self, splits: tuple[str, ...]) -> None:
         if self.dist.main:
@@ -272,13 +269,19 @@ class Run:
         return 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
 
     # -- one step --
-    def train_step(self, batch: dict[str, Any]) -> dict[str, float]:
+    def forward(self, net: torch.nn.Module, batch: dict[str, Any], augment: bool = False):
+        """(outputs, targets) of a batch: raw observations, or the cached features when the batch has them."""
         obs, targets = to_model(batch, self.burn_in)
-        if self.tc.stage == 1 and self.tc.augment:
+        if augment:
             obs = augment_images(obs, torch.Generator().manual_seed(self.tc.seed * 1_000_003 + self.step))
         feats = batch_features(batch)
-        outputs = self.net(obs, burn_in=self.burn_in, features=None if feats is None else _to(feats, self.device))
-        loss, terms = reasonnet_loss(outputs, targets.to(self.device), self.cfg)
+        if feats is not None:
+            feats = type(feats)(**{f.name: getattr(feats, f.name).to(self.device) for f in dataclasses.fields(feats)})
+        return net(obs, burn_in=self.burn_in, features=feats), targets.to(self.device)
+
+    def train_step(self, batch: dict[str, Any]) -> dict[str, float]:
+        outputs, targets = self.forward(self.net, batch, augment=self.tc.stage == 1 and self.tc.augment)
+        loss, terms = reasonnet_loss(outputs, targets, self.cfg)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(self.trainable, self.tc.grad_clip)
@@ -298,10 +301,8 @@ class Run:
         evaluation = Evaluation(self.cfg.future_steps)
         sampler = EpisodeBlockSampler(clip_table(dataset)[:, 0], self.tc.batch_size, 0, shuffle=False)
         for batch in self.loader(dataset, sampler):
-            obs, targets = to_model(batch, self.burn_in)
-            feats = batch_features(batch)
-            outputs = self.model(obs, burn_in=self.burn_in, features=None if feats is None else _to(feats, self.device))
-            evaluation.update({k: v.cpu() for k, v in outputs.items()}, targets)
+            outputs, targets = self.forward(self.model, batch)
+            evaluation.update({k: v.cpu() for k, v in outputs.items()}, targets.to("cpu"))
         self.model.train()
         return evaluation.summary()
 
@@ -350,10 +351,6 @@ class Run:
             if self.step >= self.total_steps:
                 save_checkpoint(self.out / "model.pt", {k: v for k, v in self.state(tc.epochs).items() if k not in ("optimizer", "rng")})
             logger.close()
-
-
-def _to(feats, device):
-    return type(feats)(**{f.name: getattr(feats, f.name).to(device) for f in dataclasses.fields(feats)})
 
 
 class Logger:
@@ -419,17 +416,6 @@ def evaluate(checkpoint: str | None, config: str | None, overrides: list[str], s
 def _validate(tc: TrainConfig, model: ReasonNet, sensors: dict[str, Any], split: str) -> dict[str, float]:
     run = Run(tc, model=(model.eval(), sensors), splits=(split,))
     return run.validate(run.sets[split])
-
-
-def perception_sha(model: ReasonNet) -> str:
-    """Content hash of the perception weights (names the stage-2 feature cache)."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for name, t in sorted(model.perception.state_dict().items()):
-        h.update(name.encode())
-        h.update(t.detach().cpu().contiguous().numpy().tobytes())
-    return h.hexdigest()
 
 
 def clip_table(ds) -> np.ndarray:
