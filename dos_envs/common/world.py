@@ -14,6 +14,7 @@ import numpy as np
 from highway_env.road.road import Road
 from highway_env.vehicle.kinematics import Vehicle
 
+from dos_envs.common.behaviours import Behaviour, arrival_time
 from dos_envs.common.geometry import box_corners, boxes_overlap
 from dos_envs.common.layout import Layout
 from dos_envs.common.path import Path
@@ -33,9 +34,10 @@ LOOKAHEAD = 50.0  # [m] how far ahead vehicles look for obstacles
 
 @dataclass
 class Trigger:
-    """Fires once the ego's time to reach `route_s` along its route (at its current speed) drops below
-    `time`, or its distance below `distance` (so a cautious ego that slows down still meets its scenario),
-    or the clock reaches `clock`."""
+    """Fires once the ego's predicted time to reach `route_s` along its route (from its current speed and,
+    when it speeds up, its acceleration: a launching ego is early) drops below `time`, or its distance below
+    `distance` (so a cautious ego that slows down still meets its scenario), or the clock reaches `clock`.
+    A standing ego fires it only by distance: the hazard waits for the ego's own progress."""
 
     route_s: float
     time: float
@@ -53,10 +55,10 @@ class Trigger:
         """A trigger that fires at a fixed episode time (actors timed against a signal plan)."""
         return cls(route_s=np.inf, time=-1.0, distance=-np.inf, clock=clock)
 
-    def update(self, ego_s: float, ego_speed: float, now: float) -> bool:
+    def update(self, ego_s: float, ego_speed: float, ego_accel: float, now: float) -> bool:
         if self.fired_at is None:
             gap = self.route_s - ego_s
-            if now >= self.clock - 1e-9 or gap <= self.distance or gap / max(ego_speed, 0.1) <= self.time:
+            if now >= self.clock - 1e-9 or gap <= self.distance or arrival_time(gap, ego_speed, ego_accel) <= self.time:
                 self.fired_at = now
         return self.fired_at is not None
 
@@ -98,6 +100,7 @@ class MovingActor:
     min_gap: float = 2.0
     crashed: bool = False
     stopped_at_sign: set = field(default_factory=set)
+    behaviour: Behaviour | None = None  # sets target_speed every step (dos_envs.common.behaviours)
 
     @property
     def position(self) -> np.ndarray:
@@ -168,6 +171,7 @@ class World:
         self.static: list[StaticActor] = []
         self._next_id = 1
         self.ego_s = ego_s
+        self.ego_accel = 0.0  # [m/s^2] over the last step, smoothed (a launching ego arrives early)
         self.ego_stop_points = self.stop_points_on(route)  # (route s of stop line, approach)
 
     # -- building -----------------------------------------------------------------------------------
@@ -212,6 +216,10 @@ class World:
     # -- state --------------------------------------------------------------------------------------
     def light_state(self, approach: str) -> LightState:
         return self.signal.state(approach, self.time)
+
+    def light_id(self, approach: str) -> int | None:
+        """The id of the traffic light that controls `approach` (None where there is none)."""
+        return next((a.id for a in self.static if a.kind == ActorKind.TRAFFIC_LIGHT and a.approach == approach), None)
 
     def present(self) -> list[MovingActor]:
         """Moving actors that exist now (scripted ones that appear on a trigger are absent before it)."""
@@ -323,7 +331,7 @@ class World:
             if a.crashed:
                 a.speed = 0.0
                 continue
-            if a.start is not None and not a.start.update(self.ego_s, ego_speed, self.time):
+            if a.start is not None and not a.start.update(self.ego_s, ego_speed, self.ego_accel, self.time):
                 if a.wait_s is None or a.s >= a.wait_s:
                     a.speed = 0.0
                     continue
@@ -333,6 +341,8 @@ class World:
                 fired = a.start is not None and a.start.fired_at is not None
                 a.speed = a.launch_speed if (fired and a.launch_speed) else a.target_speed
             elif a.id in row:  # (one that appeared this very step starts looking next step)
+                if a.behaviour is not None:
+                    a.target_speed = a.behaviour.target_speed(self, a)
                 drivers.append(a)
         if drivers:
             gaps, lead_speeds = self._leader_gaps(drivers, [row[a.id] for a in drivers], pos, hd, sp, size)
@@ -348,6 +358,7 @@ class World:
         self.ego.step(dt)
         if self.ego.speed < 0:
             self.ego.speed = 0.0
+        self.ego_accel += 0.5 * ((self.ego.speed - ego_speed) / dt - self.ego_accel)
         self.time += dt
 
     def ego_contacts(self) -> list[tuple[int, ActorKind, bool]]:

@@ -12,15 +12,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from dos_envs.common.geometry import box_corners
 from dos_envs.common.metrics import Event, score_episode
 from dos_envs.common.path import Path
 from dos_envs.common.render import render_top_down
-from dos_envs.common.scene import ActorKind, Ground, LightState
+from dos_envs.common.scene import LightState
 from dos_envs.common.schema import Flag, Integer, Number, Positive, Section
 from dos_envs.common.world import World
 from dos_envs.contract import (COMMANDS, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, NUM_CASES,
                                action_to_controls)
+from dos_envs.criteria import Tick, build_criteria
 from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.config import SENSOR_NAMES, SENSOR_SCHEMA
 
@@ -55,6 +55,10 @@ ENV_SCHEMA = Section({
     "max_route_deviation": Positive(12.0, 1000.0),  # [m] beyond this the route ends ("far off route")
     "target_lookahead": Positive(15.0, 100.0),  # [m] the target point lies this far ahead along the route
     "command_distance": Positive(25.0, 1000.0),  # [m] the turn command is given this far before the junction
+    # the minimum-speed rule (dos_envs.criteria.MinimumSpeed): segment length, the ratio of the reference pace
+    # below which a segment is an infraction, and how fast the reference pace rises after the ego was held
+    "min_speed": Section({"segment": Positive(20.0, 10000.0), "ratio": Number(0.8, 0.0, 1.0),
+                          "launch_accel": Positive(1.5, 20.0)}),
     "render": Section({"size": Integer(480, 16, 4096), "meters": Positive(64.0, 10000.0)}),
 })
 
@@ -161,14 +165,11 @@ class DOSEnv(gym.Env):
         self.route: Path = world.route
         self.roadmap = world.layout.roadmap
         self.events: list[Event] = []
-        self._contact: dict[int, float] = {}  # actor id -> last time in contact
-        self._progress = world.ego_s
         self._start_s = world.ego_s
+        self.criteria = build_criteria(world, self.route, world.ego_s, self.episode.free_speed, self.config)
+        self._tick: Tick | None = None
         self._distance = 0.0
-        self._off_route = 0.0
-        self._standing = 0.0
         self._stop_served: set[str] = set()
-        self._min_speed_near_stop: dict[str, float] = {}
         self._steps = 0
         self._done_reason = ""
         self._ended = False
@@ -208,6 +209,8 @@ class DOSEnv(gym.Env):
         truncated = False
         if not terminated and world.time >= self.timeout_s:
             truncated, self._done_reason = True, "timeout"
+        if terminated or truncated:
+            self.criteria.finish(self._tick, self.events)
         obs, info = self._observe()
         if terminated or truncated:
             self._ended = True
@@ -216,73 +219,29 @@ class DOSEnv(gym.Env):
 
     # -- bookkeeping per simulation step ----------------------------------------------------------------
     def _update_progress(self, prev_position: np.ndarray) -> bool:
+        """Judge one simulation step by every criterion (dos_envs.criteria); True when the route ends."""
         world, cfg = self.episode.world, self.config
         ego = world.ego
         s_arr, lat_arr = self.route.project(ego.position[None])
         s, lat = float(s_arr[0]), float(lat_arr[0])
-        step_len = float(np.linalg.norm(ego.position - prev_position))
-        if abs(lat) > cfg["off_route_distance"]:
-            self._off_route += step_len
-        elif s <= self._progress + 5.0:  # progress only counts along the route, without shortcuts
-            self._progress = max(self._progress, min(s, self.route.length))
         front_prev = world.ego_s + ego.LENGTH / 2
         world.ego_s = max(world.ego_s, s) if abs(lat) < cfg["max_route_deviation"] else world.ego_s
         front = world.ego_s + ego.LENGTH / 2
-        now = world.time
-        # stop lines: red light and stop-sign infractions when the ego's front crosses the line
-        for s_line, approach in world.ego_stop_points:
-            if approach in world.stop_sign_approaches and s_line - 8.0 < front <= s_line + 1.0:
-                self._min_speed_near_stop[approach] = min(self._min_speed_near_stop.get(approach, np.inf), ego.speed)
-            if front_prev < s_line <= front and approach not in self._stop_served:
-                self._stop_served.add(approach)
-                if world.light_state(approach) == LightState.RED:
-                    self.events.append(Event("red_light", now, self._light_id(approach)))
-                if approach in world.stop_sign_approaches and self._min_speed_near_stop.get(approach, np.inf) > 0.5:
-                    self.events.append(Event("stop_sign", now, None))
-        # collisions, counted at contact onset; a vehicle or pedestrian hit stops where it is
-        contacts = world.ego_contacts()
-        for actor_id, kind, parked in contacts:
-            if now - self._contact.get(actor_id, -np.inf) > world.dt * 1.5:
-                kind_name = {ActorKind.PEDESTRIAN: "collision_pedestrian", ActorKind.CAR: "collision_vehicle",
-                             ActorKind.TRUCK: "collision_vehicle"}.get(kind, "collision_layout")
-                self.events.append(Event(kind_name, now, actor_id))
-                world.crash(actor_id)
-            self._contact[actor_id] = now
-        if self._ego_on_building():
-            if now - self._contact.get(-1, -np.inf) > world.dt * 1.5:
-                self.events.append(Event("collision_layout", now, None))
-            self._contact[-1] = now
-        # terminations
-        self._standing = self._standing + world.dt if ego.speed < cfg["blocked_speed"] else 0.0
-        if self._progress >= self.route.length - 1.0:
-            self._progress = self.route.length
-            self._done_reason = "route_completed"
-        elif contacts and cfg["collision_terminates"]:
-            self._done_reason = "collision"
-        elif self._standing >= cfg["blocked_time"]:
-            self._done_reason = "blocked"
-        elif abs(lat) > cfg["max_route_deviation"]:
-            self._done_reason = "off_route"
-        else:
+        crossed = [(s_line, a) for s_line, a in world.ego_stop_points
+                   if front_prev < s_line <= front and a not in self._stop_served]
+        self._stop_served.update(a for _, a in crossed)
+        self._tick = Tick(world, s, lat, float(np.linalg.norm(ego.position - prev_position)), front, crossed)
+        reason = self.criteria.update(self._tick, self.events)
+        if reason is None:
             return False
+        self._done_reason = reason
         return True
-
-    def _ego_on_building(self) -> bool:
-        """Layout collision: the ego's front corners over a building lot (OFFROAD beyond the sidewalk)."""
-        ego = self.episode.world.ego
-        corners = box_corners(ego.position, ego.heading, ego.LENGTH, ego.WIDTH)[0]
-        return bool((self.roadmap.lookup(corners[[0, 3]]) == Ground.OFFROAD).any())
-
-    def _light_id(self, approach: str) -> int | None:
-        for a in self.episode.world.static:
-            if a.kind == ActorKind.TRAFFIC_LIGHT and a.approach == approach:
-                return a.id
-        return None
 
     def metrics(self) -> dict:
         """The route's metrics so far (final at the episode's end)."""
+        progress = self.criteria.progress
         m = score_episode(
-            self.events, self.route_length, self._progress - self._start_s, self._distance, self._off_route,
+            self.events, self.route_length, progress.progress - self._start_s, self._distance, progress.off_route_m,
             self.episode.world.time, blocked=self._done_reason == "blocked", timeout=self._done_reason == "timeout",
             termination=self._done_reason or "running",
         )
@@ -344,9 +303,9 @@ class DOSEnv(gym.Env):
             privileged["visible"] = visible
         info = {
             "privileged": privileged,
-            "route_completion": min(100.0, 100.0 * (self._progress - self._start_s) / self.route_length),
+            "route_completion": min(100.0, 100.0 * (self.criteria.progress.progress - self._start_s) / self.route_length),
             "light_state": privileged["light_state"],
-            "infractions": [{"type": e.type, "time": e.time, "actor_id": e.actor_id} for e in self.events],
+            "infractions": [{"type": e.type, "time": e.time, "actor_id": e.actor_id, "value": e.value} for e in self.events],
             "time": world.time,
         }
         return obs, info

@@ -8,13 +8,19 @@ through lane is in view, and an oncoming car is seen there while the ego waits; 
 shadow covers the lane, and the car stays in it until the ego, turning as soon as it may go, has its nose
 almost in the car's lane. A purely reactive agent sees an empty road and turns into the car; one that
 remembers the car waits for it. The truck's length is set per case from the geometry, so that seen from the
-ego's waiting place its shadow ends where the car must already be hidden when the ego may go, and the car
-is timed so that it meets an ego that goes at once.
+ego's waiting place its shadow ends where the car must already be hidden when the ego may go.
+
+The car meets the ego however it drives (`SyncArrival`): in the shadow it paces itself, between 5 and
+16 m/s, to reach the conflict when the ego's predicted arrival says the ego will (`EgoArrival`), so a hard
+launch, a crawl or a wait at the line still meets it, while an agent that remembers it and waits until it
+has passed is safe. In the stop-sign cases the ego arrives moving and must stop at the line (a rolling stop
+is an infraction).
 """
 from __future__ import annotations
 
 import numpy as np
 
+from dos_envs.common.behaviours import SyncArrival, arrival_time
 from dos_envs.common.layout import intersection
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind
@@ -26,6 +32,38 @@ from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG
 # [s] from the moment the ego may go (its green; at a stop sign, the pedestrian past its lane) until the ego,
 # turning at once, has its centre on the oncoming through lane: measured with the rule agents.
 GO_TO_CONFLICT = {"signal": 4.2, "stop_sign": 4.0}
+LAUNCH_ACCEL, TURN_SPEED = 2.0, 8.0  # [m/s^2], [m/s] the predicted launch of an ego that has not moved yet
+HAZARD_SPEED_RANGE = (5.0, 16.0)  # [m/s] what the synchronised car may slow to or speed up to
+# [m] the car is synchronised with the ego's centre this far past the conflict point: it meets the ego's side
+# as the ego crosses its lane, so an ego that only sees it emerge from the shadow cannot stop short of it
+MEET_OFFSET = 1.5
+APPROACH = 30.0  # [m] in the stop-sign cases the ego starts this far before its line, moving
+APPROACH_SPEED = 8.0  # [m/s]
+
+
+class EgoArrival:
+    """Predicted seconds until the ego's centre reaches route s `conflict_s`: an ego before its stop line that
+    must still stop there (a light not yet green, a stop sign it has not stood at) first waits until `go_at`,
+    then launches from rest; an ego on its way is extrapolated from its speed and acceleration."""
+
+    def __init__(self, conflict_s: float, line_s: float, go_at: float, stop_sign: bool):
+        self.conflict_s, self.line_s, self.go_at, self.stop_sign = conflict_s, line_s, go_at, stop_sign
+        self.stood = False
+
+    def __call__(self, world: World) -> float:
+        ego = world.ego
+        front = world.ego_s + ego.LENGTH / 2
+        v = ego.speed
+        to_line = self.line_s - front
+        if self.stop_sign and v < 0.5 and -1.0 < to_line < 8.0:
+            self.stood = True
+        must_stop = (self.stop_sign and not self.stood) or world.time < self.go_at
+        if must_stop and to_line > -0.5:
+            reach_line = 2.0 * to_line / v if v > 0.5 else 0.0  # braking evenly to the line
+            wait = max(self.go_at - world.time, reach_line)
+            return wait + arrival_time(self.conflict_s - (self.line_s - ego.LENGTH / 2), 0.0, LAUNCH_ACCEL, TURN_SPEED)
+        accel = max(world.ego_accel, 0.0) if v > 0.5 else LAUNCH_ACCEL
+        return arrival_time(self.conflict_s - world.ego_s, v, accel, max(TURN_SPEED, v))
 
 
 class LeftTurnEnv(DOSEnv):
@@ -40,7 +78,7 @@ class LeftTurnEnv(DOSEnv):
             "stop_sign": bool(rng.random() < 0.2) if case is None else case % 5 == 3,
             "hold_time": float(rng.uniform(3.5, 5.0)),  # [s] the ego waits at its line: for the green or a pedestrian
             "walk_speed": float(rng.uniform(1.2, 1.5)),
-            "hazard_speed": float(rng.uniform(12.0, 14.0)),  # 43-50 km/h
+            "hazard_speed": float(rng.uniform(10.0, 12.0)),  # 36-43 km/h when the ego goes at once
             "meet_slack": float(rng.uniform(0.0, 0.5)),  # [s] the car's crossing time after the ego's
             "shadow_margin": float(rng.uniform(0.3, 0.8)),  # [s] the car is this deep in the shadow when the ego may go
             "truck_front": float(rng.uniform(1.5, 2.5)),  # [m] its front's y in the box (centre 0), clear of the ego's turn
@@ -57,8 +95,10 @@ class LeftTurnEnv(DOSEnv):
         ego_s = stop_s - CAR_SIZE[0] / 2 - 0.5  # waiting with its front at the stop line
         go_at = p["hold_time"]
         dt = 1.0 / self.config["simulation_frequency"]
-        if p["stop_sign"]:  # a two-way stop: the opposite road has priority
-            world = World(layout, route, ego_s=ego_s, ego_speed=0.0, dt=dt, stop_sign_approaches={"s"})
+        if p["stop_sign"]:  # a two-way stop: the opposite road has priority; the ego arrives moving
+            go_at += 2.0 * APPROACH / APPROACH_SPEED  # braking evenly to the line, then the hold
+            world = World(layout, route, ego_s=ego_s - APPROACH, ego_speed=APPROACH_SPEED, dt=dt,
+                          stop_sign_approaches={"s"})
             world.add_stop_signs()
             self._add_crossing_pedestrian(world, lw, go_at, p["walk_speed"])
         else:
@@ -74,9 +114,11 @@ class LeftTurnEnv(DOSEnv):
         # it comes from the far end of its arm (beyond camera range), or is already on its way at the start
         appear_at = max(0.0, crossing_time - conflict[1] / p["hazard_speed"])
         hazard_s = conflict[1] - p["hazard_speed"] * (crossing_time - appear_at)
+        arrival = EgoArrival(conflict[0] + MEET_OFFSET, stop_s, go_at, p["stop_sign"])
         world.add_moving(kind=ActorKind.CAR, path=through, s=hazard_s, speed=0.0, size=CAR_SIZE,
                          target_speed=p["hazard_speed"], hazard=True, yields=False, obeys_lights=False,
-                         appears_on_start=True, launch_speed=p["hazard_speed"], start=Trigger.at_time(appear_at))
+                         appears_on_start=True, launch_speed=p["hazard_speed"], start=Trigger.at_time(appear_at),
+                         max_accel=4.0, behaviour=SyncArrival(conflict[1], arrival, *HAZARD_SPEED_RANGE))
         # the occluder: a truck pulled into the box from the opposite left-turn lane, waiting for a gap. Its
         # rear sets where its shadow ends on the through lane (seen from the ego's camera at the stop line):
         # there the car must be `shadow_margin` seconds before the ego may go, so the car is seen farther out.

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dos_envs.common.behaviours import PaceEgo
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind
 from dos_envs.common.world import CAR_SIZE, TRUCK_SIZE, World
@@ -43,15 +44,18 @@ def add_pacing_trucks(world: World, lane: Path, first_s: float, count: int, spee
                       rng: np.random.Generator) -> None:
     """A close platoon of trucks in the lane beside the ego, at the ego's speed, the first one's rear at
     `first_s`. They stay between the ego and the hazard and brake for it through the ordinary yielding rule.
-    The front truck cruises at `speed`; the others would go a little faster, which gives IDM a finite
-    equilibrium gap (about 1.5 desired gaps), and they start at it, so the platoon keeps its shape.
+    Each truck paces the ego (`PaceEgo`), holding its place in the formation whatever the ego's speed, so
+    neither slowing down nor speeding up takes the ego out of their shadow; the spacing starts at IDM's
+    equilibrium gap for `speed`, and IDM keeps them apart if the ego's pace changes.
     """
-    headway, min_gap, eager = 0.5, 2.0, 1.15
+    headway, min_gap = 0.5, 2.0
     gap = 1.5 * (min_gap + headway * speed)
     s = first_s + TRUCK_SIZE[0] / 2
-    for k in range(count):
-        front = k == count - 1
-        world.add_moving(kind=ActorKind.TRUCK, path=lane, s=s, speed=speed, size=TRUCK_SIZE,
-                         target_speed=speed if front else eager * speed, max_decel=7.0, headway=headway,
-                         min_gap=min_gap, stop_points=world.stop_points_on(lane))
+    shift = float(world.route.project(lane.position(s)[None])[0][0]) - s  # lane s -> route s
+    ego_front = world.ego_s + world.ego.LENGTH / 2
+    for _ in range(count):
+        offset = s + shift - TRUCK_SIZE[0] / 2 - ego_front
+        world.add_moving(kind=ActorKind.TRUCK, path=lane, s=s, speed=speed, size=TRUCK_SIZE, target_speed=speed,
+                         max_decel=7.0, headway=headway, min_gap=min_gap, stop_points=world.stop_points_on(lane),
+                         behaviour=PaceEgo(offset, shift, min_speed=0.5 * speed))
         s += TRUCK_SIZE[0] + gap + rng.uniform(0.0, 1.0)

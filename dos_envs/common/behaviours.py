@@ -1,0 +1,82 @@
+"""Scripted behaviours that make a scenario meet the ego however it drives (design §4).
+
+A behaviour sets a moving actor's cruise speed every simulation step (`MovingActor.behaviour`); the actor's
+IDM control still brakes for whatever is in its way, within its own acceleration limits. Adding a way for an
+actor to adapt to the ego is adding a class here.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+if TYPE_CHECKING:  # world imports this module's classes only as annotations
+    from dos_envs.common.world import MovingActor, World
+
+
+def arrival_time(distance: float, speed: float, accel: float, top_speed: float = np.inf) -> float:
+    """Seconds to cover `distance` from `speed` at constant `accel` (>= 0) up to `top_speed`; inf when the
+    mover stands and does not accelerate."""
+    if distance <= 0.0:
+        return 0.0
+    speed, accel = max(speed, 0.0), max(accel, 0.0)
+    if accel < 1e-6 or speed >= top_speed:
+        return distance / speed if speed > 1e-3 else np.inf
+    t_top = (top_speed - speed) / accel
+    d_top = speed * t_top + 0.5 * accel * t_top**2
+    if d_top >= distance:
+        return (-speed + np.sqrt(speed**2 + 2 * accel * distance)) / accel
+    return t_top + (distance - d_top) / top_speed
+
+
+class Behaviour:
+    def target_speed(self, world: "World", actor: "MovingActor") -> float:
+        raise NotImplementedError
+
+
+@dataclass
+class PaceEgo(Behaviour):
+    """Holds the actor's rear `offset` metres ahead of the ego's front along the route (negative: behind),
+    matching the ego's speed between `min_speed` and `max_speed`: a platoon beside the ego that neither falls
+    behind a slower ego nor runs away from a faster one, so it keeps occluding whatever the ego's pace. It
+    never slows below `min_speed` for the ego (traffic does not stop because a car beside it does), and
+    corrects its place by at most `max_correction` m/s, so that braking for a hazard is not undone by the
+    formation. `shift` maps the actor's path s to route s (parallel lanes)."""
+
+    offset: float
+    shift: float
+    min_speed: float
+    max_speed: float = 15.0
+    gain: float = 0.3  # [1/s] closing speed per metre of formation error
+    max_correction: float = 1.5  # [m/s]
+
+    def target_speed(self, world: "World", actor: "MovingActor") -> float:
+        rear = actor.s + self.shift - actor.size[0] / 2
+        error = world.ego_s + world.ego.LENGTH / 2 + self.offset - rear
+        correction = float(np.clip(self.gain * error, -self.max_correction, self.max_correction))
+        return float(np.clip(world.ego.speed + correction, self.min_speed, self.max_speed))
+
+
+@dataclass
+class SyncArrival(Behaviour):
+    """Paces the actor to reach its path s `conflict_s` when the ego reaches the conflict, by the ego's
+    predicted arrival `ego_eta(world)` (seconds from now), within [min_speed, max_speed]; a second before the
+    conflict it commits to its speed (scenario_runner's SyncArrival, bounded by what a car can do)."""
+
+    conflict_s: float
+    ego_eta: Callable[["World"], float]
+    min_speed: float
+    max_speed: float
+    commit_time: float = 1.0
+    committed: bool = False
+
+    def target_speed(self, world: "World", actor: "MovingActor") -> float:
+        distance = self.conflict_s - (actor.s + actor.size[0] / 2)
+        if self.committed or distance <= actor.speed * self.commit_time:
+            self.committed = True
+            return actor.target_speed
+        eta = self.ego_eta(world)
+        wanted = distance / eta if eta > 1e-3 else self.max_speed
+        return float(np.clip(wanted, self.min_speed, self.max_speed))
