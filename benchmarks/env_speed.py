@@ -106,7 +106,7 @@ def run_expert(env_id: str, config: dict, cases: list[int], repeats: int, record
                     obs, _, terminated, truncated, info = env.step(action)
                 env_clock.steps += 1
                 if record and env_clock.steps % 5 == 0 and len(scenes) < record:
-                    scenes.append((info["privileged"]["scene"], base.roadmap))
+                    scenes.append((info["privileged"].scene, base.roadmap))
                 if terminated or truncated:
                     break
             env_clock.sim += info["time"]

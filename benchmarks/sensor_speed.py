@@ -117,7 +117,7 @@ def real_scenes(repeats: int) -> None:
         base, scenes = env.unwrapped, []
         for _ in range(80):
             *_, info = env.step([0.0, 0.0])
-            scenes.append(info["privileged"]["scene"])
+            scenes.append(info["privileged"].scene)
         suite = base.sensors
         timing = time_ms(lambda s: suite.observe_with_visibility(s, base.roadmap), scenes, max(repeats, len(scenes)))
         print(f"  {env_id.split('/')[1]:<22s}{timing}")

@@ -2,19 +2,15 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from dos_envs.agent import Agent
 from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
-from experts.expert import PrivilegedExpert, pass_slowly
-
-
-def _measurement(name: str, obs: dict[str, Any], info: dict[str, Any], privileged_name: str) -> np.ndarray:
-    """`obs[name]` when the env observes it, else the ground truth `info["privileged"][privileged_name]`."""
-    value = obs[name] if name in obs else info["privileged"][privileged_name]
-    return np.asarray(value, dtype=np.float64).reshape(-1)
+from dos_envs.views import PerceptionView
+from experts.expert import RuleAgent, pass_slowly
 
 
 class ConstantSpeedAgent(Agent):
@@ -26,7 +22,7 @@ class ConstantSpeedAgent(Agent):
     `max_steering` of 0.6 rad at action ±1; they are constructor arguments for other vehicle models.
     """
 
-    # Reads `info["privileged"]` only for the measurements its observation lacks (speed, target point).
+    # Reads only the observation's measurements (speed, target point), which the env gives with sensors off.
     privileged = False
     # It looks at no camera or LiDAR, so the env need not render them (the measurements stay in the obs).
     env_config: dict[str, Any] = {"sensors": {"enabled": False}}
@@ -44,8 +40,8 @@ class ConstantSpeedAgent(Agent):
         self.max_steer_rad = max_steer_rad
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
-        speed = float(_measurement("speed", obs, info, "ego_speed")[0])
-        x, y = _measurement("target_point", obs, info, "target_point")[:2]
+        speed = float(np.asarray(obs["speed"]).reshape(-1)[0])
+        x, y = (float(c) for c in np.asarray(obs["target_point"]).reshape(-1)[:2])
         throttle = self.speed_gain * (self.target_speed - speed)
         distance_sq = x * x + y * y
         # Pure pursuit: the arc through the ego position, tangent to the heading, that reaches the target point.
@@ -54,22 +50,17 @@ class ConstantSpeedAgent(Agent):
         return np.clip(np.array([throttle, steer], dtype=np.float32), -1.0, 1.0)
 
 
-class VisibleRulesAgent(PrivilegedExpert):
+class VisibleRulesAgent(RuleAgent):
     """The expert's rules applied to what the ego's sensors see *now* (no memory, no inference).
 
-    Non-privileged in what it perceives: it reads only the actors whose `info["privileged"]["visible"]` flag
-    is set (the exact set the cameras and LiDAR see, from the same ray caster), and the traffic-light state
-    only while the light itself is visible. Route, speed and stop-line distance are navigation/ego
-    measurements. This is the `visible` baseline; `tracking` and `social` add one reasoning rule each.
+    Non-privileged: it plans on `info["perception"]`, i.e. only the actors whose sensors' visibility flag is
+    set (the exact set the cameras and LiDAR see, from the same ray caster), the traffic-light state only
+    while that light is visible, and the navigation/ego measurements. This is the `visible` baseline;
+    `tracking` and `social` add one reasoning rule each.
     """
 
     privileged = False
     env_config: dict[str, Any] = {"sensors": {"enabled": False}}  # visibility flags come from the same rig
-
-    def perceive(self, p: dict) -> tuple[Scene, int]:
-        scene = p["scene"]
-        seen = scene.actors.subset(p["visible"])
-        return _with_actors(scene, seen), _visible_light(seen, p["light_state"])
 
 
 class TrackingAgent(VisibleRulesAgent):
@@ -89,12 +80,12 @@ class TrackingAgent(VisibleRulesAgent):
         self._tracks: dict[int, tuple[float, Actors]] = {}  # id -> (time last seen, its state then)
         self._hidden_pedestrians: list[tuple[np.ndarray, float]] = []  # (last-seen position, reach [m])
 
-    def perceive(self, p: dict) -> tuple[Scene, int]:
-        scene, light = super().perceive(p)
-        return self._remember(scene, p["scene"].time), light
+    def perceive(self, view: PerceptionView) -> tuple[Scene, int]:
+        scene, light = super().perceive(view)
+        return self._remember(scene), light
 
-    def _remember(self, scene: Scene, now: float) -> Scene:
-        seen = scene.actors
+    def _remember(self, scene: Scene) -> Scene:
+        seen, now = scene.actors, scene.time
         for k in range(len(seen)):
             self._tracks[int(seen.id[k])] = (now, seen.subset(np.arange(len(seen)) == k))
         self._hidden_pedestrians = []
@@ -108,7 +99,7 @@ class TrackingAgent(VisibleRulesAgent):
                 ghost = Actors(**{k: v.copy() for k, v in state.__dict__.items()})
                 ghost.position = ghost.position + ghost.velocity * age
                 seen = seen.concat(ghost)
-        return _with_actors(scene, seen)
+        return replace(scene, actors=seen)
 
     def caution_speed(self, scene: Scene, route, s: float) -> float:
         own = super().caution_speed(scene, route, s)
@@ -123,7 +114,8 @@ class SocialAgent(VisibleRulesAgent):
     """`visible` plus people-as-sensors: a visible vehicle ahead or beside that brakes hard (or stands)
     with no visible cause in front of it implies a hidden hazard there. It is modelled as an obstacle
     across the road just in front of that vehicle, held while the vehicle brakes or stands and
-    `hold_s` seconds after."""
+    `hold_s` seconds after. Braking is the observed loss of speed between two sightings, so a parked car
+    (seen standing, never slowing) raises no alarm without any ground-truth `parked` flag."""
 
     def __init__(self, brake_threshold: float = 2.5, hold_s: float = 3.0, **kw):
         super().__init__(**kw)
@@ -134,13 +126,13 @@ class SocialAgent(VisibleRulesAgent):
         self._speeds: dict[int, tuple[float, float]] = {}  # id -> (time, speed) of the last observation
         self._alarms: dict[int, tuple[float, np.ndarray, float]] = {}  # id -> (until, position, heading)
 
-    def perceive(self, p: dict) -> tuple[Scene, int]:
-        scene, light = super().perceive(p)
+    def perceive(self, view: PerceptionView) -> tuple[Scene, int]:
+        scene, light = super().perceive(view)
         return self._infer(scene, light), light
 
     def _infer(self, scene: Scene, light: int) -> Scene:
         seen, now = scene.actors, scene.time
-        vehicles = np.nonzero(((seen.kind == ActorKind.CAR) | (seen.kind == ActorKind.TRUCK)) & ~seen.parked)[0]
+        vehicles = np.nonzero((seen.kind == ActorKind.CAR) | (seen.kind == ActorKind.TRUCK))[0]
         rel = scene.to_ego_frame(seen.position)
         for k in vehicles:
             actor_id, speed = int(seen.id[k]), float(np.hypot(*seen.velocity[k]))
@@ -163,7 +155,7 @@ class SocialAgent(VisibleRulesAgent):
         # a hazard across the road: 3 m deep along the braking vehicle's heading, 14 m wide
         rows = [dict(id=-1 - i, kind=ActorKind.PEDESTRIAN, position=pos, heading=h, length=3.0, width=14.0,
                      height=1.5) for i, (_, pos, h) in enumerate(self._alarms.values())]
-        return _with_actors(scene, seen.concat(Actors.from_rows(rows)))
+        return replace(scene, actors=seen.concat(Actors.from_rows(rows)))
 
     @staticmethod
     def _visible_cause(seen: Actors, k: int) -> bool:
@@ -183,16 +175,6 @@ class TrackingSocialAgent(TrackingAgent, SocialAgent):
     def __init__(self, **kw):
         super().__init__(**kw)
 
-    def perceive(self, p: dict) -> tuple[Scene, int]:
-        scene, light = VisibleRulesAgent.perceive(self, p)
-        scene = self._remember(scene, p["scene"].time)
-        return self._infer(scene, light), light
-
-
-def _with_actors(scene: Scene, actors: Actors) -> Scene:
-    return Scene(scene.time, scene.ego_position, scene.ego_heading, scene.ego_velocity, scene.ego_extent, actors)
-
-
-def _visible_light(seen: Actors, light_state: int) -> int:
-    """The light state, if the light itself is among the visible actors; otherwise unknown (NONE)."""
-    return light_state if (seen.kind == ActorKind.TRAFFIC_LIGHT).any() else int(LightState.NONE)
+    def perceive(self, view: PerceptionView) -> tuple[Scene, int]:
+        scene, light = VisibleRulesAgent.perceive(self, view)
+        return self._infer(self._remember(scene), light), light

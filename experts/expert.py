@@ -1,4 +1,5 @@
-"""The privileged rule-based expert: it reads the true state of every actor, hidden ones included.
+"""The rule-based expert: `RuleAgent` plans on the view its agent is handed, and `PrivilegedExpert`, the
+benchmark's expert, is it on the privileged view (the true state of every actor, hidden ones included).
 
 Lateral: pure pursuit on the route. Longitudinal: the highest acceleration among a few candidates whose
 roll-out along the route (4 s) keeps the ego's safety box clear of every actor's constant-velocity
@@ -16,12 +17,11 @@ from dos_envs.agent import Agent
 from dos_envs.common.geometry import box_corners, boxes_overlap
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, LightState, Scene
-from dos_envs.contract import EGO_LENGTH, EGO_WIDTH
+from dos_envs.contract import EGO_LENGTH, EGO_WIDTH, MAX_DECELERATION, controls_to_action
+from dos_envs.views import PerceptionView, PrivilegedView
 
 HORIZON = np.arange(0.0, 4.01, 0.25)  # roll-out times [s]
 CANDIDATE_ACCELS = np.array([2.0, 1.0, 0.0, -1.0, -2.0, -3.0, -4.5, -6.0, -8.0])  # [m/s^2]
-MAX_ACCEL, MAX_DECEL = 4.0, 8.0  # the env's action scaling (DOSEnv.default_config)
-MAX_STEERING = 0.6
 LATERAL_ACCEL = 2.5  # [m/s^2] comfortable cornering
 COMFORT_DECEL = 3.0
 CAUTION_LATERAL = 4.5  # [m] a pedestrian this close to the route's centre line stands in the roadway
@@ -43,11 +43,10 @@ def pass_slowly(points: np.ndarray, route: Path, s: float, lateral: float, speed
     return float(np.sqrt(speed**2 + 2 * 2.5 * d).min())
 
 
-class PrivilegedExpert(Agent):
-    """Rule-based expert on `info["privileged"]` (ground truth); needs no sensors."""
-
-    privileged = True
-    env_config = {"sensors": {"enabled": False}}
+class RuleAgent(Agent):
+    """The expert's rules over the view the agent is entitled to (`Agent.view`): the privileged view for the
+    expert, the perception view for the rule baselines. The planner reads only the attributes both views
+    share (scene, route, route_s, ego_speed, free_speed, light_state, stop_line_distance, stop_sign)."""
 
     def __init__(self, lookahead: float = 6.0, margin: float = 0.6):
         self.lookahead = lookahead
@@ -58,25 +57,23 @@ class PrivilegedExpert(Agent):
         self._stopped_at_sign = False
 
     def act(self, obs: dict, info: dict[str, Any]) -> np.ndarray:
-        p = info["privileged"]
-        accel, steer = self.plan(p)
-        a = accel / MAX_ACCEL if accel >= 0 else accel / MAX_DECEL
-        return np.array([np.clip(a, -1, 1), np.clip(steer / MAX_STEERING, -1, 1)], dtype=np.float32)
+        accel, steer = self.plan(self.view(info))
+        return controls_to_action(accel, steer)
 
     # -- planning -------------------------------------------------------------------------------------
-    def perceive(self, p: dict) -> tuple[Scene, int]:
-        """The scene this agent plans on and the light state it believes in. The expert knows everything;
-        the rule baselines override this with what their sensors (and reasoning) give them."""
-        return p["scene"], p["light_state"]
+    def perceive(self, view: PrivilegedView | PerceptionView) -> tuple[Scene, int]:
+        """The scene this agent plans on and the light state it believes in: the view's own. The reasoning
+        baselines override this to add what memory and inference give them."""
+        return view.scene, view.light_state
 
-    def plan(self, p: dict) -> tuple[float, float]:
-        scene, light = self.perceive(p)
-        route: Path = p["route"]
-        s, v = p["route_s"], p["ego_speed"]
+    def plan(self, view: PrivilegedView | PerceptionView) -> tuple[float, float]:
+        scene, light = self.perceive(view)
+        route: Path = view.route
+        s, v = view.route_s, view.ego_speed
         steer = self._pursuit(scene, route, s, v)
-        v_ref = min(self._speed_limit(route, s, p["free_speed"]), self.caution_speed(scene, route, s))
+        v_ref = min(self._speed_limit(route, s, view.free_speed), self.caution_speed(scene, route, s))
         a_max = float(np.clip(2.0 * (v_ref - v), -COMFORT_DECEL, 2.0))
-        a_max = min(a_max, self._stop_line_accel(p, light, v))
+        a_max = min(a_max, self._stop_line_accel(view, light, v))
         return self._safe_accel(scene, route, s, v, v_ref, a_max), steer
 
     def caution_speed(self, scene: Scene, route: Path, s: float) -> float:
@@ -100,29 +97,29 @@ class PrivilegedExpert(Agent):
         v_ok = np.sqrt(v_curve**2 + 2 * COMFORT_DECEL * ds[1:])
         return float(min(free_speed, v_ok.min()))
 
-    def _stop_line_accel(self, p: dict, light: int, v: float) -> float:
+    def _stop_line_accel(self, view: PrivilegedView | PerceptionView, light: int, v: float) -> float:
         """Acceleration cap that stops the ego's front at the next stop line when it must stop there."""
-        d = p["stop_line_distance"] - 0.5
+        d = view.stop_line_distance - 0.5
         if not np.isfinite(d):
             return np.inf
         must_stop = light == LightState.RED or (light == LightState.YELLOW and d > v * v / (2 * COMFORT_DECEL))
-        if p["stop_sign"]:
+        if view.stop_sign:
             if v < 0.2 and d < 4.0:
                 self._stopped_at_sign = True
             must_stop = must_stop or not self._stopped_at_sign
         if not must_stop or d < -0.5 or d > v * v / 2.0 + 10.0:  # no stop needed, passed, or still far
             return np.inf
         if d <= 0.3:
-            return -MAX_DECEL
+            return -MAX_DECELERATION
         if v < 1.0 and d > 2.0:  # stopped short of the line: creep up to it
             return 0.5
-        return float(max(-v * v / (2 * d), -MAX_DECEL))  # constant deceleration that ends at the line
+        return float(max(-v * v / (2 * d), -MAX_DECELERATION))  # constant deceleration that ends at the line
 
     def _safe_accel(self, scene: Scene, route: Path, s: float, v: float, v_ref: float, a_max: float) -> float:
         """Highest candidate acceleration (<= a_max) whose roll-out stays clear of every predicted actor."""
         cands = np.unique(np.r_[np.minimum(CANDIDATE_ACCELS, a_max), a_max])[::-1]
         cands = cands[np.isfinite(cands)]
-        cands = cands[cands >= -MAX_DECEL]
+        cands = cands[cands >= -MAX_DECELERATION]
         t = HORIZON
         # ego roll-out along the route: s(t), v(t) with 0 <= v <= max(v_ref, v)
         v_cap = max(v_ref, v)
@@ -161,4 +158,11 @@ class PrivilegedExpert(Agent):
         safe = ~hit.any(axis=(1, 2))
         if safe.any():
             return float(cands[np.argmax(safe)])
-        return -MAX_DECEL
+        return -MAX_DECELERATION
+
+
+class PrivilegedExpert(RuleAgent):
+    """The rules on `info["privileged"]` (ground truth, hidden actors included); needs no sensors."""
+
+    privileged = True
+    env_config = {"sensors": {"enabled": False}}

@@ -6,15 +6,20 @@ import pytest
 
 from dos_envs.common.path import Path
 from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
+from dos_envs.views import PerceptionView, PrivilegedView
 from experts.baselines import SocialAgent, TrackingAgent, VisibleRulesAgent
 
 
-def privileged(actors: Actors, visible, t: float = 0.0, light=LightState.RED, ego_x: float = 0.0) -> dict:
+def perception(actors: Actors, visible, t: float = 0.0, light=LightState.RED, ego_x: float = 0.0,
+               light_id: int | None = None) -> PerceptionView:
+    """What the agents are handed: the perception view of a ground truth in which `visible` flags the seen."""
     route = Path.through([[ego_x - 10.0, 0.0], [200.0, 0.0]])
     scene = Scene(t, np.array([ego_x, 0.0]), 0.0, np.array([10.0, 0.0]), actors=actors)
-    return {"scene": scene, "visible": np.asarray(visible, bool), "route": route, "route_s": ego_x + 10.0,
-            "ego_speed": 10.0, "free_speed": 10.0, "light_state": int(light), "stop_sign": False,
-            "stop_line_distance": np.inf}
+    truth = PrivilegedView(scene=scene, ego_speed=10.0, route=route, route_s=ego_x + 10.0,
+                           target_point=np.array([15.0, 0.0]), command=0, junction_distance=np.inf,
+                           stop_line_distance=np.inf, stop_sign=False, free_speed=10.0, light_state=int(light),
+                           light_id=light_id, visibility=lambda: np.asarray(visible, bool))
+    return PerceptionView.of(truth)
 
 
 def car(actor_id, x, y=0.0, vx=0.0, kind=ActorKind.CAR, **kw):
@@ -24,7 +29,7 @@ def car(actor_id, x, y=0.0, vx=0.0, kind=ActorKind.CAR, **kw):
 
 def test_visible_agent_perceives_exactly_the_visible_actors():
     actors = Actors.from_rows([car(1, 20.0), car(2, 40.0), car(3, 60.0)])
-    scene, light = VisibleRulesAgent().perceive(privileged(actors, [True, False, True]))
+    scene, light = VisibleRulesAgent().perceive(perception(actors, [True, False, True]))
     assert scene.actors.id.tolist() == [1, 3]
     assert light == LightState.NONE  # no visible traffic light: its state is unknown
 
@@ -33,15 +38,17 @@ def test_visible_agent_reads_the_light_only_while_the_pole_is_visible():
     pole = dict(id=9, kind=ActorKind.TRAFFIC_LIGHT, position=[30.0, 5.0], length=0.5, width=0.5, height=4.5,
                 light_state=LightState.RED)
     actors = Actors.from_rows([pole])
-    assert VisibleRulesAgent().perceive(privileged(actors, [True]))[1] == LightState.RED
-    assert VisibleRulesAgent().perceive(privileged(actors, [False]))[1] == LightState.NONE
+    assert VisibleRulesAgent().perceive(perception(actors, [True], light_id=9))[1] == LightState.RED
+    assert VisibleRulesAgent().perceive(perception(actors, [False], light_id=9))[1] == LightState.NONE
+    # a visible light that does not govern the next stop line tells nothing about it
+    assert VisibleRulesAgent().perceive(perception(actors, [True], light_id=4))[1] == LightState.NONE
 
 
 def test_visible_agent_brakes_for_a_visible_obstacle_but_not_a_hidden_one():
     actors = Actors.from_rows([car(1, 15.0)])  # standing car 15 m ahead in the ego's lane
     agent = VisibleRulesAgent()
-    seen = agent.act({}, {"privileged": privileged(actors, [True], light=LightState.NONE)})
-    hidden = agent.act({}, {"privileged": privileged(actors, [False], light=LightState.NONE)})
+    seen = agent.act({}, {"perception": perception(actors, [True], light=LightState.NONE)})
+    hidden = agent.act({}, {"perception": perception(actors, [False], light=LightState.NONE)})
     assert seen[0] < -0.3 and hidden[0] >= 0.0
 
 
@@ -49,12 +56,12 @@ def test_tracking_keeps_a_hidden_vehicle_at_constant_velocity():
     agent = TrackingAgent(memory_s=2.0)
     agent.reset()
     moving = Actors.from_rows([car(7, 30.0, y=3.5, vx=-8.0)])
-    agent.perceive(privileged(moving, [True], t=0.0))
+    agent.perceive(perception(moving, [True], t=0.0))
     later = Actors.from_rows([car(7, 22.0, y=3.5, vx=-8.0)])
-    scene, _ = agent.perceive(privileged(later, [False], t=1.0))
+    scene, _ = agent.perceive(perception(later, [False], t=1.0))
     assert scene.actors.id.tolist() == [7]
     np.testing.assert_allclose(scene.actors.position[0], [22.0, 3.5])  # 30 - 8 m/s x 1 s
-    scene, _ = agent.perceive(privileged(later, [False], t=2.5))  # older than memory_s: forgotten
+    scene, _ = agent.perceive(perception(later, [False], t=2.5))  # older than memory_s: forgotten
     assert len(scene.actors) == 0
 
 
@@ -63,15 +70,15 @@ def test_tracking_slows_down_past_a_hidden_pedestrian_it_saw():
     agent = TrackingAgent()
     agent.reset()
     actors = Actors.from_rows([ped])
-    p_seen = privileged(actors, [True], t=0.0, light=LightState.NONE)
+    p_seen = perception(actors, [True], t=0.0, light=LightState.NONE)
     agent.perceive(p_seen)
-    p_hidden = privileged(actors, [False], t=1.0, light=LightState.NONE, ego_x=20.0)
+    p_hidden = perception(actors, [False], t=1.0, light=LightState.NONE, ego_x=20.0)
     scene, _ = agent.perceive(p_hidden)
-    cap = agent.caution_speed(scene, p_hidden["route"], p_hidden["route_s"])
+    cap = agent.caution_speed(scene, p_hidden.route, p_hidden.route_s)
     fresh = TrackingAgent()
     fresh.reset()
     scene_fresh, _ = fresh.perceive(p_hidden)  # never saw it: no reason for caution
-    assert cap < 10.0 and fresh.caution_speed(scene_fresh, p_hidden["route"], p_hidden["route_s"]) == np.inf
+    assert cap < 10.0 and fresh.caution_speed(scene_fresh, p_hidden.route, p_hidden.route_s) == np.inf
 
 
 @pytest.mark.parametrize("cause", [False, True])
@@ -79,13 +86,13 @@ def test_social_infers_a_hazard_from_unexplained_braking(cause):
     agent = SocialAgent()
     agent.reset()
     rows = [car(3, 25.0, y=-3.5, vx=10.0, kind=ActorKind.TRUCK)]
-    agent.perceive(privileged(Actors.from_rows(rows), [True], t=0.0, light=LightState.NONE))
+    agent.perceive(perception(Actors.from_rows(rows), [True], t=0.0, light=LightState.NONE))
     rows = [car(3, 25.8, y=-3.5, vx=5.0, kind=ActorKind.TRUCK)]  # 5 m/s lost in 0.1 s
     visible = [True]
     if cause:
         rows.append(car(4, 33.0, y=-3.5))  # a standing car right in front of it explains the braking
         visible.append(True)
-    scene, _ = agent.perceive(privileged(Actors.from_rows(rows), visible, t=0.1, light=LightState.NONE))
+    scene, _ = agent.perceive(perception(Actors.from_rows(rows), visible, t=0.1, light=LightState.NONE))
     phantoms = scene.actors.id < 0
     assert phantoms.any() != cause
     if not cause:

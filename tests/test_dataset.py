@@ -104,7 +104,7 @@ def test_clean_horizon_masks_frames_whose_future_saw_noise():
 def test_noise_bursts_are_seeded_bounded_and_ramped():
     def run(seed):
         noise = ControlNoise(np.random.default_rng(seed), rate=0.05, max_steps=15, std=(0.4, 0.4))
-        return zip(*[noise(np.array([0.9, 0.0], np.float32)) for _ in range(500)])
+        return zip(*[(noise(np.array([0.9, 0.0], np.float32)), noise.active) for _ in range(500)])
 
     actions, active = (np.array(v) for v in run(1))
     again, _ = (np.array(v) for v in run(1))

@@ -77,7 +77,7 @@ def assert_same_trace(t1: list[tuple], t2: list[tuple]) -> None:
         assert_same_scene(i1["privileged"]["scene"], i2["privileged"]["scene"])
         assert i1["route_completion"] == i2["route_completion"]
         assert i1["infractions"] == i2["infractions"]
-        assert i1["light_state"] == i2["light_state"]
+        assert i1["privileged"].light_state == i2["privileged"].light_state
 
 
 def run_expert(env: gym.Env, case: int | None = None, seed: int | None = None, max_steps: int = 2000):
@@ -322,7 +322,8 @@ def check_info(info: dict, obs: dict, env: gym.Env) -> None:
     visible = p["visible"]
     assert isinstance(visible, np.ndarray) and visible.dtype == bool and visible.shape == (n,)
     assert 0.0 <= info["route_completion"] <= 100.0 + 1e-9  # exact bound: test_route_completion_never_exceeds_100
-    assert info["light_state"] in {int(s) for s in LightState}
+    assert p.light_state in {int(s) for s in LightState}
+    assert "light_state" not in info  # the true light state is ground truth: only in the privileged view
     assert isinstance(info["infractions"], list)
     assert env.observation_space.contains(obs)
 

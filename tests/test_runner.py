@@ -52,6 +52,7 @@ class FakeDOSEnv(gym.Env):
             {
                 "speed": gym.spaces.Box(0.0, 50.0, (1,), np.float32),
                 "target_point": gym.spaces.Box(-100.0, 100.0, (2,), np.float32),
+                "case": gym.spaces.Discrete(dos_envs.NUM_CASES),  # in the obs: agents are not handed unknown info keys
             }
         )
         _log_event("make")
@@ -61,7 +62,7 @@ class FakeDOSEnv(gym.Env):
         self.case = (options or {})["case"]
         self.position, self.speed, self.steps = 0.0, 0.0, 0
         _log_event(f"reset {self.case}")
-        return self._obs(), {"case": self.case}
+        return self._obs(), {}
 
     def step(self, action: np.ndarray):
         self.speed = max(0.0, self.speed + 5.0 * float(action[0]) * self.DT)
@@ -69,7 +70,7 @@ class FakeDOSEnv(gym.Env):
         self.steps += 1
         arrived = self.position >= self.config["route_length_m"]
         timeout = self.steps >= 300
-        info: dict[str, Any] = {"case": self.case}
+        info: dict[str, Any] = {}
         if arrived or timeout:
             info["metrics"] = self._metrics(timeout)
         return self._obs(), 0.0, arrived, timeout and not arrived, info
@@ -82,7 +83,8 @@ class FakeDOSEnv(gym.Env):
 
     def _obs(self) -> dict[str, np.ndarray]:
         remaining = self.config["route_length_m"] - self.position
-        return {"speed": np.array([self.speed], np.float32), "target_point": np.array([remaining, 0.0], np.float32)}
+        return {"speed": np.array([self.speed], np.float32), "target_point": np.array([remaining, 0.0], np.float32),
+                "case": self.case}
 
     def _metrics(self, timeout: bool) -> dict[str, Any]:
         route_length = self.config["route_length_m"]
@@ -126,7 +128,7 @@ class CrashingAgent(ConstantSpeedAgent):
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
         for item in filter(None, os.environ.get(CRASH, "").split(",")):
             how, _, case = item.partition(":")
-            if info["case"] == int(case):
+            if obs["case"] == int(case):
                 if how == "exit":
                     os._exit(3)  # the worker process dies without a Python exception
                 if how in ("hang", "deaf"):

@@ -59,8 +59,8 @@ def test_constant_speed_agent_holds_speed_and_pursues_the_target() -> None:
     # Pure pursuit: curvature 2y/d^2 = 4/104, times the 4.6 m wheelbase, as a share of the 0.6 rad range.
     assert slow_left[1] == pytest.approx(math.atan(4.6 * 4.0 / 104.0) / 0.6)
 
-    # Without measurements in the observation it reads the privileged ground truth; above the target it eases off.
-    fast_right = agent.act({}, {"privileged": {"ego_speed": 9.0, "target_point": [5.0, -3.0]}})
+    # Above the target it eases off; it reads nothing but the observation (an empty info).
+    fast_right = agent.act({"speed": np.array([9.0]), "target_point": np.array([5.0, -3.0])}, {})
     assert fast_right[0] == pytest.approx(-0.5) and fast_right[1] < 0
     cruising = agent.act({"speed": np.array([8.0]), "target_point": np.array([8.0, 0.0])}, {})
     assert cruising.tolist() == [0.0, 0.0]

@@ -13,6 +13,8 @@ import gymnasium as gym
 import numpy as np
 
 from dos_envs.agent import Agent
+from dos_envs.rollout import Step, rollout
+from dos_envs.views import PrivilegedView
 
 CORRIDOR_MARGIN = 0.3  # [m] beyond the ego's and the hazard's half widths
 
@@ -31,36 +33,39 @@ class HazardOcclusion:
         return self.enter_time is not None and self.hidden_in_window >= 1.0 - 1e-6
 
 
-def hazard_in_path(privileged: dict) -> bool:
+def hazard_in_path(privileged: PrivilegedView) -> bool:
     """Whether a hazard actor's box reaches the ego's route corridor ahead of the ego (the hazard "enters
     the ego's path")."""
-    scene = privileged["scene"]
+    scene = privileged.scene
     hazard = scene.actors.hazard
     if not hazard.any():
         return False
-    s, lat = privileged["route"].project(scene.actors.position[hazard])
+    s, lat = privileged.route.project(scene.actors.position[hazard])
     half = np.maximum(scene.actors.length[hazard], scene.actors.width[hazard]) / 2
-    return bool(((np.abs(lat) < scene.ego_extent[1] / 2 + half + CORRIDOR_MARGIN) & (s > privileged["route_s"])).any())
+    return bool(((np.abs(lat) < scene.ego_extent[1] / 2 + half + CORRIDOR_MARGIN) & (s > privileged.route_s)).any())
 
 
 def measure(env: gym.Env, agent: Agent, case: int | None = None, seed: int | None = None,
             window: float = 3.0) -> HazardOcclusion:
-    """Drive one episode with `agent`, recording the hazard's visibility at every 10 Hz step."""
+    """Drive one episode with `agent`, recording the hazard's visibility at every 10 Hz step (from the env's
+    ground truth; the agent gets only what it declares) until 1 s after the hazard entered the path."""
     base = env.unwrapped
-    obs, info = env.reset(seed=seed, options=None if case is None else {"case": case})
-    agent.reset()
-    times, visible, entered = [], [], None
-    dt = 1.0 / base.config["policy_frequency"]
-    while True:
-        p = info["privileged"]
-        hazard = p["scene"].actors.hazard
-        times.append(info["time"])
-        visible.append(bool(np.any(p["visible"][hazard])))
+    times, visible = [], []
+    entered: float | None = None
+
+    def observe(step: Step) -> bool:
+        nonlocal entered
+        p, now = step.info["privileged"], step.info["time"]
+        if entered is not None and now > entered + 1.0:
+            return True
+        times.append(now)
+        visible.append(bool(np.any(p.visible[p.scene.actors.hazard])))
         if entered is None and hazard_in_path(p):
-            entered = info["time"]
-        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
-        if terminated or truncated or (entered is not None and info["time"] > entered + 1.0):
-            break
+            entered = now
+        return False
+
+    rollout(env, agent, case=case, seed=seed, on_step=observe)
+    dt = 1.0 / base.config["policy_frequency"]
     t, v = np.array(times), np.array(visible)
     if entered is None:
         return HazardOcclusion(base.scenario, case, None, 0.0, bool(v.any()), False)

@@ -18,10 +18,8 @@ import numpy as np
 from dos_envs.agent import Agent
 from dos_envs.benchmark.agents import AgentRecipe
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, atomic_path, episode_record
+from dos_envs.rollout import MAX_EPISODE_STEPS, Step, rollout
 
-# A guard against an env that never ends its episode (its own route timeout should end it long before):
-# the episode is recorded as an error instead of stalling the worker forever.
-MAX_EPISODE_STEPS = 20_000
 DEFAULT_POLICY_HZ = 10
 
 
@@ -76,24 +74,24 @@ class EpisodeRunner:
             self.agent = self.recipe.build()
         env = self._env_for(episode)
         _seed_global_rngs(episode.seed)
-        self.agent.reset()
-        obs, info = env.reset(seed=episode.seed, options={"case": episode.case})
-        frames = [env.render()] if episode.video else []
-        for step in range(1, MAX_EPISODE_STEPS + 1):
-            action = np.asarray(self.agent.act(obs, info), dtype=np.float32)
-            obs, _, terminated, truncated, info = env.step(action)
-            if episode.video:
-                frames.append(env.render())
-            if terminated or truncated:
-                break
-        else:
+        frames: list[np.ndarray] = []
+
+        def film(step: Step) -> None:
+            frames.append(env.render())
+
+        # MAX_EPISODE_STEPS guards against an env that never ends its episode: it becomes an error record
+        # instead of stalling the worker forever.
+        result = rollout(env, self.agent, case=episode.case, seed=episode.seed, on_step=film if episode.video else None)
+        if not result.ended:
             raise RuntimeError(f"the episode did not end within {MAX_EPISODE_STEPS} steps")
+        info = result.info
         if "metrics" not in info:
             raise RuntimeError("the env ended the episode without info['metrics']")
         if episode.video:
+            frames.append(env.render())  # the final state, after the last step
             config = getattr(env.unwrapped, "config", {})
             save_gif(frames, self.store.video_path(episode), fps=config.get("policy_frequency", DEFAULT_POLICY_HZ))
-        return info["metrics"], step
+        return info["metrics"], result.steps
 
     def _env_for(self, episode: Episode) -> gym.Env:
         key = (episode.env_id, episode.video)

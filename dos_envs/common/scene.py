@@ -6,7 +6,7 @@ The ego frame has x forward, y left. Arrays are struct-of-arrays over N actors (
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from enum import IntEnum
 
 import numpy as np
@@ -41,12 +41,13 @@ class Ground(IntEnum):
     PARKING = 6  # parking lane along the curb
 
 
-def _same(a, b) -> bool:
-    """Value equality of two dataclass instances whose fields may be numpy arrays."""
+def fields_equal(a, b) -> bool:
+    """Value equality of two dataclass instances whose fields may be numpy arrays (fields declared with
+    `compare=False` are left out)."""
     if type(a) is not type(b):
         return NotImplemented
     return all(np.array_equal(x, y) if isinstance(x, np.ndarray) else x == y
-               for x, y in zip(a.__dict__.values(), b.__dict__.values()))
+               for x, y in ((getattr(a, f.name), getattr(b, f.name)) for f in fields(a) if f.compare))
 
 
 @dataclass(eq=False)
@@ -103,7 +104,7 @@ class Actors:
     def concat(self, other: "Actors") -> "Actors":
         return Actors(**{k: np.concatenate([v, getattr(other, k)]) for k, v in self.__dict__.items()})
 
-    __eq__ = _same
+    __eq__ = fields_equal
 
 
 @dataclass(eq=False)
@@ -117,7 +118,7 @@ class Scene:
     ego_extent: tuple[float, float, float] = (4.6, 1.9, 1.5)  # length, width, height
     actors: Actors = field(default_factory=Actors.empty)
 
-    __eq__ = _same
+    __eq__ = fields_equal
 
     @property
     def ego_speed(self) -> float:

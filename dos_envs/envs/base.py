@@ -23,6 +23,7 @@ from dos_envs.contract import (COMMANDS, MAX_ACCELERATION, MAX_DECELERATION, MAX
                                action_to_controls)
 from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.config import SENSOR_NAMES, SENSOR_SCHEMA
+from dos_envs.views import PrivilegedView
 
 
 @dataclass
@@ -74,21 +75,6 @@ def resolve_env_config(config: dict | None) -> dict:
         for name in SENSOR_NAMES:
             sensors[name]["enabled"] = bool(asked.get(name, {}).get("enabled", False))
     return resolved
-
-
-class PrivilegedInfo(dict):
-    """`info["privileged"]`: ground truth for privileged agents and labels. The per-actor `visible` flags
-    cost a full ray cast, so they are computed on first access (`privileged["visible"]`)."""
-
-    def __init__(self, *args, visibility=None, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._visibility = visibility
-
-    def __missing__(self, key):
-        if key == "visible" and self._visibility is not None:
-            self["visible"] = self._visibility()
-            return self["visible"]
-        raise KeyError(key)
 
 
 class DOSEnv(gym.Env):
@@ -327,25 +313,26 @@ class DOSEnv(gym.Env):
         stop_d, approach = self._next_stop()
         light = world.light_state(approach) if approach is not None else LightState.NONE
         stop_sign = approach in world.stop_sign_approaches and approach is not None
-        privileged = PrivilegedInfo({
-            "scene": scene,
-            "ego_speed": float(world.ego.speed),
-            "route": self.route,
-            "route_s": float(world.ego_s),
-            "target_point": target,
-            "command": command,
-            "junction_distance": to_junction,
-            "stop_line_distance": stop_d,
-            "light_state": int(light) if stop_d < 60.0 else int(LightState.NONE),
-            "stop_sign": bool(stop_sign and stop_d < 30.0),
-            "free_speed": self.episode.free_speed,
-        }, visibility=lambda: self.sensors.visible(scene))
-        if visible is not None:
-            privileged["visible"] = visible
+        privileged = PrivilegedView(
+            scene=scene,
+            ego_speed=float(world.ego.speed),
+            route=self.route,
+            route_s=float(world.ego_s),
+            target_point=target,
+            command=command,
+            junction_distance=to_junction,
+            stop_line_distance=stop_d,
+            light_state=int(light) if stop_d < 60.0 else int(LightState.NONE),
+            light_id=self._light_id(approach) if approach is not None else None,
+            stop_sign=bool(stop_sign and stop_d < 30.0),
+            free_speed=self.episode.free_speed,
+            # the sensors' flags when they rendered, else a ray cast of the default rig on first access
+            visibility=(lambda: visible) if visible is not None else (lambda: self.sensors.visible(scene)),
+        )
+        # No top-level light state: the true state is ground truth, only in the privileged view.
         info = {
             "privileged": privileged,
             "route_completion": min(100.0, 100.0 * (self._progress - self._start_s) / self.route_length),
-            "light_state": privileged["light_state"],
             "infractions": [{"type": e.type, "time": e.time, "actor_id": e.actor_id} for e in self.events],
             "time": world.time,
         }

@@ -20,10 +20,12 @@ import numpy as np
 from PIL import Image
 
 import dos_envs
+from dos_envs.agent import Agent
 from dos_envs.analysis.occlusion import hazard_in_path
 from dos_envs.benchmark.agents import resolve_agent
 from dos_envs.common.render import render_top_down
 from dos_envs.labels import build_labels
+from dos_envs.rollout import Step, rollout
 from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.dashboard import dashboard_image
 
@@ -39,21 +41,21 @@ class Args:
     video_every: int = 3  # GIF: one frame every N steps
 
 
-def record_episode(env: gym.Env, agent, case: int):
-    """Drive one episode; return its scenes, visibility flags and the step the hazard entered the path."""
-    obs, info = env.reset(options={"case": case})
-    agent.reset()
+def record_episode(env: gym.Env, agent: Agent, case: int):
+    """Drive one episode; return its scenes, visibility flags and the step the hazard entered the path (the
+    env's ground truth at every step; the agent gets only what it declares)."""
     scenes, visible, entered = [], [], None
-    while True:
-        p = info["privileged"]
-        scene = p["scene"]
-        scenes.append(scene)
-        visible.append(p["visible"])
+
+    def observe(step: Step) -> None:
+        nonlocal entered
+        p = step.info["privileged"]
+        scenes.append(p.scene)
+        visible.append(p.visible)
         if entered is None and hazard_in_path(p):
-            entered = len(scenes) - 1
-        obs, _, terminated, truncated, info = env.step(agent.act(obs, info))
-        if terminated or truncated:
-            return scenes, visible, entered
+            entered = step.index
+
+    rollout(env, agent, case=case, on_step=observe)
+    return scenes, visible, entered
 
 
 def occlusion_step(scenes, visible, entered: int | None) -> int:

@@ -40,6 +40,7 @@ from tqdm import tqdm
 from dos_envs import EVAL_CASES, SCENARIOS, TRAIN_CASES, scenario_name
 from dos_envs.common.parallel import BACKENDS, imap_unordered
 from dos_envs.common.process import FolderError, exclusive_folder, run_command
+from dos_envs.rollout import Step, rollout
 from experts.dataset.args import parse_args
 from experts.dataset.index import SHARD_DIR, append_entry, reconcile, summarize
 from experts.dataset.recorder import EpisodeRecorder
@@ -156,50 +157,52 @@ def episode_specs(args: Args) -> list[EpisodeSpec]:
 
 
 class ControlNoise:
-    """Noise bursts on the executed action: a triangular ramp up to a random peak offset and back down."""
+    """Noise bursts on the executed action: a triangular ramp up to a random peak offset and back down.
+
+    Called with the clean action, it returns the executed one; `active` says whether the last call added noise."""
 
     def __init__(self, rng: np.random.Generator, rate: float, max_steps: int, std: tuple[float, float]):
         self.rng, self.rate, self.max_steps, self.std = rng, rate, max_steps, np.asarray(std)
         self.profile = np.zeros((0, 2))
+        self.active = False
 
-    def __call__(self, action: np.ndarray) -> tuple[np.ndarray, bool]:
-        """(executed action, whether noise was added)."""
+    def __call__(self, action: np.ndarray) -> np.ndarray:
         if len(self.profile) == 0 and self.max_steps >= 2 and self.rng.random() < self.rate:
             steps = int(self.rng.integers(2, self.max_steps + 1))
             ramp = 1.0 - np.abs(np.linspace(-1.0, 1.0, steps + 2)[1:-1])
             self.profile = ramp[:, None] * self.rng.normal(0.0, self.std)
-        if len(self.profile) == 0:
-            return np.asarray(action, dtype=np.float32), False
+        self.active = len(self.profile) > 0
+        if not self.active:
+            return np.asarray(action, dtype=np.float32)
         offset, self.profile = self.profile[0], self.profile[1:]
-        return np.clip(action + offset, -1.0, 1.0).astype(np.float32), True
+        return np.clip(action + offset, -1.0, 1.0).astype(np.float32)
 
 
 def run_episode(job: Job) -> dict[str, Any]:
-    """Drive one episode, write its shard atomically, return its index entry (runs in a worker)."""
+    """Drive one episode, write its shard atomically, return its index entry (runs in a worker).
+
+    The expert is handed what its `privileged` declaration entitles it to (`dos_envs.rollout`); the recorder
+    reads the env's full info, since the labels are ground truth whatever the expert saw."""
     spec, s = job.spec, job.settings
     env_seed, noise_seed = spec.seeds(s["seed"])
     expert_cls = load_object(s["expert"])
     env_config = {**getattr(expert_cls, "env_config", {}), **json.loads(s["env_config"])}
     env = load_object(s["env_factory"])(spec.scenario, env_config)
-    expert = expert_cls()
     frame_rate = float(getattr(env.unwrapped, "config", {}).get("policy_frequency", 10))
     noise = ControlNoise(np.random.default_rng(noise_seed), s["noise_rate"],
                          int(round(s["noise_duration"] * frame_rate)), (s["noise_accel"], s["noise_steer"]))
-    options = {"case": spec.number} if spec.source == "case" else None
-    obs, info = env.reset(seed=env_seed, options=options)
-    expert.reset()
     recorder = EpisodeRecorder(frame_rate, s["record_visibility"])
-    terminated = truncated = False
-    while not (terminated or truncated) and len(recorder) < s["max_steps"]:
-        clean = np.asarray(expert.act(obs, info), dtype=np.float32)
-        executed, noisy = noise(clean)
-        recorder.add(info["privileged"], clean, executed, noisy)
-        obs, _, terminated, truncated, info = env.step(executed)
+
+    def record(step: Step) -> None:
+        recorder.add(step.info["privileged"], step.action, step.executed, noise.active)
+
+    result = rollout(env, expert_cls(), case=spec.number if spec.source == "case" else None, seed=env_seed,
+                     max_steps=s["max_steps"], control=noise, on_step=record)
     arrays = recorder.finish(env.unwrapped.roadmap)
     env.close()
     meta = {**dataclasses.asdict(spec), "name": spec.name, "case": spec.number if spec.source == "case" else None,
-            "seed": env_seed, "noise_seed": noise_seed, "frame_rate": frame_rate, "terminated": bool(terminated),
-            "format_version": FORMAT_VERSION, "settings": s, "metrics": _jsonable(info.get("metrics"))}
+            "seed": env_seed, "noise_seed": noise_seed, "frame_rate": frame_rate, "terminated": result.terminated,
+            "format_version": FORMAT_VERSION, "settings": s, "metrics": _jsonable(result.info.get("metrics"))}
     path = Path(job.root) / spec.relpath
     sha = write_shard(path, arrays, meta)
     return summarize(meta, arrays, spec.relpath, sha, path.stat().st_size)

@@ -22,6 +22,7 @@ import numpy as np
 
 from dos_envs import labels
 from dos_envs.common.scene import RoadMap, Scene
+from dos_envs.views import PrivilegedView
 from experts.dataset.shard import pack_roadmap, pack_scenes
 
 LABEL_KEYS = ("bev_map", "occupancy", "future_valid", "waypoints")
@@ -43,9 +44,10 @@ class EpisodeRecorder:
     def __len__(self) -> int:
         return len(self.scenes)
 
-    def add(self, privileged: Mapping[str, Any], expert_action: np.ndarray, executed_action: np.ndarray,
-            noise_active: bool) -> None:
-        """Record the frame described by `info["privileged"]` and the actions taken from it."""
+    def add(self, privileged: PrivilegedView | Mapping[str, Any], expert_action: np.ndarray,
+            executed_action: np.ndarray, noise_active: bool) -> None:
+        """Record the frame described by the env's `info["privileged"]` (read by name, so any env whose info
+        holds a dict with these names can be collected) and the actions taken from it."""
         scene: Scene = privileged["scene"]
         self.scenes.append(scene)
         if self.record_visibility:

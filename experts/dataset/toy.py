@@ -1,7 +1,8 @@
 """A small stand-in environment and expert honouring the collector's contract, for tests and benchmarks.
 
-The collector only needs: `reset(seed=, options=)`, `step(action)`, `info["privileged"]` with "scene",
-"light_state", "stop_sign", "command", "target_point", and `env.unwrapped.roadmap`. `ToyStreetEnv` gives
+The collector only needs: `reset(seed=, options=)`, `step(action)`, `info["privileged"]` read by name (a
+dict here, the DOS envs' `PrivilegedView`) with "scene", "visible", "light_state", "stop_sign", "command",
+"target_point", and `env.unwrapped.roadmap`. `ToyStreetEnv` gives
 exactly that on a straight street (ego, two cars, a crossing pedestrian, a traffic light) with seeded,
 deterministic dynamics, so the dataset pipeline can be tested without the DOS simulator.
 """
@@ -13,6 +14,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from dos_envs.agent import Agent
 from dos_envs.common.scene import ActorKind, Actors, Ground, LightState, RoadMap, Scene
 
 DT = 0.1
@@ -75,11 +77,11 @@ class ToyStreetEnv(gym.Env):
                                "command": 3 if x < 60 else 0, "target_point": target}}
 
 
-class ToyExpert:
-    """Keeps 7 m/s and the lane centre y = 0 (so injected noise is followed by a recovery)."""
+class ToyExpert(Agent):
+    """Keeps 7 m/s and the lane centre y = 0 (so injected noise is followed by a recovery); it reads the
+    privileged scene, so it declares it (a non-privileged agent would get no view from this env)."""
 
-    def reset(self) -> None:
-        pass
+    privileged = True
 
     def act(self, obs, info) -> np.ndarray:
         scene: Scene = info["privileged"]["scene"]
