@@ -19,6 +19,7 @@ from dos_envs.common.world import MovingActor, World
 
 COMFORT_DECEL = 3.0  # [m/s^2] the braking a careful driver plans with
 LATERAL_ACCEL = 2.5  # [m/s^2] comfortable cornering
+HORIZON = 4.0  # [s] a vehicle crossing the route this far ahead in time is acted on
 PEDESTRIAN_LATERAL = 4.5  # [m] a pedestrian this close to the route's centre line is in or at the roadway
 
 
@@ -196,16 +197,20 @@ class MinimumSpeed(Criterion):
     `min(ego speed, reference)` against the reference, so speeding in one place buys nothing elsewhere. Steps
     where the ego is *held* are left out and restart the reference from the ego's speed: a stop line it must
     stop at (red or yellow light, a stop sign not yet stood at); a vehicle ahead in its lane; a moving
-    vehicle on its way across the route ahead; a pedestrian in or beside the roadway ahead (within
-    PEDESTRIAN_LATERAL of the route) — each within the distance at which a careful driver acts on it
-    (braking distance from the free-flow speed at COMFORT_DECEL, plus 10 m). When a segment ends (or the route ends with at least `segment / 4` metres of reference
+    vehicle on its way across the route ahead (within HORIZON seconds at the free-flow speed); a pedestrian
+    in or beside the roadway ahead (within PEDESTRIAN_LATERAL of the route) — each within the distance at
+    which a careful driver acts on it (at least the braking distance from the free-flow speed at
+    COMFORT_DECEL, plus 10 m) — and for `grace` seconds after a hold, the time a careful driver takes to make
+    sure the hazard has passed before it goes on. When a segment ends (or the route ends with at least `segment / 4` metres of reference
     in it), a ratio below `ratio` is a "min_speed" infraction with that ratio as its value; its penalty grows
-    with the shortfall (`dos_envs.common.metrics.penalty`)."""
+    with the shortfall (`dos_envs.common.metrics.penalty`). A segment with less than `segment / 4` metres of
+    reference (the ego was held through most of it) is not judged on its own but joins the next one."""
 
     def __init__(self, world: World, route: Path, start_s: float, free_speed: float, stop_sign: StopSign,
-                 segment: float = 20.0, ratio: float = 0.8, launch_accel: float = 1.5):
+                 segment: float = 20.0, ratio: float = 0.85, launch_accel: float = 1.5, grace: float = 3.0):
         self.world, self.route, self.free_speed, self.stop_sign = world, route, free_speed, stop_sign
-        self.segment_length, self.ratio, self.launch_accel = segment, ratio, launch_accel
+        self.segment_length, self.ratio, self.launch_accel, self.grace = segment, ratio, launch_accel, grace
+        self._held_until = -np.inf  # the end of the last hold plus the grace time
         self.profile = free_flow_profile(route, free_speed)
         self.v_ref = world.ego.speed
         self.segment = _Segment(start_s + segment)
@@ -216,6 +221,8 @@ class MinimumSpeed(Criterion):
         world, dt = tick.world, tick.world.dt
         v = world.ego.speed
         if self._held(tick):
+            self._held_until = world.time + self.grace
+        if world.time <= self._held_until:
             self.v_ref = v
             self.segment.held += dt
         else:
@@ -224,8 +231,11 @@ class MinimumSpeed(Criterion):
             self.segment.driven += min(v, self.v_ref) * dt
             self.segment.reference += self.v_ref * dt
         if tick.front - world.ego.LENGTH / 2 >= self.segment.end:
-            self._judge(tick, events)
-            self.segment = _Segment(self.segment.end + self.segment_length)
+            if self.segment.reference >= self.segment_length / 4:
+                self._judge(tick, events)
+                self.segment = _Segment(self.segment.end + self.segment_length)
+            else:  # mostly held: too little to judge, it joins the next segment
+                self.segment.end += self.segment_length
         return None
 
     def finish(self, tick: Tick, events: list[Event]) -> None:
@@ -257,7 +267,8 @@ class MinimumSpeed(Criterion):
             a = c.actor
             if a.crashed or a.speed <= 0.5 or (a.appears_on_start and a.start.fired_at is None):
                 continue
-            if -ego.LENGTH <= c.route_s - tick.front <= reach and a.s - a.size[0] / 2 <= c.actor_s:
+            clear = c.actor_s + ego.WIDTH / 2 + 1.0  # its rear past the ego's side of the route
+            if -ego.LENGTH <= c.route_s - tick.front <= max(reach, HORIZON * self.free_speed) and a.s - a.size[0] / 2 <= clear:
                 return True
         return self._pedestrian_near(world, tick.front, reach) or self._leader(world, ego_s, v)
 
@@ -334,7 +345,7 @@ def build_criteria(world: World, route: Path, start_s: float, free_speed: float,
     progress = RouteProgress(route, start_s, config["off_route_distance"])
     stop_sign = StopSign()
     ms = config["min_speed"]
-    min_speed = MinimumSpeed(world, route, start_s, free_speed, stop_sign, ms["segment"], ms["ratio"], ms["launch_accel"])
+    min_speed = MinimumSpeed(world, route, start_s, free_speed, stop_sign, **ms)
     rules = [progress, Collisions(config["collision_terminates"]), Blocked(config["blocked_speed"], config["blocked_time"]),
              RouteDeviation(config["max_route_deviation"]), RedLight(), stop_sign, min_speed]
     return Criteria(progress, min_speed, rules)

@@ -1,4 +1,4 @@
-"""CARLA leaderboard 1.0 scoring (design §3): unit tests on hand-built event lists, plus one end-to-end run."""
+"""Route scoring, DOS and LB1.0 (design §3): unit tests on hand-built event lists, plus one end-to-end run."""
 from __future__ import annotations
 
 import gymnasium as gym
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import dos_envs  # noqa: F401  (registers the IDs)
-from dos_envs.common.metrics import PENALTIES, REPEAT_WINDOW_S, Event, count_infractions, score_episode
+from dos_envs.common.metrics import PENALTIES, REPEAT_WINDOW_S, Event, count_infractions, penalty, score_episode
 
 ROUTE = 150.0
 
@@ -17,7 +17,7 @@ def score(events, progress=ROUTE, off_route=0.0, **kwargs):
 
 def test_penalty_table_matches_leaderboard():
     assert PENALTIES == {"collision_pedestrian": 0.50, "collision_vehicle": 0.60, "collision_layout": 0.65,
-                         "red_light": 0.70, "stop_sign": 0.80}
+                         "red_light": 0.70, "stop_sign": 0.80, "min_speed": 0.70}
     assert REPEAT_WINDOW_S == 5.0
 
 
@@ -122,9 +122,23 @@ def test_success_rules():
     assert score([], progress=ROUTE * 0.99)["success"] is False  # not completed
     assert score([], timeout=True)["success"] is False
     for kind in PENALTIES:
-        assert score([Event(kind, 1.0, 1)])["success"] is False, kind
-    # off-route driving lowers the score but is not a success criterion
-    assert score([], off_route=10.0)["success"] is True
+        value = 0.5 if kind == "min_speed" else None
+        assert score([Event(kind, 1.0, 1, value)])["success"] is False, kind
+    # off-route driving fails a DOS success (any infraction does, as in Bench2Drive), not an LB1.0 one
+    m = score([], off_route=10.0)
+    assert m["success"] is False and m["success_lb1"] is True
+
+
+def test_min_speed_penalty_grows_with_the_shortfall_and_lb1_ignores_it():
+    assert penalty(Event("min_speed", 1.0, None, 0.0)) == pytest.approx(0.7)
+    assert penalty(Event("min_speed", 1.0, None, 0.5)) == pytest.approx(0.85)
+    m = score([Event("min_speed", 1.0, None, 0.5), Event("min_speed", 2.0, None, 0.0)])
+    assert m["infraction_score"] == pytest.approx(0.85 * 0.7) and m["min_speed"] == 2
+    assert m["success"] is False
+    assert m["infraction_score_lb1"] == pytest.approx(1.0) and m["driving_score_lb1"] == pytest.approx(100.0)
+    assert m["success_lb1"] is True
+    with pytest.raises(ValueError, match="ratio"):
+        Event("min_speed", 1.0)  # a min_speed event carries its ratio
 
 
 def test_blocked_and_timeout_flags_pass_through():

@@ -38,16 +38,20 @@ def test_green_at_outside_the_red_phase_raises():
 
 def test_trigger_at_time_ignores_the_ego():
     trigger = Trigger.at_time(2.0)
-    assert not trigger.update(ego_s=1e6, ego_speed=30.0, now=1.95)  # an ego at the conflict point: no matter
-    assert trigger.update(ego_s=0.0, ego_speed=0.0, now=2.0)
+    assert not trigger.update(ego_s=1e6, ego_speed=30.0, ego_accel=0.0, now=1.95)  # an ego at the conflict point: no matter
+    assert trigger.update(ego_s=0.0, ego_speed=0.0, ego_accel=0.0, now=2.0)
     assert trigger.fired_at == 2.0
 
 
 def test_trigger_on_the_ego_fires_on_time_or_distance():
     by_time = Trigger(route_s=100.0, time=3.0, distance=5.0)
-    assert not by_time.update(ego_s=60.0, ego_speed=10.0, now=0.0)  # 4 s away
-    assert by_time.update(ego_s=71.0, ego_speed=10.0, now=1.1)  # 2.9 s away
+    assert not by_time.update(ego_s=60.0, ego_speed=10.0, ego_accel=0.0, now=0.0)  # 4 s away
+    assert by_time.update(ego_s=71.0, ego_speed=10.0, ego_accel=0.0, now=1.1)  # 2.9 s away
     by_distance = Trigger(route_s=100.0, time=3.0, distance=5.0)
-    assert by_distance.update(ego_s=96.0, ego_speed=0.0, now=7.0)  # stopped 4 m short
+    assert by_distance.update(ego_s=96.0, ego_speed=0.0, ego_accel=0.0, now=7.0)  # stopped 4 m short
+    launching = Trigger(route_s=100.0, time=3.0, distance=5.0)  # 20 m away, 2 m/s, speeding up at 4 m/s^2
+    assert launching.update(ego_s=80.0, ego_speed=2.0, ego_accel=4.0, now=0.0)  # there in 2.7 s, not 10 s
+    standing = Trigger(route_s=100.0, time=3.0, distance=5.0)
+    assert not standing.update(ego_s=90.0, ego_speed=0.0, ego_accel=0.0, now=0.0)  # waits for the ego's progress
     never = Trigger.never()
-    assert not never.update(ego_s=1e9, ego_speed=0.0, now=1e9)
+    assert not never.update(ego_s=1e9, ego_speed=0.0, ego_accel=0.0, now=1e9)

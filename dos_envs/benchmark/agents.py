@@ -18,8 +18,9 @@ import numpy as np
 
 from dos_envs.agent import Agent
 
-# name -> "module:Class"; modules are imported only when their agent is asked for.
-AGENTS: dict[str, str] = {
+# name -> "module:Class", or ("module:Class", default keyword arguments); modules are imported only when
+# their agent is asked for. The probes are `visible` plus one trick each (experts.probes).
+AGENTS: dict[str, str | tuple[str, dict[str, Any]]] = {
     "expert": "experts.expert:PrivilegedExpert",
     "constant-speed": "experts.baselines:ConstantSpeedAgent",
     "visible": "experts.baselines:VisibleRulesAgent",
@@ -27,6 +28,12 @@ AGENTS: dict[str, str] = {
     "social": "experts.baselines:SocialAgent",
     "tracking+social": "experts.baselines:TrackingSocialAgent",
     "reasonnet": "reasonnet_agent.agent:ReasonNetAgent",
+    "probe-cap-4": ("experts.probes:CappedSpeedProbe", {"cap": 4.0}),
+    "probe-cap-6": ("experts.probes:CappedSpeedProbe", {"cap": 6.0}),
+    "probe-cap-8": ("experts.probes:CappedSpeedProbe", {"cap": 8.0}),
+    "probe-slow-near-occluders": "experts.probes:SlowNearOccludersProbe",
+    "probe-hard-launch": "experts.probes:HardLaunchProbe",
+    "probe-wait-at-lines": "experts.probes:WaitAtLinesProbe",
 }
 
 SB3_PREFIX = "sb3:"
@@ -76,7 +83,9 @@ def resolve_agent(name: str, kwargs: dict[str, Any] | None = None) -> AgentRecip
         cls: type[Agent] = SB3Agent
         kwargs = {"path": path, "algorithm": algorithm, **kwargs}
     elif name in AGENTS:
-        cls = _import_class(AGENTS[name])
+        path, defaults = (AGENTS[name], {}) if isinstance(AGENTS[name], str) else AGENTS[name]
+        cls = _import_class(path)
+        kwargs = {**defaults, **kwargs}
     elif ":" in name:
         cls = _import_class(name)
     else:

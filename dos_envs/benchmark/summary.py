@@ -55,6 +55,9 @@ COLUMNS: tuple[Column, ...] = (
     Column("Red", lambda eps: per_km(sum(m["red_light"] for m in eps), _distance(eps)), 2),
     Column("Blocked", lambda eps: per_km(sum(bool(m["blocked"]) for m in eps), _distance(eps)), 2),
     Column("SR", lambda eps: 100.0 * _mean([float(bool(m["success"])) for m in eps]), 1),
+    # the same episodes under CARLA leaderboard 1.0's rules (no minimum-speed rule), as the paper reports
+    Column("DS_LB1", lambda eps: _mean([m["driving_score_lb1"] for m in eps]), 1),
+    Column("SR_LB1", lambda eps: 100.0 * _mean([float(bool(m["success_lb1"])) for m in eps]), 1),
 )
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 
@@ -59,24 +59,45 @@ class PaceEgo(Behaviour):
         return float(np.clip(world.ego.speed + correction, self.min_speed, self.max_speed))
 
 
+class EgoArrival(NamedTuple):
+    """A prediction of when the ego reaches a conflict point."""
+
+    eta: float  # [s] from now
+    hesitating: bool = False  # it stands although it may go
+    final: bool = False  # it is on its way: nothing more will change the prediction much
+
+
 @dataclass
 class SyncArrival(Behaviour):
     """Paces the actor to reach its path s `conflict_s` when the ego reaches the conflict, by the ego's
-    predicted arrival `ego_eta(world)` (seconds from now), within [min_speed, max_speed]; a second before the
-    conflict it commits to its speed (scenario_runner's SyncArrival, bounded by what a car can do)."""
+    predicted arrival `predict(world)`, within [min_speed, max_speed] (scenario_runner's SyncArrival, bounded
+    by what a car can do). It commits to a speed when the prediction is final or a second before the
+    conflict, and from then on moves at constant velocity, as any driver would predict it. It speeds up for
+    an ego that comes early, but once it has slowed for an ego that waits of its own accord, it never speeds
+    up again: an agent that saw it and waits for it to pass is not run down by a car that rushes when the
+    ego goes."""
 
     conflict_s: float
-    ego_eta: Callable[["World"], float]
+    predict: Callable[["World"], EgoArrival]
     min_speed: float
     max_speed: float
     commit_time: float = 1.0
-    committed: bool = False
+    committed: float | None = None  # the speed it committed to
+    cap: float = np.inf  # the lowest speed it has slowed to for a hesitating ego
 
     def target_speed(self, world: "World", actor: "MovingActor") -> float:
+        if self.committed is not None:
+            return self.committed
         distance = self.conflict_s - (actor.s + actor.size[0] / 2)
-        if self.committed or distance <= actor.speed * self.commit_time:
-            self.committed = True
-            return actor.target_speed
-        eta = self.ego_eta(world)
-        wanted = distance / eta if eta > 1e-3 else self.max_speed
-        return float(np.clip(wanted, self.min_speed, self.max_speed))
+        if distance <= actor.speed * self.commit_time:
+            self.committed = actor.target_speed
+            return self.committed
+        arrival = self.predict(world)
+        wanted = distance / arrival.eta if arrival.eta > 1e-3 else self.max_speed
+        wanted = float(np.clip(wanted, self.min_speed, self.max_speed))
+        if arrival.hesitating:
+            self.cap = min(self.cap, wanted)
+        wanted = min(wanted, self.cap)
+        if arrival.final:
+            self.committed = wanted
+        return wanted

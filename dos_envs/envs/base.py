@@ -57,9 +57,10 @@ ENV_SCHEMA = Section({
     "target_lookahead": Positive(15.0, 100.0),  # [m] the target point lies this far ahead along the route
     "command_distance": Positive(25.0, 1000.0),  # [m] the turn command is given this far before the junction
     # the minimum-speed rule (dos_envs.criteria.MinimumSpeed): segment length, the ratio of the reference pace
-    # below which a segment is an infraction, and how fast the reference pace rises after the ego was held
-    "min_speed": Section({"segment": Positive(20.0, 10000.0), "ratio": Number(0.8, 0.0, 1.0),
-                          "launch_accel": Positive(1.5, 20.0)}),
+    # below which a segment is an infraction, how fast the reference pace rises after the ego was held, and
+    # how long after a hold the ego may still take to go on [s]
+    "min_speed": Section({"segment": Positive(20.0, 10000.0), "ratio": Number(0.85, 0.0, 1.0),
+                          "launch_accel": Positive(1.5, 20.0), "grace": Number(3.0, 0.0, 60.0)}),
     "render": Section({"size": Integer(480, 16, 4096), "meters": Positive(64.0, 10000.0)}),
 })
 

@@ -11,7 +11,7 @@ remembers the car waits for it. The truck's length is set per case from the geom
 ego's waiting place its shadow ends where the car must already be hidden when the ego may go.
 
 The car meets the ego however it drives (`SyncArrival`): in the shadow it paces itself, between 5 and
-16 m/s, to reach the conflict when the ego's predicted arrival says the ego will (`EgoArrival`), so a hard
+16 m/s, to reach the conflict when the ego's predicted arrival says the ego will (`PredictArrival`), so a hard
 launch, a crawl or a wait at the line still meets it, while an agent that remembers it and waits until it
 has passed is safe. In the stop-sign cases the ego arrives moving and must stop at the line (a rolling stop
 is an infraction).
@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dos_envs.common.behaviours import SyncArrival, arrival_time
+from dos_envs.common.behaviours import EgoArrival, SyncArrival, arrival_time
 from dos_envs.common.layout import intersection
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind
@@ -29,28 +29,32 @@ from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic
 from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG
 
-# [s] from the moment the ego may go (its green; at a stop sign, the pedestrian past its lane) until the ego,
-# turning at once, has its centre on the oncoming through lane: measured with the rule agents.
-GO_TO_CONFLICT = {"signal": 4.2, "stop_sign": 4.0}
+LAUNCHED = 1.5  # [m] past its line, the ego has shown how it launches
 LAUNCH_ACCEL, TURN_SPEED = 2.0, 8.0  # [m/s^2], [m/s] the predicted launch of an ego that has not moved yet
 HAZARD_SPEED_RANGE = (5.0, 16.0)  # [m/s] what the synchronised car may slow to or speed up to
 # [m] the car is synchronised with the ego's centre this far past the conflict point: it meets the ego's side
 # as the ego crosses its lane, so an ego that only sees it emerge from the shadow cannot stop short of it
-MEET_OFFSET = 1.5
+MEET_OFFSET = 3.5
 APPROACH = 30.0  # [m] in the stop-sign cases the ego starts this far before its line, moving
 APPROACH_SPEED = 8.0  # [m/s]
 
 
-class EgoArrival:
-    """Predicted seconds until the ego's centre reaches route s `conflict_s`: an ego before its stop line that
-    must still stop there (a light not yet green, a stop sign it has not stood at) first waits until `go_at`,
-    then launches from rest; an ego on its way is extrapolated from its speed and acceleration."""
+class PredictArrival:
+    """When will the ego's centre reach route s `conflict_s`? An ego before its stop line that must still stop
+    there (a light not yet green, a stop sign it has not stood at, the pedestrian in front of it) first waits
+    until `go_at`, then launches from rest; one standing at its line more than a second after it may go
+    hesitates; one on its way is extrapolated from its speed and acceleration, and once it has passed the
+    line by `LAUNCHED` metres and keeps its speed (it has shown its pace) the prediction is final."""
 
     def __init__(self, conflict_s: float, line_s: float, go_at: float, stop_sign: bool):
         self.conflict_s, self.line_s, self.go_at, self.stop_sign = conflict_s, line_s, go_at, stop_sign
         self.stood = False
 
-    def __call__(self, world: World) -> float:
+    def launch_time(self) -> float:
+        """From rest with the front at the line to the conflict, launching as predicted."""
+        return arrival_time(self.conflict_s - (self.line_s - CAR_SIZE[0] / 2 - 0.5), 0.0, LAUNCH_ACCEL, TURN_SPEED)
+
+    def __call__(self, world: World) -> EgoArrival:
         ego = world.ego
         front = world.ego_s + ego.LENGTH / 2
         v = ego.speed
@@ -60,10 +64,11 @@ class EgoArrival:
         must_stop = (self.stop_sign and not self.stood) or world.time < self.go_at
         if must_stop and to_line > -0.5:
             reach_line = 2.0 * to_line / v if v > 0.5 else 0.0  # braking evenly to the line
-            wait = max(self.go_at - world.time, reach_line)
-            return wait + arrival_time(self.conflict_s - (self.line_s - ego.LENGTH / 2), 0.0, LAUNCH_ACCEL, TURN_SPEED)
+            return EgoArrival(max(self.go_at - world.time, reach_line) + self.launch_time())
         accel = max(world.ego_accel, 0.0) if v > 0.5 else LAUNCH_ACCEL
-        return arrival_time(self.conflict_s - world.ego_s, v, accel, max(TURN_SPEED, v))
+        eta = arrival_time(self.conflict_s - world.ego_s, v, accel, max(TURN_SPEED, v))
+        settled = to_line < -LAUNCHED and abs(world.ego_accel) < 0.5  # past its line, at its own pace
+        return EgoArrival(eta, hesitating=v < 0.5 and world.time > self.go_at + 1.0, final=settled)
 
 
 class LeftTurnEnv(DOSEnv):
@@ -79,7 +84,6 @@ class LeftTurnEnv(DOSEnv):
             "hold_time": float(rng.uniform(3.5, 5.0)),  # [s] the ego waits at its line: for the green or a pedestrian
             "walk_speed": float(rng.uniform(1.2, 1.5)),
             "hazard_speed": float(rng.uniform(10.0, 12.0)),  # 36-43 km/h when the ego goes at once
-            "meet_slack": float(rng.uniform(0.0, 0.5)),  # [s] the car's crossing time after the ego's
             "shadow_margin": float(rng.uniform(0.3, 0.8)),  # [s] the car is this deep in the shadow when the ego may go
             "truck_front": float(rng.uniform(1.5, 2.5)),  # [m] its front's y in the box (centre 0), clear of the ego's turn
             "truck_dx": float(rng.uniform(0.0, 0.3)),  # [m] east of its lane centre
@@ -105,16 +109,16 @@ class LeftTurnEnv(DOSEnv):
             world = World(layout, route, ego_s=ego_s, ego_speed=0.0, dt=dt,
                           signal=TrafficSignal.north_south_first(green_at=go_at))
             world.add_signal_poles()
-        go_to_conflict = GO_TO_CONFLICT["stop_sign" if p["stop_sign"] else "signal"] + p["meet_slack"]
         rng = np.random.default_rng(p["traffic_seed"])
         # the hazard: a car going straight on the opposite through lane, timed to cross the ego's turn
         through = layout.path(("n_far", "n_in", 1), ("n_in", "s_out", 0), ("s_out", "s_far", 1))
         conflict = _crossing(route, through)
+        arrival = PredictArrival(conflict[0] + MEET_OFFSET, stop_s, go_at, p["stop_sign"])
+        go_to_conflict = arrival.launch_time()  # for an ego that goes at once
         crossing_time = go_at + go_to_conflict
         # it comes from the far end of its arm (beyond camera range), or is already on its way at the start
         appear_at = max(0.0, crossing_time - conflict[1] / p["hazard_speed"])
         hazard_s = conflict[1] - p["hazard_speed"] * (crossing_time - appear_at)
-        arrival = EgoArrival(conflict[0] + MEET_OFFSET, stop_s, go_at, p["stop_sign"])
         world.add_moving(kind=ActorKind.CAR, path=through, s=hazard_s, speed=0.0, size=CAR_SIZE,
                          target_speed=p["hazard_speed"], hazard=True, yields=False, obeys_lights=False,
                          appears_on_start=True, launch_speed=p["hazard_speed"], start=Trigger.at_time(appear_at),

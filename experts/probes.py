@@ -1,0 +1,103 @@
+"""Probe agents: the `visible` baseline plus one trick that involves no reasoning about what is hidden.
+
+They are kept as registered agents (`dos-bench --agent probe-...`) so that anyone can check that the
+benchmark does not reward the trick: under the DOS scoring each must fail most cases of every scenario
+(README, "Benchmark integrity"). Each is a small override of the rule planner (`experts.expert.RuleAgent`),
+on the same perception view as `visible`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from dos_envs.common.scene import ActorKind, LightState, Scene
+from dos_envs.contract import MAX_ACCELERATION
+from dos_envs.views import PerceptionView
+from experts.baselines import VisibleRulesAgent
+from experts.expert import COMFORT_DECEL
+
+
+class CappedSpeedProbe(VisibleRulesAgent):
+    """`visible` that never drives faster than `cap` m/s: blanket caution."""
+
+    def __init__(self, cap: float = 6.0, **kw):
+        super().__init__(**kw)
+        self.cap = cap
+
+    def caution_speed(self, scene: Scene, route, s: float) -> float:
+        return min(super().caution_speed(scene, route, s), self.cap)
+
+
+class SlowNearOccludersProbe(VisibleRulesAgent):
+    """`visible` that drops to `slow` m/s while a large vehicle (a van or truck, `min_length` m or longer) is
+    near its path ahead or beside (`near` m ahead, `lateral` m across), or a stop line is within `line` m:
+    caution keyed to where occlusions tend to be, not to any evidence of a hidden road user."""
+
+    def __init__(self, slow: float = 4.0, near: float = 30.0, lateral: float = 8.0, line: float = 30.0,
+                 min_length: float = 5.0, **kw):
+        super().__init__(**kw)
+        self.slow, self.near, self.lateral, self.line, self.min_length = slow, near, lateral, line, min_length
+        self._stop_line_distance = np.inf
+
+    def plan(self, view: PerceptionView) -> tuple[float, float]:
+        self._stop_line_distance = view.stop_line_distance
+        return super().plan(view)
+
+    def caution_speed(self, scene: Scene, route, s: float) -> float:
+        own = super().caution_speed(scene, route, s)
+        a = scene.actors
+        big = ((a.kind == ActorKind.CAR) | (a.kind == ActorKind.TRUCK)) & (a.length >= self.min_length)
+        rel = scene.to_ego_frame(a.position[big])
+        near = (rel[:, 0] > -5.0) & (rel[:, 0] < self.near) & (np.abs(rel[:, 1]) < self.lateral)
+        if near.any() or self._stop_line_distance < self.line:
+            return min(own, self.slow)
+        return own
+
+
+class HardLaunchProbe(VisibleRulesAgent):
+    """`visible` that, once it stood (at a line or behind anything), launches at full throttle up to
+    `launch_speed` m/s, giving way only to what it sees that calls for more than comfortable braking."""
+
+    def __init__(self, launch_speed: float = 10.0, **kw):
+        super().__init__(**kw)
+        self.launch_speed = launch_speed
+
+    def reset(self) -> None:
+        super().reset()
+        self._launching = False
+
+    def plan(self, view: PerceptionView) -> tuple[float, float]:
+        accel, steer = super().plan(view)
+        v = view.ego_speed
+        if v < 0.5 and accel > 0.0:
+            self._launching = True
+        if self._launching and (v >= self.launch_speed or accel < -COMFORT_DECEL):
+            self._launching = False
+        return (MAX_ACCELERATION if self._launching else accel), steer
+
+
+class WaitAtLinesProbe(VisibleRulesAgent):
+    """`visible` that stands `wait_s` seconds at every stop line, green included, before crossing it."""
+
+    def __init__(self, wait_s: float = 3.0, **kw):
+        super().__init__(**kw)
+        self.wait_s = wait_s
+
+    def reset(self) -> None:
+        super().reset()
+        self._line = np.inf  # distance to the line being waited for at the last step
+        self._stood_since: float | None = None
+        self._done = False
+
+    def _stop_line_accel(self, view: PerceptionView, light: int, v: float) -> float:
+        d = view.stop_line_distance
+        if d > self._line + 5.0:  # the next line: wait again
+            self._stood_since, self._done = None, False
+        self._line = d
+        now = view.scene.time
+        if np.isfinite(d) and not self._done:
+            if v < 0.2 and d < 4.0:
+                self._stood_since = now if self._stood_since is None else self._stood_since
+                self._done = now - self._stood_since >= self.wait_s
+            if not self._done:
+                light = int(LightState.RED)  # stop there as at a red light
+        return super()._stop_line_accel(view, light, v)

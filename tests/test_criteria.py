@@ -1,0 +1,87 @@
+"""The benchmark's rules (dos_envs.criteria) and the scenarios' adaptation to the ego (design §2-3).
+
+Unit tests drive the criteria with hand-made steps; the scenario tests drive real episodes with the probe
+agents (experts.probes), which the benchmark must not reward."""
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import dos_envs
+from dos_envs.benchmark.agents import AGENTS, resolve_agent
+from dos_envs.common.metrics import Event
+from dos_envs.common.path import Path
+from dos_envs.criteria import RouteProgress, Tick
+from dos_envs.rollout import rollout
+
+
+def _tick(s: float, lateral: float, step: float = 1.0) -> Tick:
+    return Tick(world=None, s=s, lateral=lateral, step_length=step, front=s, crossed=[])
+
+
+def test_route_progress_resumes_after_the_ego_returns_and_counts_the_skipped_stretch():
+    progress = RouteProgress(Path(np.array([[0.0, 0.0], [100.0, 0.0]])), start_s=0.0, off_route_distance=3.0)
+    events: list[Event] = []
+    for s in range(1, 21):  # on the route to s = 20
+        progress.update(_tick(float(s), 0.0), events)
+    for s in range(21, 31):  # 10 m off the route (5 m to the side)
+        progress.update(_tick(float(s), 5.0), events)
+    assert progress.progress == 20.0
+    for s in range(31, 41):  # back on it
+        progress.update(_tick(float(s), 0.5), events)
+    assert progress.progress == 40.0  # progress resumed
+    assert progress.off_route_m == pytest.approx(11.0)  # the stretch it skipped (20 -> 31), more than it drove off
+    progress.update(_tick(60.0, 0.0, step=1.0), events)  # a jump ahead along the route: a shortcut
+    assert progress.progress == 60.0 and progress.off_route_m == pytest.approx(31.0)
+    assert events == []
+
+
+def _run(agent: str, env_id: str, case: int) -> dict:
+    recipe = resolve_agent(agent)
+    env = gym.make(env_id, config=recipe.env_config)
+    return rollout(env, recipe.build(), case=case).info["metrics"]
+
+
+def test_a_rolling_stop_at_a_stop_sign_is_an_infraction():
+    case = 8  # a stop-sign case of #3: the ego arrives moving
+    assert gym.make("dos/LeftTurn-v0", config={"sensors": {"enabled": False}}).unwrapped.case_params(case)["stop_sign"]
+    rolling = _run("constant-speed", "dos/LeftTurn-v0", case)
+    assert rolling["stop_sign"] == 1
+    assert _run("expert", "dos/LeftTurn-v0", case)["stop_sign"] == 0
+
+
+def test_driving_slowly_is_a_minimum_speed_infraction_and_lb1_does_not_see_it():
+    slow = _run("probe-cap-4", "dos/ParkedCars-v0", 5)
+    assert slow["min_speed"] >= 1 and not slow["success"]
+    assert slow["driving_score"] < slow["driving_score_lb1"]
+    expert = _run("expert", "dos/ParkedCars-v0", 5)
+    assert expert["min_speed"] == 0 and expert["success"] and expert["success_lb1"]
+
+
+def test_the_platoon_keeps_pace_with_a_slow_ego():
+    """#2's trucks hold their place beside an ego that drives at 6 m/s instead of about 11."""
+    recipe = resolve_agent("probe-cap-6")
+    env = gym.make("dos/SuddenBrake-v0", config=recipe.env_config)
+    offsets = []
+
+    def watch(step) -> bool:
+        world = env.unwrapped.episode.world
+        truck = min((a for a in world.moving if a.behaviour is not None), key=lambda a: a.s)
+        offsets.append(truck.s - truck.size[0] / 2 - (world.ego_s + world.ego.LENGTH / 2))
+        return world.time > 10.0
+
+    rollout(env, recipe.build(), case=5, on_step=watch)
+    assert np.ptp(offsets[20:]) < 4.0  # after the ego slowed, the rear truck stays within a few metres of its place
+
+
+def test_the_left_turn_car_meets_a_hard_launch():
+    """#3's hidden car speeds up for an ego that launches at full throttle: most hard launches collide."""
+    hits = sum(_run("probe-hard-launch", "dos/LeftTurn-v0", case)["collisions_vehicle"] > 0 for case in (5, 6, 7))
+    assert hits >= 2
+
+
+@pytest.mark.parametrize("name", [n for n in AGENTS if n.startswith("probe-")])
+def test_probes_are_registered_agents(name):
+    recipe = resolve_agent(name)
+    assert recipe.cls.privileged is False
