@@ -130,7 +130,7 @@ def check_metrics(metrics: dict, info: dict, base) -> list[str]:
         failures.append("ds_not_rc_times_is")
     if metrics["duration_s"] > base.timeout_s + 1.0 / base.config["policy_frequency"] + 1e-6:
         failures.append("past_timeout")
-    events = [Event(e["type"], e["time"], e["actor_id"]) for e in info["infractions"]]
+    events = [Event(**e) for e in info["infractions"]]
     rescored = score_episode(
         events, metrics["route_length_m"], rc / 100.0 * metrics["route_length_m"], metrics["distance_m"],
         metrics["off_route_m"], metrics["duration_s"], blocked=metrics["blocked"], timeout=metrics["timeout"],

@@ -11,7 +11,7 @@ import numpy as np
 from dos_envs.common.layout import SIDEWALK_WIDTH, street
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind
-from dos_envs.common.world import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, Trigger, World
+from dos_envs.common.world import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, Trigger, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic, add_pacing_trucks, park_vehicles
 
@@ -30,7 +30,7 @@ class SuddenBrakeEnv(DOSEnv):
             "pedestrians": int(rng.integers(1, 3)),
             "child": bool(rng.random() < 0.5),
             "ped_speed": float(rng.uniform(2.0, 3.0)),  # they hurry out
-            "trigger_slack": float(rng.uniform(-0.3, 0.2)),
+            "trigger_slack": float(rng.uniform(-0.1, 0.2)),  # [s] the pedestrians a little early: ahead of the ego, not at its side
             "parked_right": bool(rng.random() < 0.5) if case is None else case % 3 == 0,
             "oncoming": int(rng.integers(0, 5)),
             "oncoming_speed": float(rng.uniform(8.0, 11.0)),
@@ -55,14 +55,19 @@ class SuddenBrakeEnv(DOSEnv):
         xc = p["crossing_x"]
         ego_conflict_s = float(route.project(np.array([[xc, -lw / 2]]))[0][0])
         doorway = curb - SIDEWALK_WIDTH  # they come out of a shop door, unseen until then
-        into_lane = abs(doorway + lw / 2 + CAR_SIZE[1] / 2)  # to the near side of the ego's footprint
+        # They step into the trucks' lane just as the nearest truck's front reaches their crossing, so that
+        # truck brakes right in front of them and hides them until they are almost in the ego's lane. The
+        # trucks pace the ego, so the truck's front is `truck_lead + length` ahead of the ego's front: the
+        # trigger is the ego's predicted arrival that far before its conflict point.
+        to_truck_lane = abs(doorway + 2 * lw)  # the sidewalk (and the parking lane)
+        truck_front = p["truck_lead"] + TRUCK_SIZE[0]
         for k in range(p["pedestrians"]):
             size = CHILD_SIZE if (p["child"] and k == 0) else PEDESTRIAN_SIZE
             x = xc + 1.2 * k
             path = Path.through([[x, doorway], [x, lw + SIDEWALK_WIDTH / 2]])
             world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0, size=size,
                              target_speed=p["ped_speed"], hazard=True, appears_on_start=True,
-                             start=Trigger(ego_conflict_s - CAR_SIZE[0] / 2, into_lane / p["ped_speed"] + p["trigger_slack"],
-                                           distance=8.0))
+                             start=Trigger(ego_conflict_s - CAR_SIZE[0] / 2 - truck_front,
+                                           to_truck_lane / p["ped_speed"] + p["trigger_slack"], distance=8.0))
         add_lane_traffic(world, layout.path(("e", "w", 0)), p["oncoming"], p["oncoming_speed"], rng, first_s=10.0)
         return Episode(world, free_speed=p["free_speed"])
