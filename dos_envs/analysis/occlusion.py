@@ -34,15 +34,16 @@ class HazardOcclusion:
 
 
 def hazard_in_path(privileged: PrivilegedView) -> bool:
-    """Whether a hazard actor's box reaches the ego's route corridor ahead of the ego (the hazard "enters
-    the ego's path")."""
+    """Whether a hazard actor's box reaches the ego's route corridor from the ego's rear onwards (the hazard
+    "enters the ego's path"; the ego's own footprint is part of it, so a car that meets the ego's side enters
+    it as much as one that crosses ahead)."""
     scene = privileged.scene
     hazard = scene.actors.hazard
     if not hazard.any():
         return False
     s, lat = privileged.route.project(scene.actors.position[hazard])
     half = np.maximum(scene.actors.length[hazard], scene.actors.width[hazard]) / 2
-    return bool(((np.abs(lat) < scene.ego_extent[1] / 2 + half + CORRIDOR_MARGIN) & (s > privileged.route_s)).any())
+    return bool(((np.abs(lat) < scene.ego_extent[1] / 2 + half + CORRIDOR_MARGIN) & (s > privileged.route_s - scene.ego_extent[0] / 2)).any())
 
 
 def measure(env: gym.Env, agent: Agent, case: int | None = None, seed: int | None = None,

@@ -64,15 +64,16 @@ class EgoArrival(NamedTuple):
 
     eta: float  # [s] from now
     hesitating: bool = False  # it stands although it may go
-    final: bool = False  # it is on its way: nothing more will change the prediction much
+    final: bool = False  # it is on its way at its own pace: the prediction will not change much
 
 
 @dataclass
 class SyncArrival(Behaviour):
     """Paces the actor to reach its path s `conflict_s` when the ego reaches the conflict, by the ego's
     predicted arrival `predict(world)`, within [min_speed, max_speed] (scenario_runner's SyncArrival, bounded
-    by what a car can do). It commits to a speed when the prediction is final or a second before the
-    conflict, and from then on moves at constant velocity, as any driver would predict it. It speeds up for
+    by what a car can do). It commits to its speed when the prediction is final or within `commit_distance`
+    of the conflict (before it can come into the ego's view past the occluder), and from then on moves at
+    constant velocity, as any driver would predict it. It speeds up for
     an ego that comes early, but once it has slowed for an ego that waits of its own accord, it never speeds
     up again: an agent that saw it and waits for it to pass is not run down by a car that rushes when the
     ego goes."""
@@ -81,7 +82,7 @@ class SyncArrival(Behaviour):
     predict: Callable[["World"], EgoArrival]
     min_speed: float
     max_speed: float
-    commit_time: float = 1.0
+    commit_distance: float = 20.0  # [m]
     committed: float | None = None  # the speed it committed to
     cap: float = np.inf  # the lowest speed it has slowed to for a hesitating ego
 
@@ -89,7 +90,7 @@ class SyncArrival(Behaviour):
         if self.committed is not None:
             return self.committed
         distance = self.conflict_s - (actor.s + actor.size[0] / 2)
-        if distance <= actor.speed * self.commit_time:
+        if distance <= self.commit_distance:
             self.committed = actor.target_speed
             return self.committed
         arrival = self.predict(world)
