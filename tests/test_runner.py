@@ -96,6 +96,8 @@ class FakeDOSEnv(gym.Env):
             "infraction_score": infraction_score,
             "driving_score": completion * infraction_score,
             "success": not collided and not timeout,
+            "driving_score_lb1": completion * infraction_score,  # no minimum-speed rule to differ by
+            "success_lb1": not collided and not timeout,
             "route_length_m": route_length,
             "distance_m": self.position,
             "duration_s": self.steps * self.DT,

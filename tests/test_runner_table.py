@@ -16,6 +16,7 @@ def _record(repeat: int, *, ds: float, rc: float, is_: float, km: float, success
             veh: int = 0, layout: int = 0, red: int = 0, blocked: bool = False) -> dict[str, Any]:
     metrics = {
         "driving_score": ds, "route_completion": rc, "infraction_score": is_, "success": success,
+        "driving_score_lb1": ds, "success_lb1": success,
         "distance_m": 1000.0 * km, "collisions_pedestrian": ped, "collisions_vehicle": veh,
         "collisions_layout": layout, "red_light": red, "blocked": blocked,
     }
@@ -65,10 +66,13 @@ def test_table_and_files(tmp_path: Path) -> None:
     rows.append(table_row("#2 X", "x", []))
     summary = Summary(agent="expert", privileged=True, rows=rows, errors=[], out_dir=tmp_path)
     lines = summary.table().splitlines()
-    assert lines[0].split() == ["Scenario", "DS", "RC", "IS", "CR", "Red", "Blocked", "SR", "Privileged"]
-    assert lines[2].startswith("#1 ParkedCars  70.0 ± 5.0  87.5 ± 12.5") and lines[2].endswith("50.0 ± 0.0  yes")
+    assert lines[0].split() == ["Scenario", "DS", "RC", "IS", "CR", "Red", "Blocked", "SR", "DS_LB1", "SR_LB1",
+                                "Privileged"]
+    # the records' LB1.0 scores equal their DOS ones here: the LB1.0 columns repeat DS and SR
+    assert lines[2].startswith("#1 ParkedCars  70.0 ± 5.0  87.5 ± 12.5")
+    assert lines[2].split()[-10:] == ["50.0", "±", "0.0", "70.0", "±", "5.0", "50.0", "±", "0.0", "yes"]
     assert "1.67 ± 0.33" in lines[2]
-    assert lines[4].split()[2:] == ["-"] * 7 + ["yes"]  # a scenario with no finished episode
+    assert lines[4].split()[2:] == ["-"] * 9 + ["yes"]  # a scenario with no finished episode
 
     summary.write()
     with open(tmp_path / "summary.csv") as file:
