@@ -23,6 +23,13 @@ CAMERA_NAMES: tuple[str, ...] = ("front", "left", "right", "rear", "focus")
 LIDAR_NAME = "lidar"
 MEASUREMENT_KEYS: tuple[str, ...] = ("speed", "command", "target_point")
 
+# How a careful driver drives, shared by the expert that plans with it and the minimum-speed rule that judges
+# by it (dos_envs.criteria): planned braking, comfortable cornering, and how close to the route's centre line
+# a pedestrian stands in or at the roadway.
+COMFORT_DECEL = 3.0  # [m/s^2]
+LATERAL_ACCEL = 2.5  # [m/s^2]
+PEDESTRIAN_LATERAL = 4.5  # [m]
+
 # Action scaling: action[0] = +1 is MAX_ACCELERATION, -1 is MAX_DECELERATION (m/s^2); action[1] = ±1 is
 # ±MAX_STEERING (rad, front wheel, positive to the left). These are the env config's defaults (keys
 # max_acceleration, max_deceleration, max_steering); the two functions below are the one mapping.

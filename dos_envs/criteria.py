@@ -16,11 +16,9 @@ from dos_envs.common.metrics import Event
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, Ground, LightState
 from dos_envs.common.world import MovingActor, World
+from dos_envs.contract import COMFORT_DECEL, LATERAL_ACCEL, PEDESTRIAN_LATERAL
 
-COMFORT_DECEL = 3.0  # [m/s^2] the braking a careful driver plans with
-LATERAL_ACCEL = 2.5  # [m/s^2] comfortable cornering
 HORIZON = 4.0  # [s] a vehicle crossing the route this far ahead in time is acted on
-PEDESTRIAN_LATERAL = 4.5  # [m] a pedestrian this close to the route's centre line is in or at the roadway
 
 
 @dataclass
@@ -61,7 +59,7 @@ class RouteProgress(Criterion):
 
     def __init__(self, route: Path, start_s: float, off_route_distance: float):
         self.route, self.off_route_distance = route, off_route_distance
-        self.start_s = self.progress = start_s
+        self.progress = start_s
         self.off_route_m = 0.0
         self._away = 0.0  # driven off route since the ego left it
 
@@ -183,7 +181,6 @@ class _Segment:
     end: float  # route s where the segment ends
     driven: float = 0.0  # integral of min(ego speed, reference) dt over the counted steps [m]
     reference: float = 0.0  # integral of the reference speed dt [m]
-    held: float = 0.0  # [s] steps excused because the ego was held
 
 
 class MinimumSpeed(Criterion):
@@ -201,36 +198,37 @@ class MinimumSpeed(Criterion):
     in or beside the roadway ahead (within PEDESTRIAN_LATERAL of the route) — each within the distance at
     which a careful driver acts on it (at least the braking distance from the free-flow speed at
     COMFORT_DECEL, plus 10 m) — and for `grace` seconds after a hold, the time a careful driver takes to make
-    sure the hazard has passed before it goes on. When a segment ends (or the route ends with at least `segment / 4` metres of reference
-    in it), a ratio below `ratio` is a "min_speed" infraction with that ratio as its value; its penalty grows
-    with the shortfall (`dos_envs.common.metrics.penalty`). A segment with less than `segment / 4` metres of
-    reference (the ego was held through most of it) is not judged on its own but joins the next one."""
+    sure the hazard has passed before it goes on. When a segment ends (or the route ends) with at least
+    `segment / 4` metres of reference in it, a ratio below `ratio` is a "min_speed" infraction with that ratio
+    as its value; its penalty grows with the shortfall (`dos_envs.common.metrics.penalty`). A segment with
+    less reference (the ego was held through most of it) is not judged on its own but joins the next one."""
 
     def __init__(self, world: World, route: Path, start_s: float, free_speed: float, stop_sign: StopSign,
                  segment: float = 20.0, ratio: float = 0.85, launch_accel: float = 1.5, grace: float = 3.0):
-        self.world, self.route, self.free_speed, self.stop_sign = world, route, free_speed, stop_sign
+        self.route, self.free_speed, self.stop_sign = route, free_speed, stop_sign
         self.segment_length, self.ratio, self.launch_accel, self.grace = segment, ratio, launch_accel, grace
+        self.reach = free_speed**2 / (2 * COMFORT_DECEL) + 10.0  # where a careful driver starts acting
+        self.vehicle_reach = max(self.reach, HORIZON * free_speed)
         self._held_until = -np.inf  # the end of the last hold plus the grace time
         self.profile = free_flow_profile(route, free_speed)
         self.v_ref = world.ego.speed
         self.segment = _Segment(start_s + segment)
         self.crossings = [c for a in world.moving if (c := _crossing(a, route)) is not None]
-        self.ratios: list[float] = []
 
     def update(self, tick: Tick, events: list[Event]) -> str | None:
         world, dt = tick.world, tick.world.dt
         v = world.ego.speed
         if self._held(tick):
             self._held_until = world.time + self.grace
+        ego_s = tick.front - world.ego.LENGTH / 2
         if world.time <= self._held_until:
             self.v_ref = v
-            self.segment.held += dt
         else:
-            s_index = int(np.clip(tick.front - world.ego.LENGTH / 2, 0, len(self.profile) - 1))
+            s_index = int(np.clip(ego_s, 0, len(self.profile) - 1))
             self.v_ref = min(self.profile[s_index], max(self.v_ref, v) + self.launch_accel * dt)
             self.segment.driven += min(v, self.v_ref) * dt
             self.segment.reference += self.v_ref * dt
-        if tick.front - world.ego.LENGTH / 2 >= self.segment.end:
+        if ego_s >= self.segment.end:
             if self.segment.reference >= self.segment_length / 4:
                 self._judge(tick, events)
                 self.segment = _Segment(self.segment.end + self.segment_length)
@@ -243,10 +241,7 @@ class MinimumSpeed(Criterion):
             self._judge(tick, events)
 
     def _judge(self, tick: Tick, events: list[Event]) -> None:
-        if self.segment.reference <= 0.0:
-            return
         ratio = self.segment.driven / self.segment.reference
-        self.ratios.append(ratio)
         if ratio < self.ratio:
             events.append(Event("min_speed", tick.time, None, value=round(float(ratio), 4)))
 
@@ -254,10 +249,9 @@ class MinimumSpeed(Criterion):
         world = tick.world
         ego = world.ego
         v = ego.speed
-        reach = self.free_speed**2 / (2 * COMFORT_DECEL) + 10.0  # where a careful driver starts acting
         for s_line, approach in world.ego_stop_points:
             d = s_line - tick.front
-            if -0.5 <= d <= reach:
+            if -0.5 <= d <= self.reach:
                 state = world.light_state(approach)
                 sign = approach in world.stop_sign_approaches and not self.stop_sign.stopped_at(approach)
                 if sign or state == LightState.RED or (state == LightState.YELLOW and d > v * v / (2 * COMFORT_DECEL)):
@@ -268,21 +262,22 @@ class MinimumSpeed(Criterion):
             if a.crashed or a.speed <= 0.5 or (a.appears_on_start and a.start.fired_at is None):
                 continue
             clear = c.actor_s + ego.WIDTH / 2 + 1.0  # its rear past the ego's side of the route
-            if -ego.LENGTH <= c.route_s - tick.front <= max(reach, HORIZON * self.free_speed) and a.s - a.size[0] / 2 <= clear:
+            if -ego.LENGTH <= c.route_s - tick.front <= self.vehicle_reach and a.s - a.size[0] / 2 <= clear:
                 return True
-        return self._pedestrian_near(world, tick.front, reach) or self._leader(world, ego_s, v)
+        present = world.present()
+        return self._pedestrian_near(present, tick.front) or self._leader(world, present, ego_s, v)
 
-    def _pedestrian_near(self, world: World, front: float, reach: float) -> bool:
+    def _pedestrian_near(self, present: list[MovingActor], front: float) -> bool:
         """A pedestrian in or beside the roadway (within PEDESTRIAN_LATERAL of the route) ahead within reach."""
-        peds = [a.position for a in world.present() if a.kind == ActorKind.PEDESTRIAN and not a.crashed]
+        peds = [a.position for a in present if a.kind == ActorKind.PEDESTRIAN and not a.crashed]
         if not peds:
             return False
         s, lat = self.route.project(np.array(peds))
-        return bool(((np.abs(lat) < PEDESTRIAN_LATERAL) & (s - front > -1.0) & (s - front < reach)).any())
+        return bool(((np.abs(lat) < PEDESTRIAN_LATERAL) & (s - front > -1.0) & (s - front < self.reach)).any())
 
-    def _leader(self, world: World, ego_s: float, v: float) -> bool:
+    def _leader(self, world: World, present: list[MovingActor], ego_s: float, v: float) -> bool:
         """A vehicle ahead in the ego's lane within two seconds' headway (and 5 m) sets the pace."""
-        vehicles = [a for a in world.present() if a.kind in (ActorKind.CAR, ActorKind.TRUCK)]
+        vehicles = [a for a in present if a.kind in (ActorKind.CAR, ActorKind.TRUCK)]
         if not vehicles:
             return False
         s, lat = self.route.project(np.array([a.position for a in vehicles]))
@@ -328,7 +323,6 @@ class Criteria:
     """The rules of one route, in the order their terminations take precedence."""
 
     progress: RouteProgress
-    min_speed: MinimumSpeed
     rules: list[Criterion] = field(default_factory=list)
 
     def update(self, tick: Tick, events: list[Event]) -> str | None:
@@ -344,8 +338,7 @@ def build_criteria(world: World, route: Path, start_s: float, free_speed: float,
     """The benchmark's criteria for one route, from the env config."""
     progress = RouteProgress(route, start_s, config["off_route_distance"])
     stop_sign = StopSign()
-    ms = config["min_speed"]
-    min_speed = MinimumSpeed(world, route, start_s, free_speed, stop_sign, **ms)
+    min_speed = MinimumSpeed(world, route, start_s, free_speed, stop_sign, **config["min_speed"])
     rules = [progress, Collisions(config["collision_terminates"]), Blocked(config["blocked_speed"], config["blocked_time"]),
              RouteDeviation(config["max_route_deviation"]), RedLight(), stop_sign, min_speed]
-    return Criteria(progress, min_speed, rules)
+    return Criteria(progress, rules)

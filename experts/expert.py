@@ -17,14 +17,12 @@ from dos_envs.agent import Agent
 from dos_envs.common.geometry import box_corners, boxes_overlap
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, LightState, Scene
-from dos_envs.contract import EGO_LENGTH, EGO_WIDTH, MAX_DECELERATION, controls_to_action
+from dos_envs.contract import (COMFORT_DECEL, EGO_LENGTH, EGO_WIDTH, LATERAL_ACCEL, MAX_DECELERATION,
+                               PEDESTRIAN_LATERAL, controls_to_action)
 from dos_envs.views import PerceptionView, PrivilegedView
 
 HORIZON = np.arange(0.0, 4.01, 0.25)  # roll-out times [s]
 CANDIDATE_ACCELS = np.array([2.0, 1.0, 0.0, -1.0, -2.0, -3.0, -4.5, -6.0, -8.0])  # [m/s^2]
-LATERAL_ACCEL = 2.5  # [m/s^2] comfortable cornering
-COMFORT_DECEL = 3.0
-CAUTION_LATERAL = 4.5  # [m] a pedestrian this close to the route's centre line stands in the roadway
 PASS_SPEED = 4.0  # [m/s] from which the ego stops within about a metre
 
 
@@ -79,7 +77,7 @@ class RuleAgent(Agent):
     def caution_speed(self, scene: Scene, route: Path, s: float) -> float:
         """Pass pedestrians standing in the roadway next to the route (e.g. between parked cars) slowly."""
         peds = scene.actors.kind == ActorKind.PEDESTRIAN
-        return pass_slowly(scene.actors.position[peds], route, s, CAUTION_LATERAL, PASS_SPEED)
+        return pass_slowly(scene.actors.position[peds], route, s, PEDESTRIAN_LATERAL, PASS_SPEED)
 
     def _pursuit(self, scene: Scene, route: Path, s: float, v: float) -> float:
         ld = max(self.lookahead, 0.9 * v)

@@ -10,10 +10,9 @@ from __future__ import annotations
 import numpy as np
 
 from dos_envs.common.scene import ActorKind, LightState, Scene
-from dos_envs.contract import MAX_ACCELERATION
+from dos_envs.contract import COMFORT_DECEL, MAX_ACCELERATION
 from dos_envs.views import PerceptionView
 from experts.baselines import VisibleRulesAgent
-from experts.expert import COMFORT_DECEL
 
 
 class CappedSpeedProbe(VisibleRulesAgent):

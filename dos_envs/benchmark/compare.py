@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import dos_envs
-from dos_envs.benchmark.runner import SPLITS, RunSpec, default_workers, run_benchmark
+from dos_envs.benchmark.runner import SPLITS, RunSpec, default_workers, folder_name, run_benchmark
 from dos_envs.benchmark.summary import Summary
 
 DEFAULT_AGENTS = ("expert", "constant-speed", "visible", "tracking", "social", "tracking+social", "probe-cap-4",
@@ -45,11 +45,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=default_workers())
     parser.add_argument("--out", default="results/compare", help="one dos-bench folder per agent under this")
     args = parser.parse_args(argv)
+    agents = [a for a in args.agents.split(",") if a]
     summaries = []
-    for agent in [a for a in args.agents.split(",") if a]:
-        out = Path(args.out) / agent.replace(":", "_").replace("/", "_")
+    for agent in agents:
+        out = Path(args.out) / folder_name(agent)
         summaries.append(run_benchmark(RunSpec(agent=agent, split=args.split, workers=args.workers, out=out)))
-        print(f"{agent}: done ({len(summaries)}/{len(args.agents.split(','))})", flush=True)
+        print(f"{agent}: done ({len(summaries)}/{len(agents)})", flush=True)
     print(markdown_table(summaries))
     return 0
 

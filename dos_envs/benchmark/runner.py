@@ -40,6 +40,11 @@ ALL = "all"
 DEFAULT_EPISODE_TIMEOUT_S = 900.0  # an expert episode takes seconds; a slow learned agent with sensors, minutes
 
 
+def folder_name(agent: str) -> str:
+    """The agent's name as a folder name (`results/<folder_name>` is a run's default --out)."""
+    return re.sub(r"[^\w.-]+", "_", agent)
+
+
 def default_workers() -> int:
     return min(2, os.cpu_count() or 1)
 
@@ -102,7 +107,7 @@ class RunSpec:
             raise ValueError("--ray-address needs --backend ray")
         if not isinstance(self.agent_kwargs, dict):
             raise ValueError(f"agent_kwargs must be a JSON object (a dict), got {self.agent_kwargs!r}")
-        self.out = Path(self.out) if self.out is not None else Path("results") / re.sub(r"[^\w.-]+", "_", self.agent)
+        self.out = Path(self.out) if self.out is not None else Path("results") / folder_name(self.agent)
         self.video = self._resolve_video(_items(self.video))
 
     def _resolve_video(self, items: list[str]) -> tuple[str, ...]:

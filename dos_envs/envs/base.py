@@ -188,7 +188,6 @@ class DOSEnv(gym.Env):
         for _ in range(cfg["simulation_frequency"] // cfg["policy_frequency"]):
             prev = world.ego.position.copy()
             world.step(accel, steer)
-            self._distance += float(np.linalg.norm(world.ego.position - prev))
             terminated = self._update_progress(prev) or terminated
             if terminated:
                 break
@@ -218,6 +217,7 @@ class DOSEnv(gym.Env):
                    if front_prev < s_line <= front and a not in self._stop_served]
         self._stop_served.update(a for _, a in crossed)
         self._tick = Tick(world, s, lat, float(np.linalg.norm(ego.position - prev_position)), front, crossed)
+        self._distance += self._tick.step_length
         reason = self.criteria.update(self._tick, self.events)
         if reason is None:
             return False

@@ -29,7 +29,7 @@ from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic
 from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG
 
-LAUNCHED = 1.5  # [m]
+LAUNCHED = 1.5  # [m] past its line, an ego that keeps its speed has shown its pace
 LAUNCH_ACCEL, TURN_SPEED = 2.0, 8.0  # [m/s^2], [m/s] the predicted launch of an ego that has not moved yet
 HAZARD_SPEED_RANGE = (5.0, 16.0)  # [m/s] what the synchronised car may slow to or speed up to
 # [m] the car is synchronised with the ego's centre this far past the conflict point: it meets the ego's side
