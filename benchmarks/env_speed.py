@@ -1,6 +1,6 @@
 """DOS environment speed: simulated seconds per wall-clock (and CPU) second on one core.
 
-Run: `python benchmarks/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor-cases 5 6]`.
+Run: `python benchmarks/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor-cases 5 6] [--sections 1 2 3]`.
 
 1. Sensors off, each scenario driven by the PrivilegedExpert (it needs no sensors), next to stock highway-env
    `intersection-v1` with random actions (sim time = steps / policy_frequency). "env" rates count only the time
@@ -9,7 +9,12 @@ Run: `python benchmarks/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor
    (a one-sensor SensorSuite replayed on scenes recorded from the episodes, as benchmarks/sensor_speed.py does)
    and of the full suite's `observe_with_visibility` as called by the env.
 
-Everything runs in this one process with BLAS/OpenMP pinned to one thread. On a shared machine wall-clock
+3. Per observation type (`observation: {"type": ...}`, sensors rendered only for "sensors"): the same expert
+   episodes, env-only sim-s per second on one core; and vectorised steps per second of
+   `gym.make_vec(..., vectorization_mode="async")` with `--vec-workers` worker processes, driven by a
+   route-following pursuit on the observation's own target point.
+
+Everything runs in this one process (section 3's vector envs aside) with BLAS/OpenMP pinned to one thread. On a shared machine wall-clock
 rates are noisy; CPU-time (time.process_time) rates are less sensitive to load.
 """
 from __future__ import annotations
@@ -40,6 +45,7 @@ from experts.expert import PrivilegedExpert  # noqa: E402
 TARGET_OFF = 20.0  # sim-s/s, median over scenarios, sensors off
 TARGET_RATIO = 3.0  # × intersection-v1, sensors off
 TARGET_ON = 10.0  # sim-s/s, sensors on
+TARGET_KINEMATICS = 60.0  # sim-s/s, kinematics observation (RL lives on env speed)
 
 
 @dataclass
@@ -50,6 +56,9 @@ class Options:
     intersection_steps: int = 150  # random-action steps of intersection-v1 (1 sim-s each at its 1 Hz policy)
     replay_scenes: int = 30  # recorded scenes per scenario for the per-sensor breakdown
     scenarios: list[str] = field(default_factory=lambda: list(dos_envs.SCENARIOS))
+    sections: list[int] = field(default_factory=lambda: [1, 2, 3])  # which of the sections below to run
+    vec_workers: int = 2  # worker processes of the vectorised rate (section 3)
+    vec_steps: int = 1500  # vector steps per observation type (each steps every worker's env)
 
 
 @dataclass
@@ -163,6 +172,39 @@ def sensor_breakdown(scenes: list) -> dict[str, float]:
     return out
 
 
+def observation_config(obs_type: str) -> dict:
+    """Section 3's env config: the observation type; only the sensors type renders (the paper rig, off)."""
+    return {"observation": {"type": obs_type}, "sensors": {"enabled": False}}
+
+
+def pursuit(obs: dict) -> np.ndarray:
+    """(n, 2) actions for a batch of observations: hold about 7 m/s, steer at the route's target point."""
+    if "ego" in obs:
+        from dos_envs.observations import EGO_FEATURE_NAMES, SCALES  # noqa: PLC0415
+
+        ego = np.asarray(obs["ego"])
+        speed = ego[:, EGO_FEATURE_NAMES.index("speed")] * SCALES["speed"]
+        target = ego[:, [EGO_FEATURE_NAMES.index("target_x"), EGO_FEATURE_NAMES.index("target_y")]] * SCALES["target"]
+    else:
+        speed, target = np.asarray(obs["speed"])[:, 0], np.asarray(obs["target_point"])
+    steer = 2.0 * target[:, 1] / np.maximum((target**2).sum(1), 1.0) * 4.6 / 0.6  # pure pursuit, as a fraction
+    return np.stack([np.clip(7.0 - speed, -1, 1), np.clip(steer, -1, 1)], 1).astype(np.float32)
+
+
+def run_vector(env_id: str, obs_type: str, workers: int, steps: int) -> float:
+    """Vector steps x workers per wall second of an async vector env (after its start and first reset)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        vec = gym.make_vec(env_id, num_envs=workers, vectorization_mode="async", config=observation_config(obs_type))
+    obs, _ = vec.reset(seed=list(range(workers)))
+    start = time.perf_counter()
+    for _ in range(steps):
+        obs, *_ = vec.step(pursuit(obs))
+    rate = steps * workers / (time.perf_counter() - start)
+    vec.close()
+    return rate
+
+
 def verdict(value: float, target: float) -> str:
     return "ok" if value >= target else "BELOW"
 
@@ -186,7 +228,15 @@ def main(argv=None) -> None:
     print(f"DOS env speed, one core (OMP_NUM_THREADS=1); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print(f"options: {opt}")
 
-    # -- 1. sensors off ---------------------------------------------------------------------------------
+    if 1 in opt.sections:
+        sensors_off(opt, ids)
+    if 2 in opt.sections:
+        sensors_on(opt, ids)
+    if 3 in opt.sections:
+        observation_types(opt, ids)
+
+
+def sensors_off(opt: Options, ids: dict[str, str]) -> None:
     inter = run_intersection(opt.intersection_steps)
     iw, ic = inter.rate()
     print(f"\n[1] sensors off, PrivilegedExpert, cases {opt.cases} x {opt.repeats}; sim-s per second (wall | cpu)")
@@ -212,7 +262,9 @@ def main(argv=None) -> None:
           f"  >= {TARGET_RATIO:.0f}x intersection-v1 -> wall {verdict(med_w / iw, TARGET_RATIO)}, "
           f"cpu {verdict(med_c / ic, TARGET_RATIO)}")
 
-    # -- 2. sensors on -----------------------------------------------------------------------------------
+
+
+def sensors_on(opt: Options, ids: dict[str, str]) -> None:
     print(f"\n[2] sensors on (default paper rig), PrivilegedExpert, cases {opt.sensor_cases} x {opt.repeats}")
     print(f"  {'scenario':<18s}{'eps':>4s}{'sim s':>7s}{'wall ms':>8s}   {'env wall':>8s}{'env cpu':>8s}"
           f"   {'suite ms (cpu)':>14s}{'share':>7s}")
@@ -238,6 +290,27 @@ def main(argv=None) -> None:
     print(f"  {'scenario':<18s}" + "".join(f"{c:>10s}" for c in cols) + f"{'sum':>10s}")
     for name, b in breakdowns.items():
         print(f"  {name:<18s}" + "".join(f"{b[c]:>10.2f}" for c in cols) + f"{sum(b[c] for c in SENSOR_NAMES):>10.2f}")
+
+
+
+
+def observation_types(opt: Options, ids: dict[str, str]) -> None:
+    from dos_envs.observations import OBSERVATION_TYPES  # noqa: PLC0415
+
+    print(f"\n[3] observation types (sensors type: the sensors off), PrivilegedExpert, cases {opt.cases} x {opt.repeats};"
+          f" env sim-s per second on one core (wall | cpu), and async vector env steps/s with {opt.vec_workers} workers")
+    print(f"  {'type':<12s}" + "".join(f"{name[:14]:>16s}" for name in ids) + f"{'median':>14s}{f'vec x{opt.vec_workers}':>12s}")
+    for obs_type in OBSERVATION_TYPES:
+        rates = [run_expert(env_id, observation_config(obs_type), opt.cases, opt.repeats)[0].rate() for env_id in ids.values()]
+        vec_rate = float(np.median([run_vector(env_id, obs_type, opt.vec_workers, opt.vec_steps // len(ids))
+                                    for env_id in ids.values()]))
+        med_w, med_c = (float(np.median([r[k] for r in rates])) for k in (0, 1))
+        print(f"  {obs_type:<12s}" + "".join(f"{w:>8.1f} |{c:>6.1f}" for w, c in rates) + f"{med_w:>7.1f} |{med_c:>5.1f}"
+              f"{vec_rate:>12.0f}")
+        if obs_type == "kinematics":
+            kin = (med_w, med_c)
+    print(f"  target: kinematics median >= {TARGET_KINEMATICS:.0f} sim-s/s on one core -> wall {verdict(kin[0], TARGET_KINEMATICS)},"
+          f" cpu {verdict(kin[1], TARGET_KINEMATICS)}")
 
 
 if __name__ == "__main__":

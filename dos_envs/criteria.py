@@ -8,6 +8,7 @@ adding a class to `build_criteria`. Scoring the events is `dos_envs.common.metri
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 
@@ -48,6 +49,9 @@ class Criterion:
         """The route has ended (completed, terminated or timed out)."""
 
 
+C = TypeVar("C", bound=Criterion)
+
+
 class RouteProgress(Criterion):
     """Route completion along the route, and off-route driving.
 
@@ -76,6 +80,11 @@ class RouteProgress(Criterion):
             self.progress = self.route.length
             return "route_completed"
         return None
+
+    @property
+    def off_route_so_far(self) -> float:
+        """Off-route metres counted so far, the stretch the ego is still away on included."""
+        return self.off_route_m + self._away
 
     def finish(self, tick: Tick, events: list[Event]) -> None:
         self.off_route_m += self._away  # still off the route at the end
@@ -332,6 +341,10 @@ class Criteria:
     def finish(self, tick: Tick, events: list[Event]) -> None:
         for rule in self.rules:
             rule.finish(tick, events)
+
+    def rule(self, kind: type[C]) -> C:
+        """The route's rule of class `kind` (the env's reward reads the stop-sign and minimum-speed rules)."""
+        return next(r for r in self.rules if isinstance(r, kind))
 
 
 def build_criteria(world: World, route: Path, start_s: float, free_speed: float, config: dict) -> Criteria:

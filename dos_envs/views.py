@@ -80,6 +80,24 @@ class PrivilegedView(_Measurements):
         """(N,) bool over `scene.actors`: seen by the ego's sensors at this step."""
         return np.asarray(self.visibility(), dtype=bool).reshape(len(self.scene.actors))
 
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled (a vector env's worker sends its info to the learner) with `visible` computed: the ray
+        caster behind `visibility` stays in the worker."""
+        state = dict(self.__dict__)
+        state["visible"] = self.visible
+        state["visibility"] = _Known(state["visible"])
+        return state
+
+
+@dataclass(frozen=True)
+class _Known:
+    """A `visibility` that was already computed."""
+
+    flags: np.ndarray
+
+    def __call__(self) -> np.ndarray:
+        return self.flags
+
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class PerceptionView(_Measurements):

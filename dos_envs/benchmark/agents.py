@@ -18,6 +18,8 @@ import numpy as np
 
 from dos_envs.agent import Agent
 
+SHIPPED_PPO = Path(__file__).resolve().parents[2] / "checkpoints" / "ppo_kinematics.zip"  # dos-rl's shipped model
+
 # name -> "module:Class", or ("module:Class", default keyword arguments); modules are imported only when
 # their agent is asked for. The probes are `visible` plus one trick each (experts.probes).
 AGENTS: dict[str, str | tuple[str, dict[str, Any]]] = {
@@ -34,6 +36,7 @@ AGENTS: dict[str, str | tuple[str, dict[str, Any]]] = {
     "probe-slow-near-occluders": "experts.probes:SlowNearOccludersProbe",
     "probe-hard-launch": "experts.probes:HardLaunchProbe",
     "probe-wait-at-lines": "experts.probes:WaitAtLinesProbe",
+    "ppo-kinematics": ("dos_envs.benchmark.agents:SB3Agent", {"path": str(SHIPPED_PPO), "algorithm": "PPO"}),
 }
 
 SB3_PREFIX = "sb3:"
@@ -144,7 +147,9 @@ def detect_sb3_algorithm(path: str | Path) -> str:
 
 
 class SB3Agent(Agent):
-    """A stable-baselines3 model acting deterministically on the observation."""
+    """A stable-baselines3 model acting deterministically on the observation. The env config it observes
+    with (its observation type and sensors) comes from the `model.json` that `dos-rl` writes beside
+    `model.zip`; a model without one observes the default env."""
 
     def __init__(self, path: str, algorithm: str, device: str = "cpu") -> None:
         import stable_baselines3  # imported here: torch is slow to import and only this agent needs it
@@ -153,6 +158,17 @@ class SB3Agent(Agent):
         space = self.model.observation_space
         # The env may observe more sensors than the model was trained on; a Dict policy rejects extra keys.
         self.obs_keys: tuple[str, ...] | None = tuple(space.spaces) if hasattr(space, "spaces") else None
+
+    @classmethod
+    def env_config_for(cls, path: str, **_: Any) -> dict[str, Any]:
+        """The env config recorded beside the model (`<model>.json`, key "env_config"), else {}."""
+        sidecar = Path(path).with_suffix(".json")
+        if not sidecar.is_file():
+            return {}
+        try:
+            return dict(json.loads(sidecar.read_text())["env_config"])
+        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as err:
+            raise AgentError(f"cannot read the env config of {path!r} from {str(sidecar)!r}: {err}") from err
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
         model_obs = {key: obs[key] for key in self.obs_keys} if self.obs_keys is not None else obs

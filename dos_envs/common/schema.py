@@ -87,6 +87,19 @@ class Flag:
 
 
 @dataclass(frozen=True)
+class Choice:
+    """One of a fixed set of names (an observation or reward `type`)."""
+
+    default: str
+    options: tuple[str, ...]
+
+    def check(self, where: str, key: str, value: Any) -> str:
+        if not isinstance(value, str) or value not in self.options:
+            _fail(where, key, "one of " + ", ".join(repr(o) for o in self.options), value)
+        return value
+
+
+@dataclass(frozen=True)
 class Vector:
     """A fixed-length sequence of numbers, one `Number` per component (stored as a tuple)."""
 

@@ -20,7 +20,9 @@ from dos_envs.common.schema import Flag, Integer, Number, Positive, Section
 from dos_envs.common.world import World
 from dos_envs.contract import (COMMANDS, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, NUM_CASES,
                                action_to_controls)
-from dos_envs.criteria import Tick, build_criteria
+from dos_envs.criteria import MinimumSpeed, StopSign, Tick, build_criteria
+from dos_envs.observations import OBSERVATION_SCHEMA, make_observation
+from dos_envs.rewards import REWARD_SCHEMA, Reward, RewardStep
 from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.config import SENSOR_NAMES, SENSOR_SCHEMA
 from dos_envs.views import PrivilegedView
@@ -62,6 +64,9 @@ ENV_SCHEMA = Section({
     "min_speed": Section({"segment": Positive(20.0, 10000.0), "ratio": Number(0.85, 0.0, 1.0),
                           "launch_accel": Positive(1.5, 20.0), "grace": Number(3.0, 0.0, 60.0)}),
     "render": Section({"size": Integer(480, 16, 4096), "meters": Positive(64.0, 10000.0)}),
+    # what the agent observes (dos_envs.observations) and the training reward's weights (dos_envs.rewards)
+    "observation": OBSERVATION_SCHEMA,
+    "reward": REWARD_SCHEMA,
 })
 
 
@@ -101,12 +106,8 @@ class DOSEnv(gym.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
         self.sensors = SensorSuite(self.config["sensors"])
-        self.observation_space = spaces.Dict({
-            **self.sensors.observation_space.spaces,
-            "speed": spaces.Box(0.0, 50.0, (1,), np.float32),
-            "command": spaces.Discrete(len(COMMANDS)),
-            "target_point": spaces.Box(-200.0, 200.0, (2,), np.float32),
-        })
+        self.observer = make_observation(self.config["observation"], self.sensors.observation_space)
+        self.observation_space = self.observer.space
         self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
         self.episode: Episode | None = None
 
@@ -161,6 +162,11 @@ class DOSEnv(gym.Env):
         self._done_reason = ""
         self._ended = False
         self.timeout_s = self.config["timeout_factor"] * self.route_length / self.episode.free_speed + 10.0
+        cfg = self.config
+        self.reward = Reward(cfg["reward"], self.route, self.episode.free_speed, self.criteria.rule(MinimumSpeed).profile,
+                             cfg["max_speed"], cfg["off_route_distance"], 1.0 / cfg["policy_frequency"])
+        self._stop_sign = self.criteria.rule(StopSign)
+        self._previous_action = np.zeros(2)
         return self._observe()
 
     @property
@@ -183,7 +189,8 @@ class DOSEnv(gym.Env):
         cfg = self.config
         accel, steer = action_to_controls(action, cfg["max_acceleration"], cfg["max_deceleration"], cfg["max_steering"])
         world = self.episode.world
-        dt = 1.0 / cfg["simulation_frequency"]
+        progress = self.criteria.progress
+        before = (len(self.events), progress.progress, progress.off_route_so_far)
         terminated = False
         for _ in range(cfg["simulation_frequency"] // cfg["policy_frequency"]):
             prev = world.ego.position.copy()
@@ -197,11 +204,28 @@ class DOSEnv(gym.Env):
             truncated, self._done_reason = True, "timeout"
         if terminated or truncated:
             self.criteria.finish(self._tick, self.events)
+        reward, terms = self._reward(before, np.clip(action, -1.0, 1.0))
         obs, info = self._observe()
+        info["reward_terms"] = terms
         if terminated or truncated:
             self._ended = True
             info["metrics"] = self.metrics()
-        return obs, 0.0, terminated, truncated, info
+        return obs, reward, terminated, truncated, info
+
+    def _reward(self, before: tuple[int, float, float], action: np.ndarray) -> tuple[float, dict[str, float]]:
+        """The training reward of the step just taken (dos_envs.rewards); the benchmark ignores it."""
+        n_events, progress_m, off_route_m = before
+        progress = self.criteria.progress
+        stop_d, approach = self._next_stop()
+        step = RewardStep(
+            world=self.episode.world, route=self.route, progress_m=progress.progress - progress_m,
+            off_route_m=progress.off_route_so_far - off_route_m, events=self.events[n_events:],
+            lateral=self._tick.lateral, action=action, previous_action=self._previous_action,
+            stop_line_distance=stop_d, stop_approach=approach,
+            stop_sign_served=approach is not None and self._stop_sign.stopped_at(approach),
+            ended_blocked=self._done_reason == "blocked")
+        self._previous_action = action
+        return self.reward(step)
 
     # -- bookkeeping per simulation step ----------------------------------------------------------------
     def _update_progress(self, prev_position: np.ndarray) -> bool:
@@ -259,17 +283,11 @@ class DOSEnv(gym.Env):
     def _observe(self):
         world = self.episode.world
         scene = world.scene()
-        if self.sensors.observation_space.spaces:
+        if self.observer.renders_sensors and self.sensors.observation_space.spaces:
             sensor_obs, visible = self.sensors.observe_with_visibility(scene, self.roadmap)
-        else:  # privileged-only runs: no images; visibility only if someone asks for it
+        else:  # no images: visibility is cast only if someone asks for it (the perception view does)
             sensor_obs, visible = {}, None
         command, target, to_junction = self._navigation(scene)
-        obs = {
-            **sensor_obs,
-            "speed": np.array([world.ego.speed], np.float32),
-            "command": command,
-            "target_point": target.astype(np.float32),
-        }
         stop_d, approach = self._next_stop()
         light = world.light_state(approach) if approach is not None else LightState.NONE
         stop_sign = approach in world.stop_sign_approaches and approach is not None
@@ -289,6 +307,7 @@ class DOSEnv(gym.Env):
             # the sensors' flags when they rendered, else a ray cast of the default rig on first access
             visibility=(lambda: visible) if visible is not None else (lambda: self.sensors.visible(scene)),
         )
+        obs = self.observer.observe(privileged, self.roadmap, sensor_obs)
         # No top-level light state: the true state is ground truth, only in the privileged view.
         info = {
             "privileged": privileged,

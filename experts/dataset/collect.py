@@ -41,7 +41,7 @@ from dos_envs import EVAL_CASES, SCENARIOS, TRAIN_CASES, scenario_name
 from dos_envs.common.parallel import BACKENDS, imap_unordered
 from dos_envs.common.process import FolderError, exclusive_folder, run_command
 from dos_envs.rollout import Step, rollout
-from experts.dataset.args import parse_args
+from dos_envs.common.cli import parse_args
 from experts.dataset.index import SHARD_DIR, append_entry, reconcile, summarize
 from experts.dataset.recorder import EpisodeRecorder
 from experts.dataset.shard import SHARD_SUFFIX, remove_stale_tmp, write_shard
