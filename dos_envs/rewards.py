@@ -8,7 +8,9 @@ sum to the step's reward. A term's raw value:
 
 - `progress`: route metres gained this step over the metres the free-flow speed covers in a step (about 1
   per step at the route's pace, 0 standing; off-route driving gains nothing).
-- `speed`: `1 - |v - v_desired| / max_speed` (Roach's speed reward), with `v_desired` the route's free-flow
+- `speed`: `1 - |v - v_desired| / max(v_desired, 1 m/s)`, clipped to [-1, 1] (after Roach's speed reward, but
+  scaled by the desired speed: standing where the ego should move costs the whole term, so waiting for
+  nothing never pays), with `v_desired` the route's free-flow
   pace at the ego (lowered for curves, `dos_envs.criteria.free_flow_profile`), capped so that the ego could
   still stop comfortably (COMFORT_DECEL) behind the nearest actor in its path and at a stop line it must
   stop at (red or catchable yellow light, a stop sign not yet stood at), and at PASS_SPEED while a
@@ -38,6 +40,7 @@ from dos_envs.common.world import World
 from dos_envs.contract import COMFORT_DECEL, EGO_LENGTH, EGO_WIDTH, PEDESTRIAN_LATERAL
 
 PASS_SPEED = 4.0  # [m/s] past a pedestrian at the roadway (the expert's pace there)
+MIN_DESIRED = 1.0  # [m/s] the speed term's scale where the desired speed is lower (at a stop line)
 INFRACTIONS = ("collision_pedestrian", "collision_vehicle", "collision_layout", "red_light", "stop_sign", "min_speed")
 _W = lambda default: Number(default, -1e6, 1e6)  # noqa: E731
 REWARD_SCHEMA = Section({
@@ -70,8 +73,8 @@ class Reward:
     """The reward of one route: `__call__(step)` -> (reward, {term: weighted value})."""
 
     def __init__(self, weights: dict[str, float], route: Path, free_speed: float, profile: np.ndarray,
-                 max_speed: float, off_route_distance: float, policy_dt: float) -> None:
-        self.weights, self.route, self.free_speed, self.max_speed = weights, route, free_speed, max_speed
+                 off_route_distance: float, policy_dt: float) -> None:
+        self.weights, self.route, self.free_speed = weights, route, free_speed
         self.profile = profile  # the free-flow pace at every route metre (dos_envs.criteria.free_flow_profile)
         self.off_route_distance, self.policy_dt = off_route_distance, policy_dt
 
@@ -80,7 +83,7 @@ class Reward:
         heading_error = np.angle(np.exp(1j * (self.route.heading_at(step.world.ego_s) - ego.heading)))
         raw = {
             "progress": step.progress_m / (self.free_speed * self.policy_dt),
-            "speed": 1.0 - abs(ego.speed - self.desired_speed(step)) / self.max_speed,
+            "speed": self.speed_term(ego.speed, self.desired_speed(step)),
             "lateral": -abs(step.lateral) / self.off_route_distance,
             "heading": -abs(float(heading_error)) / np.pi,
             "action_change": -float(np.abs(step.action - step.previous_action).sum()) / 2.0,
@@ -91,6 +94,12 @@ class Reward:
         }
         terms = {name: self.weights[name] * raw[name] for name in TERMS}
         return float(sum(terms.values())), terms
+
+    @staticmethod
+    def speed_term(speed: float, desired: float) -> float:
+        """1 at the desired speed, 0 standing where the ego should move (or at twice the desired speed), -1
+        at most: standing without a reason costs the whole term, however slow the desired pace."""
+        return float(np.clip(1.0 - abs(speed - desired) / max(desired, MIN_DESIRED), -1.0, 1.0))
 
     def desired_speed(self, step: RewardStep) -> float:
         """The pace a careful driver who knows every actor would drive at now (module docstring)."""

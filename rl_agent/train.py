@@ -12,14 +12,19 @@ the 25 fixed cases, which stay for evaluation); the env ends an episode at a col
 - `learning_curve.csv` and `learning_curve.png`: episode return and DS against environment steps;
 - `checkpoints/`: the model every `--checkpoint-every` steps; a rerun on the same `--out` resumes from the
   newest one (the step count goes on), so an interrupted run loses at most that many steps;
-- `model.zip` + `model.json` (the env config the model observes with, the training budget), which
-  `dos-bench --agent sb3:<out>/model.zip` reads; then `dos-bench` on the eval split, into `bench/`.
+- `last.zip`, the model at the end of training, and `model.zip` + `model.json` (the env config the model
+  observes with, the training budget), which `dos-bench --agent sb3:<out>/model.zip` reads. With `--select
+  train` (the default) `model.zip` is the checkpoint with the best DS over the train cases 0-4 (`dos-bench
+  --split train`, into `select/`, as SB3's EvalCallback keeps its best model; the eval cases never choose
+  it); then `dos-bench` on the eval split, into `bench/<model>-<hash>/`.
 """
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -53,7 +58,10 @@ class Args:
     threads: int = field(default=1, metadata={"help": "torch threads of the learner process"})
     checkpoint_every: int = field(default=50_000, metadata={"help": "steps between checkpoints"})
     out: str = field(default="runs/ppo_kinematics", metadata={"help": "output folder; a rerun resumes in it"})
-    eval_workers: int = field(default=2, metadata={"help": "dos-bench workers for the final evaluation (0: skip it)"})
+    select: str = field(default="train", metadata={"help": "the model kept: train (the checkpoint with the best DS on the "
+                                                      "train cases 0-4) or last"})
+    eval_workers: int = field(default=2, metadata={"help": "dos-bench workers for the selection and the final evaluation "
+                                                           "(0: skip both, keep the last model)"})
 
 
 def observe_config(args: Args) -> dict[str, Any]:
@@ -124,6 +132,8 @@ def train(args: Args) -> Path:
 
     if args.algorithm not in ALGORITHMS:
         raise ValueError(f"--algorithm must be one of {', '.join(ALGORITHMS)}, got {args.algorithm!r}")
+    if args.select not in ("train", "last"):
+        raise ValueError(f"--select must be train or last, got {args.select!r}")
     if args.vec not in ("subproc", "dummy"):
         raise ValueError(f"--vec must be subproc or dummy, got {args.vec!r}")
     torch.set_num_threads(args.threads)
@@ -160,19 +170,52 @@ def train(args: Args) -> Path:
         model.learn(remaining, callback=CallbackList([checkpoints, curve.callback()]), reset_num_timesteps=False,
                     tb_log_name="run", progress_bar=False)
     vec.close()
-    path = out / "model.zip"
-    model.save(path)
-    record = {"env_config": observe_config(args), "training_env_config": config, "scenarios": ids, "algorithm": args.algorithm, "timesteps": int(model.num_timesteps),
-              "wall_s_this_run": round(time.time() - started, 1), "args": asdict(args)}
-    path.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
+    model.save(out / "last.zip")
+    wall = round(time.time() - started, 1)
     curve.plot(out / "learning_curve.png", title=f"{args.algorithm} on DOS ({args.observation}), {', '.join(ids)}")
+    candidates = {"last": out / "last.zip"}
+    if args.select == "train" and args.eval_workers > 0:
+        candidates.update((p.stem, p) for p in newest_first(out / "checkpoints"))
+    scores = select(candidates, observe_config(args), ids, args.eval_workers, out / "select") if len(candidates) > 1 else {}
+    chosen = max(scores, key=scores.get) if scores else "last"
+    path = out / "model.zip"
+    shutil.copyfile(candidates[chosen], path)
+    record = {"env_config": observe_config(args), "training_env_config": config, "scenarios": ids,
+              "algorithm": args.algorithm, "trained_timesteps": int(model.num_timesteps), "chosen": chosen,
+              "train_cases_ds": scores, "wall_s_this_run": wall, "args": asdict(args)}
+    path.with_suffix(".json").write_text(json.dumps(record, indent=2) + "\n")
     return path
 
 
+def select(candidates: dict[str, Path], env_config: dict[str, Any], scenarios: list[str], workers: int,
+           out: Path) -> dict[str, float]:
+    """DS over the train cases (0-4) of the trained scenarios of each candidate model, by dos-bench (resumable)."""
+    from dos_envs.benchmark.runner import RunSpec, run_benchmark
+
+    scores = {}
+    for name, model in candidates.items():
+        model.with_suffix(".json").write_text(json.dumps({"env_config": env_config}) + "\n")  # what SB3Agent reads
+        summary = run_benchmark(RunSpec(agent=f"sb3:{model}", scenarios=scenarios, split="train", workers=workers,
+                                        out=out / tag(model)))
+        scores[name] = round(next(row.stats["DS"].mean for row in summary.rows if row.scenario == "all"), 2)
+        print(f"dos-rl: {name}: DS {scores[name]:.1f} on the train cases", flush=True)
+    return scores
+
+
+def tag(model: Path) -> str:
+    """A model file's name and content hash: the dos-bench folder of its results (records resume by folder, so
+    a retrained model at the same path must not find its predecessor's)."""
+    return f"{model.stem}-{hashlib.sha256(model.read_bytes()).hexdigest()[:10]}"
+
+
+def newest_first(folder: Path) -> list[Path]:
+    """The checkpoints, most steps first (CheckpointCallback names them model_<steps>_steps.zip)."""
+    return [p for _, p in sorted(((int(p.stem.split("_")[1]), p) for p in folder.glob("model_*_steps.zip")), reverse=True)]
+
+
 def newest_checkpoint(folder: Path) -> Path | None:
-    """The checkpoint with the most steps (CheckpointCallback names them model_<steps>_steps.zip)."""
-    found = [(int(p.stem.split("_")[1]), p) for p in folder.glob("model_*_steps.zip")]
-    return max(found)[1] if found else None
+    found = newest_first(folder)
+    return found[0] if found else None
 
 
 class LearningCurve:
@@ -266,10 +309,10 @@ def _json(text: str, flag: str) -> dict[str, Any]:
     return value
 
 
-def evaluate(model: Path, workers: int, out: Path) -> None:
+def evaluate(model: Path, scenarios: list[str], workers: int, out: Path) -> None:
     from dos_envs.benchmark.runner import RunSpec, run_benchmark
 
-    summary = run_benchmark(RunSpec(agent=f"sb3:{model}", split="eval", workers=workers, out=out))
+    summary = run_benchmark(RunSpec(agent=f"sb3:{model}", scenarios=scenarios, split="eval", workers=workers, out=out))
     print(summary.table())
 
 
@@ -281,7 +324,7 @@ def main(argv=None) -> int:
         raise SystemExit(f"dos-rl: {err}")
     print(f"dos-rl: saved {model} and {model.with_suffix('.json')}")
     if args.eval_workers > 0:
-        evaluate(model, args.eval_workers, Path(args.out) / "bench")
+        evaluate(model, scenario_ids(args.scenarios), args.eval_workers, Path(args.out) / "bench" / tag(model))
     return 0
 
 

@@ -126,6 +126,15 @@ def test_reward_terms_sum_to_the_reward_and_infractions_cost(env_id, agent):
     assert (counted == 0) == (agent == "expert")
 
 
+def test_speed_term_pays_the_desired_pace_and_nothing_for_waiting_without_a_reason():
+    from dos_envs.rewards import Reward
+
+    assert Reward.speed_term(9.0, 9.0) == 1.0
+    assert Reward.speed_term(0.0, 9.0) == 0.0 == Reward.speed_term(0.0, 4.0)  # however slow the wanted pace
+    assert Reward.speed_term(0.0, 0.0) == 1.0  # standing at a red line is right
+    assert Reward.speed_term(18.0, 4.0) == -1.0  # far too fast: clipped
+
+
 def test_reward_weights_are_checked_and_zero_turns_a_term_off():
     with pytest.raises(ValueError, match="unknown config key 'reward.speeed'"):
         gym.make("dos/ParkedCars-v0", config=config("sensors", reward={"speeed": 1.0}))
@@ -174,19 +183,34 @@ def test_dos_rl_trains_saves_resumes_and_its_model_drives_in_dos_bench(tmp_path)
 
     out = tmp_path / "run"
     common = ["--vec", "dummy", "--envs", "1", "--n-steps", "64", "--batch-size", "32", "--net", "16",
-              "--checkpoint-every", "64", "--eval-workers", "0", "--out", str(out), "--scenarios", "ParkedCars"]
-    assert main(["--timesteps", "128", *common]) == 0
+              "--checkpoint-every", "64", "--out", str(out), "--scenarios", "ParkedCars"]
+    assert main(["--timesteps", "128", "--eval-workers", "0", *common]) == 0
     assert (out / "checkpoints" / "model_128_steps.zip").is_file() and (out / "learning_curve.csv").is_file()
-    assert main(["--timesteps", "192", *common]) == 0  # resumes at 128
+    # resumes at 128, then keeps the best checkpoint on the train cases and benchmarks it
+    assert main(["--timesteps", "192", "--eval-workers", "1", *common]) == 0
     record = json.loads((out / "model.json").read_text())
-    assert record["timesteps"] == 192 and record["env_config"]["observation"] == {"type": "kinematics"}
+    assert record["trained_timesteps"] == 192 and record["env_config"]["observation"] == {"type": "kinematics"}
     assert "collision_terminates" not in record["env_config"]  # the benchmark's rules are not the training's
+    assert set(record["train_cases_ds"]) == {"last", "model_192_steps", "model_128_steps", "model_64_steps"}
+    assert record["chosen"] == max(record["train_cases_ds"], key=record["train_cases_ds"].get)
+    assert list((out / "bench").iterdir())  # the chosen model's eval-split run
     recipe = resolve_agent(f"sb3:{out / 'model.zip'}")
     assert recipe.env_config == record["env_config"]
-    env = gym.make("dos/ParkedCars-v0", config=recipe.env_config)
+    drive(recipe, "dos/ParkedCars-v0")
+
+
+def test_the_shipped_ppo_model_is_registered_and_declares_its_observation():
+    recipe = resolve_agent("ppo-kinematics")
+    assert recipe.env_config == {"observation": {"type": "kinematics"}, "sensors": {"enabled": False}}
+    drive(recipe, "dos/LeftTurn-v0")
+
+
+def drive(recipe, env_id: str, steps: int = 10) -> None:
+    """A few steps of the recipe's agent from an empty info, in the env config it declares: valid actions."""
+    env = gym.make(env_id, config=recipe.env_config)
     agent = recipe.build()
-    obs, info = env.reset(options={"case": 5})
-    for _ in range(5):
+    obs, _ = env.reset(options={"case": 5})
+    for _ in range(steps):
         action = agent.act(obs, {})
         assert env.action_space.contains(action)
         obs, *_ = env.step(action)

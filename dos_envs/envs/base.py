@@ -164,7 +164,7 @@ class DOSEnv(gym.Env):
         self.timeout_s = self.config["timeout_factor"] * self.route_length / self.episode.free_speed + 10.0
         cfg = self.config
         self.reward = Reward(cfg["reward"], self.route, self.episode.free_speed, self.criteria.rule(MinimumSpeed).profile,
-                             cfg["max_speed"], cfg["off_route_distance"], 1.0 / cfg["policy_frequency"])
+                             cfg["off_route_distance"], 1.0 / cfg["policy_frequency"])
         self._stop_sign = self.criteria.rule(StopSign)
         self._previous_action = np.zeros(2)
         return self._observe()
