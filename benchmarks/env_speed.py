@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 import gymnasium as gym  # noqa: E402
 
 import dos_envs  # noqa: E402
+from dos_envs.contract import EGO_LENGTH, MAX_STEERING  # noqa: E402
 from dos_envs.sensors import SENSOR_NAMES, SensorSuite  # noqa: E402
 from experts.expert import PrivilegedExpert  # noqa: E402
 
@@ -187,7 +188,8 @@ def pursuit(obs: dict) -> np.ndarray:
         target = ego[:, [EGO_FEATURE_NAMES.index("target_x"), EGO_FEATURE_NAMES.index("target_y")]] * SCALES["target"]
     else:
         speed, target = np.asarray(obs["speed"])[:, 0], np.asarray(obs["target_point"])
-    steer = 2.0 * target[:, 1] / np.maximum((target**2).sum(1), 1.0) * 4.6 / 0.6  # pure pursuit, as a fraction
+    curvature = 2.0 * target[:, 1] / np.maximum((target**2).sum(1), 1.0)  # pure pursuit
+    steer = np.arctan(curvature * EGO_LENGTH) / MAX_STEERING  # the wheel angle, as the action's fraction
     return np.stack([np.clip(7.0 - speed, -1, 1), np.clip(steer, -1, 1)], 1).astype(np.float32)
 
 

@@ -27,7 +27,7 @@ from gymnasium import spaces
 
 from dos_envs.common.scene import ActorKind, Ground, LightState, RoadMap
 from dos_envs.common.schema import Choice, Integer, Positive, Section
-from dos_envs.contract import COMMANDS, EGO_LENGTH, NUM_LIGHT_STATES
+from dos_envs.contract import COMMANDS, EGO_LENGTH
 from dos_envs.labels import BEV_SIZE, OCCUPANCY_SUBSAMPLES, cell_centres, grid_index, objects, occupancy
 from dos_envs.views import PerceptionView, PrivilegedView
 
@@ -47,7 +47,6 @@ ACTOR_FEATURE_NAMES: tuple[str, ...] = ("present", "car", "truck", "pedestrian",
                                         "heading_cos", "heading_sin", "length", "width")
 BEV_CHANNEL_NAMES: tuple[str, ...] = ("road", "sidewalk", "route", "vehicles", "pedestrians", "stop_line")
 EGO_FEATURES, ACTOR_FEATURES, BEV_CHANNELS = len(EGO_FEATURE_NAMES), len(ACTOR_FEATURE_NAMES), len(BEV_CHANNEL_NAMES)
-assert NUM_LIGHT_STATES == len(LightState)
 
 # BEV "stop_line" channel: the next stop line across the route, by what the ego knows of it
 STOP_LINE_VALUE = {LightState.NONE: 60, LightState.GREEN: 120, LightState.YELLOW: 190, LightState.RED: 255}

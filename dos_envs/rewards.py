@@ -56,7 +56,6 @@ class RewardStep:
     """What one policy step gives the reward: what changed, and the ego's state at its end."""
 
     world: World
-    route: Path
     progress_m: float  # route progress gained [m]
     off_route_m: float  # driven off the route [m]
     events: list[Event]  # infractions recorded this step

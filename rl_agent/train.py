@@ -86,7 +86,7 @@ class ScenarioMix(gym.Env):
 
     metadata = {"render_modes": []}
     # what the learner reads of a step's info; the rest (the ground-truth view) would only cost pickling
-    INFO_KEYS = ("metrics", "reward_terms", "route_completion")
+    INFO_KEYS = ("metrics", "reward_terms")
 
     def __init__(self, env_ids: list[str], config: dict[str, Any]) -> None:
         self.envs = [gym.make(env_id, config=config).unwrapped for env_id in env_ids]

@@ -218,7 +218,7 @@ class DOSEnv(gym.Env):
         progress = self.criteria.progress
         stop_d, approach = self._next_stop()
         step = RewardStep(
-            world=self.episode.world, route=self.route, progress_m=progress.progress - progress_m,
+            world=self.episode.world, progress_m=progress.progress - progress_m,
             off_route_m=progress.off_route_so_far - off_route_m, events=self.events[n_events:],
             lateral=self._tick.lateral, action=action, previous_action=self._previous_action,
             stop_line_distance=stop_d, stop_approach=approach,
