@@ -60,8 +60,9 @@ def test_driving_slowly_is_a_minimum_speed_infraction_and_lb1_does_not_see_it():
 
 
 def test_the_platoon_keeps_pace_with_a_slow_ego():
-    """#2's trucks hold their place beside an ego that drives at 6 m/s instead of about 11."""
-    recipe = resolve_agent("probe-cap-6")
+    """#2's trucks hold their place beside an ego that drives at 8 m/s instead of about 12.5 (above the
+    platoon's floor of half the free-flow speed)."""
+    recipe = resolve_agent("probe-cap-8")
     env = gym.make("dos/SuddenBrake-v0", config=recipe.env_config)
     offsets = []
 

@@ -86,7 +86,7 @@ class LeftTurnEnv(DOSEnv):
             "hazard_speed": float(rng.uniform(10.0, 12.0)),  # 36-43 km/h when the ego goes at once
             "shadow_margin": float(rng.uniform(0.3, 0.8)),  # [s] the car is this deep in the shadow when the ego may go
             "truck_front": float(rng.uniform(1.5, 2.5)),  # [m] its front's y in the box (centre 0), clear of the ego's turn
-            "truck_dx": float(rng.uniform(0.0, 0.3)),  # [m] east of its lane centre
+            "truck_dx": float(rng.uniform(-0.6, -0.3)),  # [m] east of its lane centre: it hugs the through lane
             "beside": int(rng.integers(0, 3)),  # vehicles waiting beside the ego to go straight
             "traffic_seed": int(rng.integers(2**31)),
         }

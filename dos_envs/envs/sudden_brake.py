@@ -23,13 +23,13 @@ class SuddenBrakeEnv(DOSEnv):
     def sample_params(self, rng: np.random.Generator, case: int | None) -> dict:
         return {
             "lane_width": float(rng.uniform(3.2, 3.7)),
-            "free_speed": float(rng.uniform(10.0, 12.5)),
+            "free_speed": float(rng.uniform(11.5, 13.5)),
             "crossing_x": float(rng.uniform(110.0, 140.0)),
             "trucks": int(rng.integers(2, 4)) if case is None else 2 + case % 2,
             "truck_lead": float(rng.uniform(3.0, 8.0)),  # [m] first truck's rear ahead of the ego's front
             "pedestrians": int(rng.integers(1, 3)),
             "child": bool(rng.random() < 0.5),
-            "ped_speed": float(rng.uniform(2.0, 3.0)),  # they hurry out
+            "ped_speed": float(rng.uniform(2.3, 3.0)),  # they hurry out
             "trigger_slack": float(rng.uniform(-0.1, 0.2)),  # [s] the pedestrians a little early: ahead of the ego, not at its side
             "parked_right": bool(rng.random() < 0.5) if case is None else case % 3 == 0,
             "oncoming": int(rng.integers(0, 5)),
