@@ -3,6 +3,8 @@ beside and behind them, never sees the pedestrians.
 
 Constant occlusion with an interaction clue: the only evidence of the hazard is the trucks' hard braking
 (people as sensors). The ego drives the left of two lanes; the pedestrians cross from the right sidewalk.
+The street's pace (41-49 km/h) and the pedestrians' hurry (2.3-3 m/s) leave an ego that reacts only to what
+it sees too little time once they come out past the nearest truck's front: it has to read the trucks.
 """
 from __future__ import annotations
 
