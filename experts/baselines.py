@@ -65,15 +65,18 @@ class VisibleRulesAgent(RuleAgent):
 
 class TrackingAgent(VisibleRulesAgent):
     """`visible` plus memory: actors seen within the last `memory_s` seconds but hidden now are kept.
-    Vehicles are propagated at their last-seen velocity. Pedestrians stop and go, so a hidden one is kept
-    where it was last seen, with a reach that grows at walking speed; while such a pedestrian may be near
-    the route, the ego passes it at a speed from which it can still stop (`pass_speed`)."""
+    A hidden vehicle may have slowed where the ego cannot see it, so it is kept as one ghost per speed
+    hypothesis (`speed_fractions` of its last-seen speed, along its last-seen heading); the ego plans clear of
+    all of them, i.e. it waits until even the slowest one has passed. Pedestrians stop and go, so a hidden one
+    is kept where it was last seen, with a reach that grows at walking speed; while such a pedestrian may be
+    near the route, the ego passes it at a speed from which it can still stop (`pass_speed`)."""
 
     def __init__(self, memory_s: float = 8.0, pass_speed: float = 3.5, caution_lateral: float = 8.0,
-                 walking_speed: float = 1.5, **kw):
+                 walking_speed: float = 1.5, speed_fractions: tuple[float, ...] = (1.0, 0.75, 0.5), **kw):
         super().__init__(**kw)
         self.memory_s, self.pass_speed, self.caution_lateral = memory_s, pass_speed, caution_lateral
         self.walking_speed = walking_speed
+        self.speed_fractions = tuple(speed_fractions)
 
     def reset(self) -> None:
         super().reset()
@@ -96,9 +99,13 @@ class TrackingAgent(VisibleRulesAgent):
             elif age > 0 and state.kind[0] == ActorKind.PEDESTRIAN:
                 self._hidden_pedestrians.append((state.position[0], self.walking_speed * age))
             elif age > 0:
-                ghost = Actors(**{k: v.copy() for k, v in state.__dict__.items()})
-                ghost.position = ghost.position + ghost.velocity * age
-                seen = seen.concat(ghost)
+                fractions = self.speed_fractions if np.hypot(*state.velocity[0]) > 0.5 else (1.0,)
+                for k, fraction in enumerate(fractions):
+                    ghost = Actors(**{name: v.copy() for name, v in state.__dict__.items()})
+                    ghost.velocity = ghost.velocity * fraction
+                    ghost.position = ghost.position + ghost.velocity * age
+                    ghost.id = np.array([_ghost_id(actor_id, k)])  # not the actor: no rule reads it as one
+                    seen = seen.concat(ghost)
         return replace(scene, actors=seen)
 
     def caution_speed(self, scene: Scene, route, s: float) -> float:
@@ -108,6 +115,11 @@ class TrackingAgent(VisibleRulesAgent):
         points = np.array([pos for pos, _ in self._hidden_pedestrians])
         reach = np.array([r for _, r in self._hidden_pedestrians])
         return min(own, pass_slowly(points, route, s, self.caution_lateral, self.pass_speed, lead=5.0 + reach))
+
+
+def _ghost_id(actor_id: int, hypothesis: int) -> int:
+    """A negative id per (remembered actor, speed hypothesis): actors seen now have ids >= 0."""
+    return -(actor_id * 8 + hypothesis + 1)
 
 
 class SocialAgent(VisibleRulesAgent):

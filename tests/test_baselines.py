@@ -52,17 +52,29 @@ def test_visible_agent_brakes_for_a_visible_obstacle_but_not_a_hidden_one():
     assert seen[0] < -0.3 and hidden[0] >= 0.0
 
 
-def test_tracking_keeps_a_hidden_vehicle_at_constant_velocity():
+def test_tracking_keeps_a_hidden_vehicle_at_each_speed_it_may_have_slowed_to():
     agent = TrackingAgent(memory_s=2.0)
     agent.reset()
     moving = Actors.from_rows([car(7, 30.0, y=3.5, vx=-8.0)])
     agent.perceive(perception(moving, [True], t=0.0))
     later = Actors.from_rows([car(7, 22.0, y=3.5, vx=-8.0)])
     scene, _ = agent.perceive(perception(later, [False], t=1.0))
-    assert scene.actors.id.tolist() == [7]
-    np.testing.assert_allclose(scene.actors.position[0], [22.0, 3.5])  # 30 - 8 m/s x 1 s
+    assert len(scene.actors) == 3 and (scene.actors.id < 0).all()  # ghosts, not actors seen now
+    # 30 m - 8, 6 and 4 m/s x 1 s, each moving on at its hypothesis' speed
+    np.testing.assert_allclose(scene.actors.position, [[22.0, 3.5], [24.0, 3.5], [26.0, 3.5]])
+    np.testing.assert_allclose(scene.actors.velocity[:, 0], [-8.0, -6.0, -4.0])
     scene, _ = agent.perceive(perception(later, [False], t=2.5))  # older than memory_s: forgotten
     assert len(scene.actors) == 0
+
+
+def test_tracking_keeps_a_hidden_standing_vehicle_once():
+    agent = TrackingAgent()
+    agent.reset()
+    parked = Actors.from_rows([car(3, 30.0, y=-3.5, vx=0.0)])
+    agent.perceive(perception(parked, [True], t=0.0))
+    scene, _ = agent.perceive(perception(parked, [False], t=1.0))
+    assert len(scene.actors) == 1
+    np.testing.assert_allclose(scene.actors.position[0], [30.0, -3.5])
 
 
 def test_tracking_slows_down_past_a_hidden_pedestrian_it_saw():
