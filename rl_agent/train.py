@@ -33,7 +33,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from dos_envs.common.cli import parse_args
+from dos_envs.common.cli import json_object, parse_args
 
 ALGORITHMS = ("PPO", "A2C", "SAC", "TD3")
 
@@ -301,12 +301,9 @@ def _smooth(values: np.ndarray, window: int = 50) -> np.ndarray:
 
 def _json(text: str, flag: str) -> dict[str, Any]:
     try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise SystemExit(f"dos-rl: {flag} is not valid JSON ({err}): {text!r}")
-    if not isinstance(value, dict):
-        raise SystemExit(f"dos-rl: {flag} must be a JSON object, got {text!r}")
-    return value
+        return json_object(text, flag)
+    except ValueError as err:
+        raise SystemExit(f"dos-rl: {err}") from None
 
 
 def evaluate(model: Path, scenarios: list[str], workers: int, out: Path) -> None:

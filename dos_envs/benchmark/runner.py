@@ -11,7 +11,6 @@ cluster node. Both write the same records, so either can resume the other's run.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import os
 import re
@@ -28,6 +27,7 @@ from dos_envs.benchmark.agents import AGENTS, AgentError, AgentRecipe, resolve_a
 from dos_envs.benchmark.pool import run_episodes
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
 from dos_envs.benchmark.summary import Summary, table_row
+from dos_envs.common.cli import json_object
 from dos_envs.common.parallel import BACKENDS
 from dos_envs.common.process import run_command
 
@@ -244,7 +244,7 @@ def build_parser() -> argparse.ArgumentParser:
         parser.add_argument("--" + name.replace("_", "-"), dest=name, default=default, help=help, **kwargs)
 
     add("agent", fields["agent"].default)
-    add("agent_kwargs", "{}", type=_json_object, metavar="JSON")
+    add("agent_kwargs", "{}", metavar="JSON")
     add("scenarios", ALL, type=_items)
     add("split", fields["split"].default, choices=list(SPLITS))
     add("cases", None, type=_case_list)
@@ -272,20 +272,11 @@ def _case_list(text: str) -> list[int]:
         raise argparse.ArgumentTypeError(f"expected comma-separated integers 0..{dos_envs.NUM_CASES - 1}, got {text!r}")
 
 
-def _json_object(text: str) -> dict[str, Any]:
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise argparse.ArgumentTypeError(f"not valid JSON ({err}): {text!r}")
-    if not isinstance(value, dict):
-        raise argparse.ArgumentTypeError(f'expected a JSON object such as \'{{"target_speed": 6}}\', got {text!r}')
-    return value
-
-
 def parse_args(argv: Sequence[str] | None = None) -> RunSpec:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        args.agent_kwargs = json_object(args.agent_kwargs, "--agent-kwargs")
         return RunSpec(**vars(args))
     except ValueError as err:
         parser.error(str(err))

@@ -41,7 +41,7 @@ from dos_envs import EVAL_CASES, SCENARIOS, TRAIN_CASES, scenario_name
 from dos_envs.common.parallel import BACKENDS, imap_unordered
 from dos_envs.common.process import FolderError, exclusive_folder, run_command
 from dos_envs.rollout import Step, rollout
-from dos_envs.common.cli import parse_args
+from dos_envs.common.cli import json_object, parse_args
 from experts.dataset.index import SHARD_DIR, append_entry, reconcile, summarize
 from experts.dataset.recorder import EpisodeRecorder
 from experts.dataset.shard import SHARD_SUFFIX, remove_stale_tmp, write_shard
@@ -250,11 +250,9 @@ def check_args(args: Args) -> list[EpisodeSpec]:
     if args.ray_address is not None and args.backend != "ray":
         raise ArgumentError("--ray-address needs --backend ray")
     try:
-        env_config = json.loads(args.env_config)
-    except json.JSONDecodeError as err:
-        raise ArgumentError(f"--env-config is not valid JSON ({err}): {args.env_config!r}") from None
-    if not isinstance(env_config, dict):
-        raise ArgumentError(f"--env-config must be a JSON object such as '{{\"max_speed\": 12}}', got {args.env_config!r}")
+        env_config = json_object(args.env_config, "--env-config")
+    except ValueError as err:
+        raise ArgumentError(str(err)) from None
     try:
         expert_cls = load_object(args.expert)
         load_object(args.env_factory)
