@@ -82,6 +82,24 @@ def test_the_left_turn_car_meets_a_hard_launch():
     assert hits >= 2
 
 
+def test_a_crawl_through_the_left_turn_meets_the_car_and_a_memory_waits_for_it():
+    """#3's truck hides the car until even an ego creeping at 4 m/s is almost in its lane, while `tracking`,
+    which keeps the car it saw (at the speeds it may have slowed to), lets it pass."""
+    cases = (6, 7, 8)
+    crawl = [_run("probe-slow-near-occluders", "dos/LeftTurn-v0", case) for case in cases]
+    memory = [_run("tracking", "dos/LeftTurn-v0", case) for case in cases]
+    assert all(m["collisions_vehicle"] > 0 for m in crawl)
+    assert all(m["success"] for m in memory)
+
+
+def test_a_purely_reactive_ego_sees_the_hurrying_pedestrians_too_late():
+    """#2: `visible` sees the pedestrians only past the nearest truck's front, too late at the street's pace;
+    `social`, reading the trucks' braking, stops in time."""
+    cases = (2, 3, 4)
+    assert all(_run("visible", "dos/SuddenBrake-v0", case)["collisions_pedestrian"] > 0 for case in cases)
+    assert all(_run("social", "dos/SuddenBrake-v0", case)["success"] for case in cases)
+
+
 @pytest.mark.parametrize("name", [n for n in AGENTS if n.startswith("probe-")])
 def test_probes_are_registered_agents(name):
     recipe = resolve_agent(name)
