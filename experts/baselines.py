@@ -104,7 +104,8 @@ class TrackingAgent(VisibleRulesAgent):
                     ghost = Actors(**{name: v.copy() for name, v in state.__dict__.items()})
                     ghost.velocity = ghost.velocity * fraction
                     ghost.position = ghost.position + ghost.velocity * age
-                    ghost.id = np.array([_ghost_id(actor_id, k)])  # not the actor: no rule reads it as one
+                    # a negative id per (actor, hypothesis): not an actor seen now, so no rule reads it as one
+                    ghost.id = np.array([-(actor_id * len(self.speed_fractions) + k + 1)])
                     seen = seen.concat(ghost)
         return replace(scene, actors=seen)
 
@@ -115,11 +116,6 @@ class TrackingAgent(VisibleRulesAgent):
         points = np.array([pos for pos, _ in self._hidden_pedestrians])
         reach = np.array([r for _, r in self._hidden_pedestrians])
         return min(own, pass_slowly(points, route, s, self.caution_lateral, self.pass_speed, lead=5.0 + reach))
-
-
-def _ghost_id(actor_id: int, hypothesis: int) -> int:
-    """A negative id per (remembered actor, speed hypothesis): actors seen now have ids >= 0."""
-    return -(actor_id * 8 + hypothesis + 1)
 
 
 class SocialAgent(VisibleRulesAgent):

@@ -6,9 +6,9 @@ stop-sign cases, for a pedestrian on the crosswalk in front of it. Opposite, a t
 to turn left and waits there for a gap that never comes, close to the through lane beside it, so that even
 an ego creeping into its turn sees past it only when it is almost in that lane. Past the truck's rear, the
 far part of the opposite through lane is in view, and an oncoming car is seen there while the ego waits;
-closer in, the truck's shadow covers the lane, and the car stays in it until the ego, turning as soon as it may go, has its nose
-almost in the car's lane. A purely reactive agent sees an empty road and turns into the car; one that
-remembers the car waits for it. The truck's length is set per case from the geometry, so that seen from the
+closer in, the truck's shadow covers the lane, and the car stays in it until the ego, turning as soon as it
+may go, has its nose almost in the car's lane. A purely reactive agent sees an empty road and turns into the
+car; one that remembers the car waits for it. The truck's length is set per case from the geometry, so that seen from the
 ego's waiting place its shadow ends where the car must already be hidden when the ego may go.
 
 The car meets the ego however it drives (`SyncArrival`): in the shadow it paces itself, between 5 and
