@@ -3,9 +3,10 @@ benchmark's expert, is it on the privileged view (the true state of every actor,
 
 Lateral: pure pursuit on the route. Longitudinal: the highest acceleration among a few candidates whose
 roll-out along the route (4 s) keeps the ego's safety box clear of every actor's constant-velocity
-prediction, capped by the route's curvature speed, red lights and stop signs (IDM-style stopping at the
-line). This yields to pedestrians, oncoming traffic on the unprotected left turn and red-light runners
-with one rule, and drives at the free-flow speed otherwise.
+prediction (and, for moving vehicles, of the same vehicle speeding up), capped by the route's curvature
+speed, red lights and stop signs (IDM-style stopping at the line). This yields to pedestrians, oncoming
+traffic on the unprotected left turn and red-light runners with one rule, and drives at the free-flow
+speed otherwise.
 """
 from __future__ import annotations
 
@@ -24,6 +25,9 @@ from dos_envs.views import PerceptionView, PrivilegedView
 HORIZON = np.arange(0.0, 4.01, 0.25)  # roll-out times [s]
 CANDIDATE_ACCELS = np.array([2.0, 1.0, 0.0, -1.0, -2.0, -3.0, -4.5, -6.0, -8.0])  # [m/s^2]
 PASS_SPEED = 4.0  # [m/s] from which the ego stops within about a metre
+# [m/s^2] a moving vehicle is also predicted speeding up at this rate (a car approaching a junction may
+# well do so), so that the ego does not enter a conflict it could clear only if the car keeps its speed
+OTHERS_SPEED_UP = 2.0
 
 
 def pass_slowly(points: np.ndarray, route: Path, s: float, lateral: float, speed: float,
@@ -132,8 +136,15 @@ class RuleAgent(Agent):
         a = actors.subset(idx)
         # predicted actor boxes (T, N), pedestrians grown for their unpredictability
         grow = np.where(a.kind == ActorKind.PEDESTRIAN, 0.8, 0.3)
-        length, width = a.length + grow, a.width + grow
+        speed = np.hypot(*a.velocity.T)
         pos_t = a.position[None] + a.velocity[None] * t[:, None, None]  # (T, N, 2)
+        faster = np.nonzero((a.kind != ActorKind.PEDESTRIAN) & (speed > 2.0))[0]
+        if len(faster):  # the speeding-up hypothesis: extra actors along the same headings
+            extra = 0.5 * OTHERS_SPEED_UP * t**2  # (T,)
+            unit = a.velocity[faster] / speed[faster, None]
+            pos_t = np.concatenate([pos_t, pos_t[:, faster] + extra[:, None, None] * unit[None]], 1)
+            a, grow = a.subset(np.r_[np.arange(len(a.kind)), faster]), np.r_[grow, grow[faster]]
+        length, width = a.length + grow, a.width + grow
         # ego boxes along the roll-out (A, T), lengthened ahead by a speed-dependent safety distance
         centres, heads = route.poses(st)
         front_extra = 1.0 + 0.35 * vt

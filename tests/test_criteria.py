@@ -82,6 +82,12 @@ def test_the_left_turn_car_meets_a_hard_launch():
     assert hits >= 2
 
 
+def test_the_expert_waits_for_the_left_turn_car_rather_than_racing_it():
+    """#3's car adapts to the ego until 20 m before the conflict, so it can speed up into an ego that goes
+    first; the expert, also predicting it speeding up, waits (it lost these cases with constant velocity alone)."""
+    assert all(_run("expert", "dos/LeftTurn-v0", case)["success"] for case in (17, 22, 24))
+
+
 def test_a_crawl_through_the_left_turn_meets_the_car_and_a_memory_waits_for_it():
     """#3's truck hides the car until even an ego creeping at 4 m/s is almost in its lane, while `tracking`,
     which keeps the car it saw (at the speeds it may have slowed to), lets it pass."""

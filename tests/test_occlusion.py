@@ -14,15 +14,26 @@ INTERMITTENT = {"parked_cars", "left_turn"}
 SAMPLE_CASES = (2, 13)  # 13: a stop-sign case of #3
 
 
-@pytest.mark.parametrize("scenario", dos_envs.SCENARIOS)
-@pytest.mark.parametrize("case", SAMPLE_CASES)
-def test_hazard_is_hidden_before_it_enters_the_path(scenario, case):
+def _assert_hidden_before_entry(scenario: str, case: int) -> None:
     agent = VisibleRulesAgent()
     env = gym.make(dos_envs.SCENARIOS[scenario][0], config=agent.env_config)
     record = measure(env, agent, case=case)
     assert record.enter_time is not None, "the hazard never entered the ego's path"
     assert record.hidden_in_window >= 1.0, f"hidden only {record.hidden_in_window:.1f} s of the 3 s window"
     assert record.seen_before_window == (scenario in INTERMITTENT)
+
+
+@pytest.mark.parametrize("scenario", dos_envs.SCENARIOS)
+@pytest.mark.parametrize("case", SAMPLE_CASES)
+def test_hazard_is_hidden_before_it_enters_the_path(scenario, case):
+    _assert_hidden_before_entry(scenario, case)
+
+
+@pytest.mark.parametrize("case", (8, 19, 23))
+def test_the_left_turn_car_meets_an_ego_that_eases_off_in_its_turn_and_speeds_up_again(case):
+    """In these #3 cases `visible` eases off early in its turn, then speeds up: the car, adapting for as long
+    as it is hidden, still meets it (a car that committed once the ego seemed to keep its pace fell behind)."""
+    _assert_hidden_before_entry("left_turn", case)
 
 
 def test_dashboard_auto_step_is_the_last_hidden_frame_before_entry():

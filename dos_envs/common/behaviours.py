@@ -64,19 +64,18 @@ class EgoArrival(NamedTuple):
 
     eta: float  # [s] from now
     hesitating: bool = False  # it stands although it may go
-    final: bool = False  # it is on its way at its own pace: the prediction will not change much
 
 
 @dataclass
 class SyncArrival(Behaviour):
     """Paces the actor to reach its path s `conflict_s` when the ego reaches the conflict, by the ego's
     predicted arrival `predict(world)`, within [min_speed, max_speed] (scenario_runner's SyncArrival, bounded
-    by what a car can do). It commits to its speed when the prediction is final or within `commit_distance`
-    of the conflict (before it can come into the ego's view past the occluder), and from then on moves at
-    constant velocity, as any driver would predict it. It speeds up for
-    an ego that comes early, but once it has slowed for an ego that waits of its own accord, it never speeds
-    up again: an agent that saw it and waits for it to pass is not run down by a car that rushes when the
-    ego goes."""
+    by what a car can do). It adapts for as long as it is hidden: it speeds up for an ego that comes early and
+    slows for a late one, so an ego that eases off in its turn and then speeds up again still meets it. Within
+    `commit_distance` of the conflict (before it can come into the ego's view past the occluder) it commits to
+    its speed and from then on moves at constant velocity, as any driver would predict it. Once it has slowed
+    for an ego that waits of its own accord, it never speeds up again: an agent that saw it and waits for it
+    to pass is not run down by a car that rushes when the ego goes."""
 
     conflict_s: float
     predict: Callable[["World"], EgoArrival]
@@ -98,7 +97,4 @@ class SyncArrival(Behaviour):
         wanted = float(np.clip(wanted, self.min_speed, self.max_speed))
         if arrival.hesitating:
             self.cap = min(self.cap, wanted)
-        wanted = min(wanted, self.cap)
-        if arrival.final:
-            self.committed = wanted
-        return wanted
+        return min(wanted, self.cap)

@@ -30,7 +30,6 @@ from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic
 from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG
 
-LAUNCHED = 1.5  # [m] past its line, an ego that keeps its speed has shown its pace
 LAUNCH_ACCEL, TURN_SPEED = 2.0, 8.0  # [m/s^2], [m/s] the predicted launch of an ego that has not moved yet
 HAZARD_SPEED_RANGE = (5.0, 16.0)  # [m/s] what the synchronised car may slow to or speed up to
 # [m] the car is synchronised with the ego's centre this far past the conflict point: it meets the ego's side
@@ -44,8 +43,7 @@ class PredictArrival:
     """When will the ego's centre reach route s `conflict_s`? An ego before its stop line that must still stop
     there (a light not yet green, a stop sign it has not stood at, the pedestrian in front of it) first waits
     until `go_at`, then launches from rest; one standing at its line more than a second after it may go
-    hesitates; one on its way is extrapolated from its speed and acceleration, and once it is past the line by
-    `LAUNCHED` metres and no longer speeding up (it has shown its pace), the prediction is final."""
+    hesitates; one on its way is extrapolated from its speed and acceleration."""
 
     def __init__(self, conflict_s: float, line_s: float, go_at: float, stop_sign: bool):
         self.conflict_s, self.line_s, self.go_at, self.stop_sign = conflict_s, line_s, go_at, stop_sign
@@ -68,8 +66,7 @@ class PredictArrival:
             return EgoArrival(max(self.go_at - world.time, reach_line) + self.launch_time())
         accel = max(world.ego_accel, 0.0) if v > 0.5 else LAUNCH_ACCEL
         eta = arrival_time(self.conflict_s - world.ego_s, v, accel, max(TURN_SPEED, v))
-        settled = to_line < -LAUNCHED and abs(world.ego_accel) < 0.5  # past its line, no longer speeding up
-        return EgoArrival(eta, hesitating=v < 0.5 and world.time > self.go_at + 1.0, final=settled)
+        return EgoArrival(eta, hesitating=v < 0.5 and world.time > self.go_at + 1.0)
 
 
 class LeftTurnEnv(DOSEnv):
