@@ -1,6 +1,6 @@
 """DOS environment speed: simulated seconds per wall-clock (and CPU) second on one core.
 
-Run: `python benchmarks/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor-cases 5 6] [--sections 1 2 3]`.
+Run: `python benchmarks/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor-cases 5 6] [--sections 1 2 3 4]`.
 
 1. Sensors off, each scenario driven by the PrivilegedExpert (it needs no sensors), next to stock highway-env
    `intersection-v1` with random actions (sim time = steps / policy_frequency). "env" rates count only the time
@@ -13,6 +13,10 @@ Run: `python benchmarks/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor
    episodes, env-only sim-s per second on one core; and vectorised steps per second of
    `gym.make_vec(..., vectorization_mode="async")` with `--vec-workers` worker processes, driven by a
    route-following pursuit on the observation's own target point.
+
+4. DOS-Town (`dos/Town-v0`): the expert on `--town-routes` (whole routes, sensors off; and the first
+   `--town-sensor-steps` steps with the paper rig), next to section 1's DOS median per step when section 1
+   ran: the town may cost at most TARGET_TOWN_SLOWDOWN times a DOS step.
 
 Everything runs in this one process (section 3's vector envs aside) with BLAS/OpenMP pinned to one thread. On a shared machine wall-clock
 rates are noisy; CPU-time (time.process_time) rates are less sensitive to load.
@@ -47,6 +51,7 @@ TARGET_OFF = 20.0  # sim-s/s, median over scenarios, sensors off
 TARGET_RATIO = 3.0  # × intersection-v1, sensors off
 TARGET_ON = 10.0  # sim-s/s, sensors on
 TARGET_KINEMATICS = 60.0  # sim-s/s, kinematics observation (RL lives on env speed)
+TARGET_TOWN_SLOWDOWN = 2.0  # a DOS-Town step (1.5 km route, its traffic) against the DOS median step, sensors off
 
 
 @dataclass
@@ -57,7 +62,9 @@ class Options:
     intersection_steps: int = 150  # random-action steps of intersection-v1 (1 sim-s each at its 1 Hz policy)
     replay_scenes: int = 30  # recorded scenes per scenario for the per-sensor breakdown
     scenarios: list[str] = field(default_factory=lambda: list(dos_envs.SCENARIOS))
-    sections: list[int] = field(default_factory=lambda: [1, 2, 3])  # which of the sections below to run
+    sections: list[int] = field(default_factory=lambda: [1, 2, 3, 4])  # which of the sections below to run
+    town_routes: list[int] = field(default_factory=lambda: [5])  # DOS-Town routes (5: 1.51 km), section 4
+    town_sensor_steps: int = 300  # policy steps of a town route with every sensor on, section 4
     vec_workers: int = 2  # worker processes of the vectorised rate (section 3)
     vec_steps: int = 1500  # vector steps per observation type (each steps every worker's env)
 
@@ -89,8 +96,9 @@ class Timed:
         self.clock.cpu += time.process_time() - self.c
 
 
-def run_expert(env_id: str, config: dict, cases: list[int], repeats: int, record: int = 0):
-    """Expert episodes; returns (env clock, expert clock, episodes, successes, recorded scenes, sensor clock)."""
+def run_expert(env_id: str, config: dict, cases: list[int], repeats: int, record: int = 0, max_steps: int | None = None):
+    """Expert episodes (each cut after `max_steps` policy steps if given); returns (env clock, expert clock,
+    episodes, successes, recorded scenes, sensor clock)."""
     env = gym.make(env_id, config=config)
     base = env.unwrapped
     sensor_clock = Clock()
@@ -108,8 +116,8 @@ def run_expert(env_id: str, config: dict, cases: list[int], repeats: int, record
         for case in cases:
             expert.reset()
             with Timed(env_clock):
-                obs, info = env.reset(options={"case": case})
-            while True:
+                obs, info = env.reset(options={base.case_option: case})
+            for step in range(1, (max_steps or 10**9) + 1):
                 with Timed(expert_clock):
                     action = expert.act(obs, info)
                 with Timed(env_clock):
@@ -121,7 +129,7 @@ def run_expert(env_id: str, config: dict, cases: list[int], repeats: int, record
                     break
             env_clock.sim += info["time"]
             episodes += 1
-            successes += bool(info["metrics"]["success"])
+            successes += bool("metrics" in info and info["metrics"]["success"])
     sensor_clock.steps = env_clock.steps + episodes  # one observation per step and per reset
     env.close()
     return env_clock, expert_clock, episodes, successes, scenes, sensor_clock
@@ -230,28 +238,31 @@ def main(argv=None) -> None:
     print(f"DOS env speed, one core (OMP_NUM_THREADS=1); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print(f"options: {opt}")
 
-    if 1 in opt.sections:
-        sensors_off(opt, ids)
+    dos_step_ms = sensors_off(opt, ids) if 1 in opt.sections else None
     if 2 in opt.sections:
         sensors_on(opt, ids)
     if 3 in opt.sections:
         observation_types(opt, ids)
+    if 4 in opt.sections:
+        town(opt, dos_step_ms)
 
 
-def sensors_off(opt: Options, ids: dict[str, str]) -> None:
+def sensors_off(opt: Options, ids: dict[str, str]) -> float:
+    """Section 1; returns the DOS median wall milliseconds per env step (section 4 compares the town with it)."""
     inter = run_intersection(opt.intersection_steps)
     iw, ic = inter.rate()
     print(f"\n[1] sensors off, PrivilegedExpert, cases {opt.cases} x {opt.repeats}; sim-s per second (wall | cpu)")
     head = (f"  {'scenario':<18s}{'eps':>4s}{'SR':>5s}{'sim s':>7s}{'wall ms':>8s}   {'env wall':>8s}{'env cpu':>8s}"
             f"   {'+exp wall':>9s}{'+exp cpu':>9s}   {'x inter wall':>12s}{'x inter cpu':>12s}")
     print(head)
-    rows_off = {}
+    rows_off, step_ms = {}, {}
     for name, env_id in ids.items():
         env_c, exp_c, eps, ok, _, _ = run_expert(env_id, {"sensors": {"enabled": False}}, opt.cases, opt.repeats)
         ew, ec = env_c.rate()
         both = Clock(env_c.sim, env_c.wall + exp_c.wall, env_c.cpu + exp_c.cpu)
         bw, bc = both.rate()
         rows_off[name] = (ew, ec)
+        step_ms[name] = 1e3 * env_c.wall / env_c.steps
         print(f"  {name:<18s}{eps:>4d}{100 * ok / eps:>4.0f}%{env_c.sim:>7.1f}{1e3 * env_c.wall / env_c.steps:>8.2f}"
               f"   {ew:>8.1f}{ec:>8.1f}   {bw:>9.1f}{bc:>9.1f}   {ew / iw:>12.2f}{ec / ic:>12.2f}")
     print(f"  {'intersection-v1':<18s}{'':>4s}{'':>5s}{inter.sim:>7.1f}{1e3 * inter.wall / inter.steps:>8.2f}"
@@ -263,6 +274,7 @@ def sensors_off(opt: Options, ids: dict[str, str]) -> None:
     print(f"  target: median >= {TARGET_OFF:.0f} sim-s/s -> wall {verdict(med_w, TARGET_OFF)}, cpu {verdict(med_c, TARGET_OFF)};"
           f"  >= {TARGET_RATIO:.0f}x intersection-v1 -> wall {verdict(med_w / iw, TARGET_RATIO)}, "
           f"cpu {verdict(med_c / ic, TARGET_RATIO)}")
+    return float(np.median(list(step_ms.values())))
 
 
 
@@ -313,6 +325,29 @@ def observation_types(opt: Options, ids: dict[str, str]) -> None:
             kin = (med_w, med_c)
     print(f"  target: kinematics median >= {TARGET_KINEMATICS:.0f} sim-s/s on one core -> wall {verdict(kin[0], TARGET_KINEMATICS)},"
           f" cpu {verdict(kin[1], TARGET_KINEMATICS)}")
+
+
+
+def town(opt: Options, dos_step_ms: float | None) -> None:
+    print(f"\n[4] DOS-Town, PrivilegedExpert, routes {opt.town_routes}; sim-s per second (wall | cpu)")
+    print(f"  {'sensors':<18s}{'eps':>4s}{'SR':>5s}{'sim s':>7s}{'wall ms':>8s}   {'env wall':>8s}{'env cpu':>8s}   actors")
+    env = gym.make(dos_envs.TOWN_ENV_ID, config={"sensors": {"enabled": False}})
+    env.reset(options={"route": opt.town_routes[0]})
+    actors = len(env.unwrapped.episode.world.moving) + len(env.unwrapped.episode.world.static)
+    off_ms = None
+    for label, config, steps in (("off", {"sensors": {"enabled": False}}, None), ("on (paper rig)", {}, opt.town_sensor_steps)):
+        env_c, _, eps, ok, _, _ = run_expert(dos_envs.TOWN_ENV_ID, config, opt.town_routes, 1, max_steps=steps)
+        ew, ec = env_c.rate()
+        ms = 1e3 * env_c.wall / env_c.steps
+        off_ms = ms if off_ms is None else off_ms
+        sr = f"{100 * ok / eps:>4.0f}%" if steps is None else f"{'-':>5s}"
+        print(f"  {label:<18s}{eps:>4d}{sr}{env_c.sim:>7.1f}{ms:>8.2f}   {ew:>8.1f}{ec:>8.1f}   {actors}")
+    if dos_step_ms is None:
+        print("  (run with section 1 for the town's slowdown against a DOS step)")
+        return
+    slowdown = off_ms / dos_step_ms
+    print(f"  sensors off: {off_ms:.2f} ms per step against the DOS median {dos_step_ms:.2f} ms = {slowdown:.2f}x; target "
+          f"<= {TARGET_TOWN_SLOWDOWN:.0f}x -> {'ok' if slowdown <= TARGET_TOWN_SLOWDOWN else 'MISSED'}")
 
 
 if __name__ == "__main__":

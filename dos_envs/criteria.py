@@ -20,6 +20,9 @@ from dos_envs.common.world import MovingActor, World
 from dos_envs.contract import COMFORT_DECEL, LATERAL_ACCEL, PEDESTRIAN_LATERAL
 
 HORIZON = 4.0  # [s] a vehicle crossing the route this far ahead in time is acted on
+# [m] a vehicle farther than this from where its path crosses the route is not yet on its way across it (a
+# town vehicle's path may cross the route again far along it)
+CROSSING_APPROACH = 100.0
 
 
 @dataclass
@@ -222,7 +225,7 @@ class MinimumSpeed(Criterion):
         self.profile = free_flow_profile(route, free_speed)
         self.v_ref = world.ego.speed
         self.segment = _Segment(start_s + segment)
-        self.crossings = [c for a in world.moving if (c := _crossing(a, route)) is not None]
+        self.crossings = [c for a in world.moving for c in _crossings(a, route)]
 
     def update(self, tick: Tick, events: list[Event]) -> str | None:
         world, dt = tick.world, tick.world.dt
@@ -271,7 +274,8 @@ class MinimumSpeed(Criterion):
             if a.crashed or a.speed <= 0.5 or (a.appears_on_start and a.start.fired_at is None):
                 continue
             clear = c.actor_s + ego.WIDTH / 2 + 1.0  # its rear past the ego's side of the route
-            if -ego.LENGTH <= c.route_s - tick.front <= self.vehicle_reach and a.s - a.size[0] / 2 <= clear:
+            on_its_way = c.actor_s - CROSSING_APPROACH <= a.s and a.s - a.size[0] / 2 <= clear
+            if -ego.LENGTH <= c.route_s - tick.front <= self.vehicle_reach and on_its_way:
                 return True
         present = world.present()
         return self._pedestrian_near(present, tick.front) or self._leader(world, present, ego_s, v)
@@ -307,17 +311,21 @@ def free_flow_profile(route: Path, free_speed: float, step: float = 1.0) -> np.n
     return v
 
 
-def _crossing(actor: MovingActor, route: Path, clearance: float = 0.5) -> _Crossing | None:
-    """Where `actor`'s path first comes within half the two widths (+ clearance) of the route's centre line
-    at a real angle (paths along the route, e.g. the lane beside it, do not cross it)."""
-    s_route, lat = route.project(actor.path.points)
-    near = np.abs(lat) < (actor.size[1] + 1.9) / 2 + clearance
-    near &= (s_route > 0.0) & (s_route < route.length)
-    for k in np.nonzero(near)[0]:
-        angle = abs(np.sin(actor.path.heading_at(float(actor.path.s[k])) - route.heading_at(float(s_route[k]))))
-        if angle > 0.5:
-            return _Crossing(actor, float(actor.path.s[k]), float(s_route[k]))
-    return None
+def _crossings(actor: MovingActor, route: Path, clearance: float = 0.5) -> list[_Crossing]:
+    """Where `actor`'s path comes within half the two widths (+ clearance) of the route's centre line at a real
+    angle (paths along the route, e.g. the lane beside it, do not cross it): the first such point of each
+    crossing, 20 m or more apart along the path (a town vehicle's path may cross the route at several junctions)."""
+    reach = (actor.size[1] + 1.9) / 2 + clearance
+    candidates = np.nonzero(route.maybe_near(actor.path.points, 10.0 + reach))[0]  # long town paths: cull first
+    s_route, lat = route.project(actor.path.points[candidates])
+    near = (np.abs(lat) < reach) & (s_route > 0.0) & (s_route < route.length)
+    out: list[_Crossing] = []
+    for k, s_r in zip(candidates[near], s_route[near]):
+        if out and actor.path.s[k] - out[-1].actor_s < 20.0:
+            continue  # the same crossing
+        if abs(np.sin(actor.path.heading_at(float(actor.path.s[k])) - route.heading_at(float(s_r)))) > 0.5:
+            out.append(_Crossing(actor, float(actor.path.s[k]), float(s_r)))
+    return out
 
 
 def _on_building(world: World) -> bool:

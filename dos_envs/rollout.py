@@ -60,7 +60,8 @@ def rollout(env: gym.Env, agent: Agent, *, case: int | None = None, seed: int | 
     there, without executing that action (the occlusion analysis stops 1 s after the hazard's entry)."""
     privileged = bool(getattr(agent, "privileged", False))
     agent.reset()
-    obs, info = env.reset(seed=seed, options=None if case is None else {"case": case})
+    option = getattr(env.unwrapped, "case_option", "case")  # DOS-Town's fixed cases are its routes
+    obs, info = env.reset(seed=seed, options=None if case is None else {option: case})
     terminated = truncated = False
     steps = 0
     while steps < max_steps:

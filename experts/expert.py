@@ -109,6 +109,8 @@ class RuleAgent(Agent):
             if v < 0.2 and d < 4.0:
                 self._stopped_at_sign = True
             must_stop = must_stop or not self._stopped_at_sign
+        else:  # past it (the view shows a sign only within 30 m of its line): the next sign is a new one
+            self._stopped_at_sign = False
         if not must_stop or d < -0.5 or d > v * v / 2.0 + 10.0:  # no stop needed, passed, or still far
             return np.inf
         if d <= 0.3:

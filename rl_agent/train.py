@@ -118,7 +118,7 @@ def scenario_ids(text: str) -> list[str]:
     import dos_envs
     from dos_envs.benchmark.runner import RunSpec
 
-    return [dos_envs.SCENARIOS[name][0] for name in RunSpec(scenarios=text, workers=1).scenarios]
+    return [dos_envs.env_id(name) for name in RunSpec(scenarios=text, workers=1).scenarios]
 
 
 def train(args: Args) -> Path:

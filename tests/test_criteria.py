@@ -37,6 +37,23 @@ def test_route_progress_resumes_after_the_ego_returns_and_counts_the_skipped_str
     assert events == []
 
 
+def test_a_path_that_crosses_the_route_twice_has_two_crossings():
+    """A town vehicle may cross the ego's route at several junctions; the minimum-speed rule excuses waiting
+    for it at each (it used to know only the first)."""
+    from types import SimpleNamespace
+
+    from dos_envs.criteria import _crossings
+
+    route = Path(np.array([[0.0, 0.0], [100.0, 0.0]]))
+    # north across the route at x = 20, east 50 m beside it, south across it at x = 70
+    zigzag = Path.through([[20.0, -30.0], [20.0, 10.0], [70.0, 10.0], [70.0, -30.0]])
+    actor = SimpleNamespace(path=zigzag, size=(4.5, 1.9, 1.5))
+    crossings = _crossings(actor, route)
+    assert [round(c.route_s) for c in crossings] == [20, 70]
+    assert [round(c.actor_s) for c in crossings] == [28, 98]  # where each first comes within reach of the route
+    assert route.maybe_near(np.array([[50.0, 5.0], [50.0, 40.0]]), 10.0).tolist() == [True, False]
+
+
 def _run(agent: str, env_id: str, case: int) -> dict:
     recipe = resolve_agent(agent)
     env = gym.make(env_id, config=recipe.env_config)

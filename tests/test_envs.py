@@ -95,7 +95,7 @@ def run_expert(env: gym.Env, case: int | None = None, seed: int | None = None, m
 
 # -- registration and API conformance ---------------------------------------------------------------------
 def test_registry_holds_exactly_the_dos_ids():
-    assert sorted(k for k in gym.registry if k.startswith("dos/")) == sorted(ENV_IDS)
+    assert sorted(k for k in gym.registry if k.startswith("dos/")) == sorted([*ENV_IDS, dos_envs.TOWN_ENV_ID])
     assert len(ENV_IDS) == 4 and len(set(ENV_IDS)) == 4
     assert TRAIN_CASES == tuple(range(5)) and EVAL_CASES == tuple(range(5, 25))
     for name, (env_id, number, _) in SCENARIOS.items():

@@ -23,6 +23,7 @@ from typing import Any
 from tqdm import tqdm
 
 import dos_envs
+from dos_envs.envs.town import NUM_ROUTES
 from dos_envs.benchmark.agents import AGENTS, AgentError, AgentRecipe, resolve_agent
 from dos_envs.benchmark.pool import run_episodes
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
@@ -63,7 +64,8 @@ class RunSpec:
     agent: str = _option("expert", f"{', '.join(AGENTS)}; or module:Class; or sb3:[ALGO:]model.zip")
     agent_kwargs: dict[str, Any] = _option(help="JSON object of agent constructor arguments", default_factory=dict)
     scenarios: Sequence[str] = _option(
-        (ALL,), f"comma-separated: {', '.join(dos_envs.SCENARIOS)} (or env IDs: ParkedCars, dos/ParkedCars-v0); or all"
+        (ALL,), f"comma-separated: {', '.join(dos_envs.SCENARIOS)} (or env IDs: ParkedCars, dos/ParkedCars-v0); or "
+        f"all (the four); or {dos_envs.TOWN} (DOS-Town's {NUM_ROUTES} routes, whatever the split)"
     )
     split: str = _option("eval", "case split: train (0-4), eval (5-24) or all (0-24)")
     cases: Sequence[int] | None = _option(
@@ -93,6 +95,8 @@ class RunSpec:
         self.scenarios = tuple(dos_envs.SCENARIOS if ALL in scenarios else dict.fromkeys(map(_scenario, scenarios)))
         if self.split not in SPLITS:
             raise ValueError(f"unknown split {self.split!r}; valid: {', '.join(SPLITS)}")
+        self._town_routes = tuple(range(NUM_ROUTES)) if self.cases is None else \
+            tuple(c for c in dict.fromkeys(self.cases) if c < NUM_ROUTES)
         self.cases = tuple(SPLITS[self.split] if self.cases is None else dict.fromkeys(self.cases))
         for case in self.cases:
             _check_case(case)
@@ -112,7 +116,7 @@ class RunSpec:
 
     def _resolve_video(self, items: list[str]) -> tuple[str, ...]:
         if ALL in items:
-            return tuple(f"{scenario}:{case}" for scenario in self.scenarios for case in self.cases)
+            return tuple(f"{scenario}:{case}" for scenario in self.scenarios for case in self.cases_of(scenario))
         resolved = []
         for item in items:
             scenario, _, case = item.rpartition(":")
@@ -121,23 +125,28 @@ class RunSpec:
                 scenario = dos_envs.scenario_name(scenario)
             except ValueError:
                 raise ValueError(f"video item {item!r} is not 'scenario:case' (e.g. parked_cars:5) or 'all'") from None
-            if scenario not in self.scenarios or case_number not in self.cases:
+            if scenario not in self.scenarios or case_number not in self.cases_of(scenario):
                 raise ValueError(f"video item {item!r} is not among this run's scenarios and cases")
             resolved.append(f"{scenario}:{case_number}")
         return tuple(dict.fromkeys(resolved))
+
+    def cases_of(self, scenario: str) -> tuple[int, ...]:
+        """The cases run in `scenario`: the split's (or --cases), or for the town its routes (those of --cases
+        below NUM_ROUTES when given)."""
+        return self._town_routes if scenario == dos_envs.TOWN else self.cases
 
     def episodes(self) -> list[Episode]:
         return [
             Episode(
                 scenario=scenario,
-                env_id=dos_envs.SCENARIOS[scenario][0],
+                env_id=dos_envs.env_id(scenario),
                 case=case,
                 repeat=repeat,
                 seed=self.seed + repeat,
                 video=f"{scenario}:{case}" in self.video,
             )
             for scenario in self.scenarios
-            for case in self.cases
+            for case in self.cases_of(scenario)
             for repeat in range(self.repeats)
         ]
 
@@ -156,7 +165,9 @@ def _check_case(case: int) -> None:
 
 
 def scenario_label(scenario: str) -> str:
-    """The paper's row name, e.g. '#1 ParkedCars' for the env ID 'dos/ParkedCars-v0'."""
+    """The paper's row name, e.g. '#1 ParkedCars' for the env ID 'dos/ParkedCars-v0'; 'DOS-Town' for the town."""
+    if scenario == dos_envs.TOWN:
+        return "DOS-Town"
     env_id, number, _ = dos_envs.SCENARIOS[scenario]
     return f"#{number} {env_id.rpartition('/')[2].rpartition('-v')[0]}"
 

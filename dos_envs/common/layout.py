@@ -2,7 +2,8 @@
 
 A `Layout` holds a highway-env `RoadNetwork` (the lanes vehicles drive on), the rasterised `RoadMap`
 (what sensors see on the ground), stop lines, traffic-light and stop-sign placements and sidewalk
-walkways. Two builders serve the four scenarios: `street` (#1, #2) and `intersection` (#3, #4).
+walkways. Builders: `street` (#1, #2), `intersection` (#3, #4, one `Junction`) and `junction_layout`, any
+number of junctions whose arms meet end to end (DOS-Town's grid, `dos_envs.town`).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ from dos_envs.common.scene import Ground, RoadMap
 
 MARK_WIDTH = 0.15  # painted line width [m]
 SIDEWALK_WIDTH = 3.0
+CROSSWALK_DEPTH = 3.0  # [m] between the box and the stop line
 
 
 @dataclass
@@ -126,6 +128,143 @@ def _rot(angle: float):
     return lambda p: np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])
 
 
+@dataclass
+class Junction:
+    """One 4-way junction, centred at `centre`, right-hand traffic.
+
+    Each arm has `inbound_lanes` towards the centre (lane 0 innermost; a left-turn-only lane when
+    `dedicated_left` and there are two or more, else it also goes straight) and `outbound_lanes` away from
+    it, `arm_lengths[arm]` metres long from the centre; the ground of an arm in `dead_ends` is painted 10 m
+    past its lanes. Node names: `{name}{arm}_far` -> `{name}{arm}_in` (inbound, ending at the stop line),
+    `{name}{arm}_in` -> `{name}{b}_out` (connectors through the box), `{name}{b}_out` -> `{name}{b}_far`
+    (outbound); stop lines and signals are keyed by the approach `{name}{arm}`."""
+
+    centre: tuple[float, float]
+    name: str
+    arm_lengths: dict[str, float]
+    inbound_lanes: int = 2
+    outbound_lanes: int = 2
+    lane_width: float = 3.5
+    dedicated_left: bool = True
+    dead_ends: frozenset[str] = frozenset(ARMS)
+    # [m] the signal poles stand this far past the box's edge, at the far right corner; past the crosswalk in
+    # a small junction, whose tight right turns would otherwise sweep the corner where they stand
+    pole_setback: float = 1.0
+
+    @property
+    def box_half(self) -> float:
+        """Half the size of the box: the roadway plus a little room for the stop line."""
+        return max(self.inbound_lanes, self.outbound_lanes) * self.lane_width + 1.0
+
+    @property
+    def entry(self) -> float:
+        """Distance from the centre to the stop lines, where the inbound lanes end."""
+        return self.box_half + CROSSWALK_DEPTH + 0.5
+
+    def _frame(self, arm: str):
+        """Maps the canonical south arm's coordinates onto `arm`, at the junction's place."""
+        rotate, centre = _rot(ARMS[arm]), np.asarray(self.centre, float)
+        return lambda p: rotate(p) + centre
+
+    def _extent(self, arm: str) -> float:
+        return self.arm_lengths[arm] + (10.0 if arm in self.dead_ends else 0.0)
+
+    def add_lanes(self, net: RoadNetwork, speed_limit: float) -> None:
+        lw, n, entry = self.lane_width, self.name, self.entry
+        for arm, angle in ARMS.items():
+            R, length = self._frame(arm), self.arm_lengths[arm]
+            for i in range(self.inbound_lanes):
+                x = (i + 0.5) * lw
+                net.add_lane(f"{n}{arm}_far", f"{n}{arm}_in",
+                             StraightLane(R([x, -length]), R([x, -entry]), width=lw, speed_limit=speed_limit))
+            for i in range(self.outbound_lanes):
+                x = -(i + 0.5) * lw
+                net.add_lane(f"{n}{arm}_out", f"{n}{arm}_far",
+                             StraightLane(R([x, -entry]), R([x, -length]), width=lw, speed_limit=speed_limit))
+            # Connectors from this arm's inbound lanes, built in the canonical frame then placed.
+            dedicated = self.inbound_lanes > 1 and self.dedicated_left
+            for i in range(1, self.inbound_lanes) if dedicated else range(self.inbound_lanes):
+                xo = (min(i, self.outbound_lanes - 1) + 0.5) * lw
+                net.add_lane(f"{n}{arm}_in", f"{n}{OPPOSITE[arm]}_out",
+                             StraightLane(R([(i + 0.5) * lw, -entry]), R([xo, entry]), width=lw, speed_limit=speed_limit))
+            # Left turn: innermost inbound lane -> innermost outbound lane of the left arm, via a quarter circle
+            # tangent to both (approach the box edge straight, then turn).
+            # (highway-env's `clockwise` means increasing phase: its screen y axis points down)
+            left = CircularLane(R([-entry, -entry]), entry + 0.5 * lw, angle + 0.0, angle + np.pi / 2, clockwise=True,
+                                width=lw, speed_limit=speed_limit)
+            net.add_lane(f"{n}{arm}_in", f"{n}{LEFT_OF[arm]}_out", left)
+            # Right turn: outermost inbound lane -> outermost outbound lane of the right arm.
+            xr = (self.inbound_lanes - 0.5) * lw
+            xro = (self.outbound_lanes - 0.5) * lw
+            if entry - xr > 1.0 and abs(xr - xro) < 1e-6:
+                right = CircularLane(R([entry, -entry]), entry - xr, angle + np.pi, angle + np.pi / 2, clockwise=False,
+                                     width=lw, speed_limit=speed_limit)
+                net.add_lane(f"{n}{arm}_in", f"{n}{RIGHT_OF[arm]}_out", right)
+
+    # The ground is painted in three passes over all of a layout's junctions (sidewalks, roadway, markings),
+    # so that where two junctions' arms meet, one's sidewalk never covers the other's road.
+    def _cross_section(self) -> tuple[float, float]:
+        """Half the roadway's width and its centre's offset from the centre line."""
+        lw = self.lane_width
+        return (self.inbound_lanes + self.outbound_lanes) * lw / 2, (self.inbound_lanes - self.outbound_lanes) * lw / 2
+
+    def paint_sidewalks(self, roadmap: RoadMap) -> None:
+        road_half, xm = self._cross_section()
+        for arm in ARMS:  # the strips overlap at the corners, which stay sidewalk; roadway is painted on top
+            R = self._frame(arm)
+            _paint_strip(roadmap, R([xm, -self._extent(arm)]), R([xm, self.box_half + SIDEWALK_WIDTH]),
+                         road_half + SIDEWALK_WIDTH, Ground.SIDEWALK)
+
+    def paint_roadway(self, roadmap: RoadMap) -> None:
+        road_half, xm = self._cross_section()
+        c = self.box_half
+        for arm in ARMS:
+            R = self._frame(arm)
+            _paint_strip(roadmap, R([xm, -self._extent(arm)]), R([xm, -c]), road_half, Ground.ROAD)
+        roadmap.paint_polygon(np.array([[-c, -c], [c, -c], [c, c], [-c, c]]) + np.asarray(self.centre, float), Ground.ROAD)
+
+    def paint_markings(self, roadmap: RoadMap, stop_lines: dict[str, StopLine],
+                       poles: dict[str, tuple[np.ndarray, float]]) -> None:
+        """Lines, dashes, crosswalks and stop lines; records each approach's stop line and signal pole."""
+        lw, c, entry = self.lane_width, self.box_half, self.entry
+        for arm, angle in ARMS.items():
+            R, extent = self._frame(arm), self._extent(arm)
+            _paint_strip(roadmap, R([0.0, -extent]), R([0.0, -entry]), 2 * MARK_WIDTH, Ground.LANE_MARK)  # centre line
+            for i in range(1, self.inbound_lanes):
+                _paint_dashes(roadmap, R([i * lw, -extent]), R([i * lw, -entry]))
+            for i in range(1, self.outbound_lanes):
+                _paint_dashes(roadmap, R([-i * lw, -extent]), R([-i * lw, -entry]))
+            # zebra crosswalk across the whole arm between the box and the stop line
+            x_lo, x_hi = -self.outbound_lanes * lw, self.inbound_lanes * lw
+            for xz in np.arange(x_lo + 0.4, x_hi - 0.2, 1.0):
+                _paint_strip(roadmap, R([xz, -c - CROSSWALK_DEPTH]), R([xz, -c]), 0.25, Ground.CROSSWALK)
+            _paint_strip(roadmap, R([0.1, -entry]), R([x_hi, -entry]), 0.25, Ground.STOP_LINE)  # across the inbound lanes
+            heading = angle + np.pi / 2
+            approach = f"{self.name}{arm}"
+            stop_lines[approach] = StopLine(approach, R([x_hi / 2, -entry]), heading, x_hi / 2)
+            # the signal for this approach stands at the far right corner, facing the approaching traffic
+            poles[approach] = (R([x_hi + 1.2, c + self.pole_setback]), heading)
+
+
+def junction_layout(junctions: list[Junction], bounds: tuple[float, float, float, float],
+                    speed_limit: float = 13.9) -> Layout:
+    """Junctions whose arms meet end to end (or end in `dead_ends`) on one ground map over `bounds`
+    (x_min, x_max, y_min, y_max)."""
+    net = RoadNetwork()
+    for junction in junctions:
+        junction.add_lanes(net, speed_limit)
+    roadmap = RoadMap.blank(*bounds)
+    stop_lines: dict[str, StopLine] = {}
+    poles: dict[str, tuple[np.ndarray, float]] = {}
+    for junction in junctions:
+        junction.paint_sidewalks(roadmap)
+    for junction in junctions:
+        junction.paint_roadway(roadmap)
+    for junction in junctions:
+        junction.paint_markings(roadmap, stop_lines, poles)
+    return Layout(net, roadmap, stop_lines, poles, lane_width=junctions[0].lane_width)
+
+
 def intersection(
     inbound_lanes: int = 2,
     outbound_lanes: int = 2,
@@ -134,82 +273,9 @@ def intersection(
     speed_limit: float = 13.9,
     dedicated_left: bool = True,
 ) -> Layout:
-    """A signalised 4-way intersection centred at the origin, right-hand traffic.
-
-    Each arm has `inbound_lanes` towards the centre (lane 0 innermost; a left-turn-only lane when
-    `dedicated_left` and there are two or more, else it also goes straight) and `outbound_lanes` away from it. The canonical south arm's inbound lanes run
-    north at x = (i + 0.5) * lane_width. Nodes per arm a: "{a}_far" -> "{a}_in" (inbound, ends at the stop
-    line area), "{a}_in" -> "{b}_out" (connectors through the box), "{b}_out" -> "{b}_far" (outbound).
-    """
-    net = RoadNetwork()
-    half = max(inbound_lanes, outbound_lanes) * lane_width
-    c = half + 1.0  # the box's half size: roadway plus a little room for the stop line
-    crosswalk = 3.0  # crosswalk depth beyond the box
-    entry = c + crosswalk + 0.5  # inbound lanes end here (the stop line)
-    for arm, angle in ARMS.items():
-        R = _rot(angle)
-        for i in range(inbound_lanes):
-            x = (i + 0.5) * lane_width
-            net.add_lane(f"{arm}_far", f"{arm}_in",
-                         StraightLane(R([x, -arm_length]), R([x, -entry]), width=lane_width, speed_limit=speed_limit))
-        for i in range(outbound_lanes):
-            x = -(i + 0.5) * lane_width
-            net.add_lane(f"{arm}_out", f"{arm}_far",
-                         StraightLane(R([x, -entry]), R([x, -arm_length]), width=lane_width, speed_limit=speed_limit))
-        # Connectors from this arm's inbound lanes, built in the canonical frame then rotated.
-        straight_lanes = range(1, inbound_lanes) if (inbound_lanes > 1 and dedicated_left) else range(inbound_lanes)
-        for i in straight_lanes:
-            x = (i + 0.5) * lane_width
-            j = min(i, outbound_lanes - 1)
-            xo = (j + 0.5) * lane_width
-            net.add_lane(f"{arm}_in", f"{OPPOSITE[arm]}_out",
-                         StraightLane(R([x, -entry]), R([xo, entry]), width=lane_width, speed_limit=speed_limit))
-        # Left turn: innermost inbound lane -> innermost outbound lane of the left arm, via a quarter circle
-        # tangent to both (approach the box edge straight, then turn).
-        xl = 0.5 * lane_width
-        radius = entry + xl
-        # (highway-env's `clockwise` means increasing phase: its screen y axis points down)
-        left = CircularLane(R([-entry, -entry]), radius, angle + 0.0, angle + np.pi / 2, clockwise=True,
-                            width=lane_width, speed_limit=speed_limit)
-        net.add_lane(f"{arm}_in", f"{LEFT_OF[arm]}_out", left)
-        # Right turn: outermost inbound lane -> outermost outbound lane of the right arm.
-        xr = (inbound_lanes - 0.5) * lane_width
-        xro = (outbound_lanes - 0.5) * lane_width
-        radius_r = entry - xr
-        if radius_r > 1.0 and abs(xr - xro) < 1e-6:
-            right = CircularLane(R([entry, -entry]), radius_r, angle + np.pi, angle + np.pi / 2, clockwise=False,
-                                 width=lane_width, speed_limit=speed_limit)
-            net.add_lane(f"{arm}_in", f"{RIGHT_OF[arm]}_out", right)
-
+    """A lone signalised 4-way `Junction` centred at the origin, named "": the canonical south arm's inbound
+    lanes run north at x = (i + 0.5) * lane_width, its nodes are "s_far", "s_in", "s_out", its approach "s"."""
+    junction = Junction((0.0, 0.0), "", {arm: arm_length for arm in ARMS}, inbound_lanes, outbound_lanes,
+                        lane_width, dedicated_left)
     extent = arm_length + 10
-    roadmap = RoadMap.blank(-extent, extent, -extent, extent)
-    stop_lines, poles = {}, {}
-    road_half = (inbound_lanes + outbound_lanes) * lane_width / 2
-    xm = (inbound_lanes - outbound_lanes) * lane_width / 2  # roadway centre offset from the centre line
-    # Sidewalk strips overlap at the corners, which then stay sidewalk; roadway is painted on top.
-    for angle in ARMS.values():
-        R = _rot(angle)
-        _paint_strip(roadmap, R([xm, -extent]), R([xm, c + SIDEWALK_WIDTH]), road_half + SIDEWALK_WIDTH, Ground.SIDEWALK)
-    for angle in ARMS.values():
-        R = _rot(angle)
-        _paint_strip(roadmap, R([xm, -extent]), R([xm, -c]), road_half, Ground.ROAD)
-    roadmap.paint_polygon(np.array([[-c, -c], [c, -c], [c, c], [-c, c]]), Ground.ROAD)
-    for arm, angle in ARMS.items():
-        R = _rot(angle)
-        # centre line (solid) and lane dashes
-        _paint_strip(roadmap, R([0.0, -extent]), R([0.0, -entry]), 2 * MARK_WIDTH, Ground.LANE_MARK)
-        for i in range(1, inbound_lanes):
-            _paint_dashes(roadmap, R([i * lane_width, -extent]), R([i * lane_width, -entry]))
-        for i in range(1, outbound_lanes):
-            _paint_dashes(roadmap, R([-i * lane_width, -extent]), R([-i * lane_width, -entry]))
-        # zebra crosswalk across the whole arm between the box and the stop line
-        x_lo, x_hi = -outbound_lanes * lane_width, inbound_lanes * lane_width
-        for xz in np.arange(x_lo + 0.4, x_hi - 0.2, 1.0):
-            _paint_strip(roadmap, R([xz, -c - crosswalk]), R([xz, -c]), 0.25, Ground.CROSSWALK)
-        # stop line across the inbound lanes
-        _paint_strip(roadmap, R([0.1, -entry]), R([x_hi, -entry]), 0.25, Ground.STOP_LINE)
-        heading = angle + np.pi / 2
-        stop_lines[arm] = StopLine(arm, R([x_hi / 2, -entry]), heading, x_hi / 2)
-        # the signal for this approach stands at the far right corner, facing the approaching traffic
-        poles[arm] = (R([x_hi + 1.2, c + 1.0]), heading)
-    return Layout(net, roadmap, stop_lines, poles, lane_width=lane_width)
+    return junction_layout([junction], (-extent, extent, -extent, extent), speed_limit)

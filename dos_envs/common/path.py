@@ -65,6 +65,21 @@ class Path:
         i = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.seg_len) - 1)
         return self.points[i] + self.seg_dir[i] * (s - self.s[i])[..., None], self.seg_heading[i]
 
+    def maybe_near(self, points: np.ndarray, radius: float) -> np.ndarray:
+        """A cheap superset of the points (M, 2) within `radius` of the path: those in or next to a grid cell
+        that holds one of the path's points sampled every radius / 2 (a point within `radius` of the path is
+        within 1.25 radius of a sample, and the cells are that big). Culls long paths before a `project`."""
+        cell = 1.25 * radius
+
+        def cells(p: np.ndarray) -> np.ndarray:
+            ij = np.floor(p / cell).astype(np.int64)
+            return ij[:, 0] * 1_000_003 + ij[:, 1]
+
+        samples, _ = self.poses(np.r_[np.arange(0.0, self.length, radius / 2), self.length])
+        ring = np.array([[di, dj] for di in (-1, 0, 1) for dj in (-1, 0, 1)]) * cell
+        occupied = np.unique(cells((samples[None] + ring[:, None]).reshape(-1, 2)))
+        return np.isin(cells(np.asarray(points, dtype=np.float64)), occupied)
+
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Arc length and signed lateral offset (left +) of world points (M, 2) on the path."""
         s, lateral, _ = self.project_full(points)

@@ -101,6 +101,7 @@ class MovingActor:
     crashed: bool = False
     stopped_at_sign: set = field(default_factory=set)
     behaviour: Behaviour | None = None  # sets target_speed every step (dos_envs.common.behaviours)
+    leaves_at_end: bool = False  # leaves the world once past its path's end (town traffic driving out of view)
 
     @property
     def position(self) -> np.ndarray:
@@ -128,6 +129,7 @@ class TrafficSignal:
 
     plans: dict[str, list[tuple[LightState, float]]]
     offset: float = 0.0
+    offsets: dict[str, float] = field(default_factory=dict)  # per approach, where it differs from `offset`
 
     @classmethod
     def north_south_first(cls, green: float = 60.0, yellow: float = 3.0, all_red: float = 1.0,
@@ -143,12 +145,23 @@ class TrafficSignal:
             raise ValueError(f"green_at must be in [0, {ns_red}] s, got {green_at}")
         return cls({"s": ns, "n": ns, "e": ew, "w": ew}, offset=(cycle - green_at) % cycle)
 
+    @classmethod
+    def combine(cls, signals: dict[str, "TrafficSignal"]) -> "TrafficSignal":
+        """One signal for many junctions, each with its own plan: approach `a` of `signals[name]` becomes
+        approach `{name}{a}` (the approach names of a `Junction` called `name`)."""
+        plans, offsets = {}, {}
+        for name, signal in signals.items():
+            for approach, plan in signal.plans.items():
+                plans[name + approach] = plan
+                offsets[name + approach] = signal.offsets.get(approach, signal.offset)
+        return cls(plans, offsets=offsets)
+
     def state(self, approach: str, t: float) -> LightState:
         plan = self.plans.get(approach)
         if not plan:
             return LightState.NONE
         cycle = sum(d for _, d in plan)
-        tau = (t + self.offset) % cycle
+        tau = (t + self.offsets.get(approach, self.offset)) % cycle
         for state, d in plan:
             if tau < d:
                 return state
@@ -196,7 +209,7 @@ class World:
                                 size=LIGHT_POLE_SIZE, approach=approach)
 
     def add_stop_signs(self) -> None:
-        for approach in self.stop_sign_approaches:
+        for approach in sorted(self.stop_sign_approaches):  # a set's order changes between processes
             line = self.layout.stop_lines[approach]
             h = line.heading
             right = np.array([np.sin(h), -np.cos(h)])
@@ -254,44 +267,53 @@ class World:
 
     def _leader_gaps(self, drivers: list[MovingActor], rows: list[int], pos, hd, sp, size):
         """Bumper-to-bumper gap and along-path speed of the nearest obstacle in each driver's corridor ahead,
-        now or predicted (constant velocity) within 2 s. Batched over drivers: each corridor is its path
-        sampled every metre over the next LOOKAHEAD metres; `rows` are the drivers' rows in the arrays."""
+        now or predicted (constant velocity) within 2 s. Each corridor is the driver's path sampled every
+        metre over the next LOOKAHEAD metres; `rows` are the drivers' rows in the arrays. Only (driver,
+        obstacle) pairs that can meet are evaluated: an obstacle farther from the driver than the corridor's
+        reach plus its own 2 s of travel cannot be in it, so the cull changes no result (and keeps a town's
+        traffic from costing drivers x obstacles)."""
         offsets = np.arange(-2.0, LOOKAHEAD, 1.0)  # (K,)
         samples = [d.path.poses(d.s + offsets) for d in drivers]
         P = np.stack([p for p, _ in samples])  # (D, K, 2) corridor centre line
         H = np.stack([h for _, h in samples])  # (D, K)
         horizons = np.array([0.0, 1.0, 2.0])
-        vel = sp[:, None] * np.stack([np.cos(hd), np.sin(hd)], -1)
-        Q = (pos[None] + vel[None] * horizons[:, None, None]).reshape(-1, 2)  # (3M, 2), horizon-major
-        m = len(pos)
-        owner = np.tile(np.arange(m), len(horizons))  # row of each candidate point
-        t_q = np.repeat(horizons, m)
-        diff = Q[None, :, None, :] - P[:, None, :, :]  # (D, 3M, K, 2)
-        k = np.argmin((diff**2).sum(-1), axis=2)  # (D, 3M) nearest corridor sample
-        d_idx = np.arange(len(drivers))[:, None]
-        dk = diff[d_idx, np.arange(len(Q))[None], k]  # (D, 3M, 2)
-        hk = H[d_idx, k]
-        along = dk[..., 0] * np.cos(hk) + dk[..., 1] * np.sin(hk)
-        lat = -dk[..., 0] * np.sin(hk) + dk[..., 1] * np.cos(hk)
-        rel = hd[owner][None] - hk
-        L, W = size[owner, 0][None], size[owner, 1][None]
+        rows = np.asarray(rows)
+        reach = LOOKAHEAD + 15.0 + sp * horizons[-1]  # (M,) corridor length, its width and 2 s of travel
+        apart = np.linalg.norm(pos[rows][:, None] - pos[None], axis=-1)  # (D, M)
+        yields = np.array([d.yields for d in drivers])
+        di, mi = np.nonzero((apart < reach[None]) & (rows[:, None] != np.arange(len(pos))[None]) & yields[:, None])
+        gaps, lead_speeds = np.full(len(drivers), np.inf), np.zeros(len(drivers))
+        if len(di) == 0:
+            return gaps, lead_speeds
+        # candidate points: each pair's obstacle now and at 1 and 2 s, horizon-major (3N,)
+        di, mi = np.tile(di, len(horizons)), np.tile(mi, len(horizons))
+        t_q = np.repeat(horizons, len(di) // len(horizons))
+        Q = pos[mi] + sp[mi, None] * np.stack([np.cos(hd[mi]), np.sin(hd[mi])], -1) * t_q[:, None]  # (3N, 2)
+        diff = Q[:, None, :] - P[di]  # (3N, K, 2)
+        k = np.argmin((diff**2).sum(-1), axis=1)  # (3N,) nearest corridor sample
+        dk = diff[np.arange(len(Q)), k]  # (3N, 2)
+        hk = H[di, k]
+        along = dk[:, 0] * np.cos(hk) + dk[:, 1] * np.sin(hk)
+        lat = -dk[:, 0] * np.sin(hk) + dk[:, 1] * np.cos(hk)
+        rel = hd[mi] - hk
+        L, W = size[mi, 0], size[mi, 1]
         half_across = np.abs(L / 2 * np.sin(rel)) + np.abs(W / 2 * np.cos(rel))
         half_along = np.abs(L / 2 * np.cos(rel)) + np.abs(W / 2 * np.sin(rel))
-        own_len = np.array([d.size[0] for d in drivers])[:, None]
-        own_half_w = np.array([d.size[1] / 2 for d in drivers])[:, None]
-        own_speed = np.array([d.speed for d in drivers])[:, None]
+        own_len = np.array([d.size[0] for d in drivers])[di]
+        own_half_w = np.array([d.size[1] / 2 for d in drivers])[di]
+        own_speed = np.array([d.speed for d in drivers])[di]
         gap = offsets[k] + along - own_len / 2 - half_along
         inside = (np.abs(lat) < own_half_w + half_across + 0.3) & (np.abs(along) <= 0.75)
         # a predicted intrusion only matters if we would be there by then: compare with our own travel
-        reach = own_speed * t_q[None] + 5.0
-        ok = inside & (gap > -own_len / 2) & ((t_q[None] == 0) | (gap < reach))
-        ok &= owner[None] != np.asarray(rows)[:, None]
-        ok &= np.array([d.yields for d in drivers])[:, None]
+        ok = inside & (gap > -own_len / 2) & ((t_q == 0) | (gap < own_speed * t_q + 5.0))
         gap = np.where(ok, gap, np.inf)
-        best = np.argmin(gap, axis=1)
-        best_gap = gap[np.arange(len(drivers)), best]
-        lead_speed = np.where(t_q[best] == 0, sp[owner[best]] * np.cos(rel[np.arange(len(drivers)), best]), 0.0)
-        return np.maximum(best_gap, 0.0), np.maximum(lead_speed, 0.0)
+        # per driver, the smallest gap (the first of equal ones, in horizon-major order)
+        order = np.lexsort((np.arange(len(gap)), gap, di))
+        first = order[np.r_[True, di[order][1:] != di[order][:-1]]]
+        best = first[np.isfinite(gap[first])]
+        gaps[di[best]] = gap[best]
+        lead_speeds[di[best]] = np.where(t_q[best] == 0, sp[mi[best]] * np.cos(rel[best]), 0.0)
+        return np.maximum(gaps, 0.0), np.maximum(lead_speeds, 0.0)
 
     def _stop_gap(self, actor: MovingActor) -> float:
         """Gap to the first stop line this vehicle must stop at (red, catchable yellow, unserved stop sign)."""
@@ -354,6 +376,7 @@ class World:
         for a in self.moving:
             if not a.crashed:
                 a.s += a.speed * dt
+        self.moving = [a for a in self.moving if not (a.leaves_at_end and a.s - a.size[0] / 2 > a.path.length)]
         self.ego.act({"acceleration": float(acceleration), "steering": float(steering)})
         self.ego.step(dt)
         if self.ego.speed < 0:

@@ -34,8 +34,9 @@ class Episode:
 
     world: World
     free_speed: float  # the route's free-flow speed [m/s], sets the timeout and the expert's cruise speed
-    turn: str = "follow"  # command given near the route's junction: "left", "right", "straight" or "follow"
-    junction_s: float | None = None  # route s where the junction starts (None on a plain street)
+    # the route's junctions in order: (route s where the junction starts, the command given near it: "left",
+    # "right" or "straight"); none on a plain street
+    junctions: tuple[tuple[float, str], ...] = ()
 
 
 # The env config: every key's default, type and range (see dos_envs.common.schema). Ranges are wide but
@@ -93,6 +94,8 @@ class DOSEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     scenario: str = ""
     scenario_index: int = 0  # the paper's number (#1..#4), also seeds the case streams
+    case_option: str = "case"  # the reset option that picks a fixed case (DOS-Town's are its routes)
+    num_cases: int = NUM_CASES
 
     @classmethod
     def default_config(cls) -> dict:
@@ -120,13 +123,14 @@ class DOSEnv(gym.Env):
 
     def case_params(self, case: int) -> dict:
         """Parameters of fixed case `case` (0-24): a reserved random stream, stratified by the case index."""
-        if isinstance(case, bool) or not isinstance(case, (int, np.integer)) or not 0 <= case < NUM_CASES:
-            raise ValueError(f"case must be an integer in 0..{NUM_CASES - 1} (0-4 train, 5-24 eval), got {case!r}")
+        if isinstance(case, bool) or not isinstance(case, (int, np.integer)) or not 0 <= case < self.num_cases:
+            split = " (0-4 train, 5-24 eval)" if self.num_cases == NUM_CASES else ""
+            raise ValueError(f"{self.case_option} must be an integer in 0..{self.num_cases - 1}{split}, got {case!r}")
         return self.sample_params(np.random.default_rng([self.scenario_index, 0xCA5E, int(case)]), int(case))
 
     def procedural_params(self, seed: int) -> dict:
         """A procedural variant; resampled in the (measure-zero) event that it equals a fixed case."""
-        fixed = {_params_key(self.case_params(k)) for k in range(NUM_CASES)}
+        fixed = {_params_key(self.case_params(k)) for k in range(self.num_cases)}
         rng = np.random.default_rng([self.scenario_index, 0x5EED, seed])
         while True:
             params = self.sample_params(rng, None)
@@ -139,9 +143,9 @@ class DOSEnv(gym.Env):
         if options is not None and not isinstance(options, dict):
             raise ValueError(f"reset options must be a dict such as {{'case': 5}} (or None), got {options!r}")
         options = dict(options or {})
-        case = options.pop("case", None)
+        case = options.pop(self.case_option, None)
         if options:
-            raise ValueError(f"unknown reset option(s) {sorted(options)}; valid: ['case']")
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; valid: [{self.case_option!r}]")
         if case is not None:
             self.params = self.case_params(case)
         else:
@@ -262,12 +266,13 @@ class DOSEnv(gym.Env):
     # -- observation ------------------------------------------------------------------------------------
     def _navigation(self, scene) -> tuple[int, np.ndarray, float]:
         """Command index, target point in the ego frame, distance to the junction along the route."""
-        world, ep = self.episode.world, self.episode
+        world, junctions = self.episode.world, self.episode.junctions
         s = world.ego_s
-        to_junction = np.inf if ep.junction_s is None else ep.junction_s - s
-        command = "follow"
-        if ep.turn != "follow" and -30.0 < to_junction < self.config["command_distance"]:
-            command = ep.turn
+        # the junction the ego is in or comes to next (after the last one: the last one, behind it)
+        upcoming = [(js, t) for js, t in junctions if js - s > -30.0]
+        junction_s, turn = (upcoming or list(junctions[-1:]) or [(np.inf, "follow")])[0]
+        to_junction = junction_s - s
+        command = turn if -30.0 < to_junction < self.config["command_distance"] else "follow"
         target = self.route.position(min(s + self.config["target_lookahead"], self.route.length + 5.0))
         return COMMANDS.index(command), scene.to_ego_frame(target), float(to_junction)
 

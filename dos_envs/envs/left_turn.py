@@ -140,7 +140,7 @@ class LeftTurnEnv(DOSEnv):
         queue = p["beside"] * (CAR_SIZE[0] + 3.0)
         add_lane_traffic(world, beside, p["beside"], p["free_speed"], rng, first_s=stop_s - 0.5 - queue, truck_share=0.0,
                          gap_range=(1.5, 3.0), waiting=True)
-        return Episode(world, free_speed=p["free_speed"], turn="left", junction_s=stop_s)
+        return Episode(world, free_speed=p["free_speed"], junctions=((stop_s, "left"),))
 
     @staticmethod
     def _add_crossing_pedestrian(world: World, lw: float, clear_at: float, speed: float) -> None:

@@ -64,4 +64,4 @@ class RedLightRunnerEnv(DOSEnv):
         opposite = layout.path(("n_far", "n_in", 1), ("n_in", "s_out", 1), ("s_out", "s_far", 1))
         add_lane_traffic(world, opposite, p["oncoming"], p["oncoming_speed"], rng, first_s=10.0, truck_share=0.0)
         junction_s = layout.lane("s_far", "s_in", 1).length
-        return Episode(world, free_speed=p["free_speed"], turn="straight", junction_s=junction_s)
+        return Episode(world, free_speed=p["free_speed"], junctions=((junction_s, "straight"),))

@@ -95,7 +95,7 @@ def main(argv: list[str] | None = None) -> None:
         args.scenario = dos_envs.scenario_name(args.scenario)
     except ValueError as err:
         parser.error(str(err))
-    env_id = dos_envs.SCENARIOS[args.scenario][0]
+    env_id = dos_envs.env_id(args.scenario)
     agent = resolve_agent(args.agent).build()
     env = gym.make(env_id, config=agent.env_config)
     scenes, visible, entered = record_episode(env, agent, args.case)

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from dos_envs import EVAL_CASES, SCENARIOS, TRAIN_CASES, scenario_name
+from dos_envs import EVAL_CASES, SCENARIOS, TOWN, TRAIN_CASES, env_id, scenario_name, scenario_number
 from dos_envs.common.parallel import BACKENDS, imap_unordered
 from dos_envs.common.process import FolderError, exclusive_folder, run_command
 from dos_envs.rollout import Step, rollout
@@ -57,7 +57,8 @@ class Args:
 
     out: str = field(default="data", metadata={"help": "dataset root (shards/, index.jsonl, dataset.json)"})
     scenarios: str = field(default="all", metadata={
-        "help": f"'all' or a comma list of {', '.join(SCENARIOS)} (or env IDs: ParkedCars, dos/ParkedCars-v0)"})
+        "help": f"'all' or a comma list of {', '.join(SCENARIOS)} (or env IDs: ParkedCars, dos/ParkedCars-v0), "
+                f"or {TOWN} (procedural DOS-Town routes)"})
     episodes: int = field(default=10, metadata={"help": "procedural episodes per scenario (0 or more)"})
     cases: str = field(default="", metadata={"help": "'train' (cases 0-4) or a comma list of train cases"})
     case_repeats: int = field(default=1, metadata={"help": "episodes per train case (each with its own noise)"})
@@ -103,7 +104,7 @@ class EpisodeSpec:
 
     def seeds(self, base_seed: int) -> tuple[int, int]:
         """(environment seed, noise seed), a function of the spec and the base seed only."""
-        entropy = [base_seed, SCENARIOS[self.scenario][1], SOURCES.index(self.source), self.number, self.repeat]
+        entropy = [base_seed, scenario_number(self.scenario), SOURCES.index(self.source), self.number, self.repeat]
         env_seed, noise_seed = np.random.SeedSequence(entropy).generate_state(2)
         return int(env_seed >> 1), int(noise_seed)
 
@@ -118,7 +119,7 @@ class Job:
 def make_dos_env(scenario: str, config: dict[str, Any]):
     import gymnasium as gym
 
-    return gym.make(SCENARIOS[scenario][0], config=config)
+    return gym.make(env_id(scenario), config=config)
 
 
 class ArgumentError(ValueError):
@@ -150,9 +151,12 @@ def episode_specs(args: Args) -> list[EpisodeSpec]:
         names = list(SCENARIOS) if args.scenarios == "all" else [scenario_name(n) for n in args.scenarios.split(",")]
     except ValueError as err:
         raise ArgumentError(f"--scenarios: {err}") from None
+    cases = parse_cases(args.cases)
+    if cases and TOWN in names:  # its fixed routes are all the benchmark's
+        raise ArgumentError("--cases: DOS-Town's fixed routes are its evaluation routes; collect procedural town "
+                            "routes (--episodes, through the training towns) instead")
     specs = [EpisodeSpec(n, "procedural", i) for n in names for i in range(args.episodes)]
-    specs += [EpisodeSpec(n, "case", c, r) for n in names for c in parse_cases(args.cases)
-              for r in range(args.case_repeats)]
+    specs += [EpisodeSpec(n, "case", c, r) for n in names for c in cases for r in range(args.case_repeats)]
     return specs
 
 

@@ -1,0 +1,90 @@
+"""DOS-Town: long routes through a town (the paper's Town05 Long analogue), on the DOS world and rules.
+
+`dos/Town-v0`. `reset(options={"route": k})`, k in 0..9, drives the benchmark's route k through town 0;
+without a route the seed draws a procedural route through one of the training towns (seeds 1..TRAINING_TOWNS).
+Routes are 1-2 km with turns of every kind at signalised and all-way-stop junctions
+(`dos_envs.common.town`), among background traffic on routes of its own that obeys the same rules as the
+DOS scenarios' actors and leaves the town where its route ends. The observation, the views, the labels and
+the scoring are the DOS envs' own: route completion over the whole route, the per-km rates, the blocked
+and timeout rules.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from dos_envs import TOWN, TOWN_NUMBER
+from dos_envs.common.scene import ActorKind
+from dos_envs.common.town import BLOCK, Drive, Town
+from dos_envs.common.world import CAR_SIZE, TRUCK_SIZE, World
+from dos_envs.envs.base import DOSEnv, Episode
+
+NUM_ROUTES = 10
+TRAINING_TOWNS = 20
+ROUTE_LENGTH = (1000.0, 2000.0)  # [m]
+START_S = 10.0  # [m] the ego starts this far out of its first junction's box
+
+
+class TownEnv(DOSEnv):
+    scenario = TOWN
+    scenario_index = TOWN_NUMBER
+    case_option = "route"
+    num_cases = NUM_ROUTES
+
+    def sample_params(self, rng: np.random.Generator, case: int | None) -> dict:
+        town_seed = 0 if case is not None else int(rng.integers(1, TRAINING_TOWNS + 1))
+        town = Town.get(town_seed)
+        lo, hi = ROUTE_LENGTH
+        for _ in range(100):  # the walk counts whole blocks; the route ends part of the way along its last one
+            drive = town.random_drive(rng, lo + BLOCK, hi)
+            if lo <= town.path(drive)[0].length - START_S <= hi:
+                break
+        else:
+            raise RuntimeError(f"no route of {lo:.0f}-{hi:.0f} m found in town {town_seed}")
+        return {
+            "town_seed": town_seed,
+            "start": drive.start, "first_arm": drive.first_arm, "turns": drive.turns,
+            "free_speed": float(rng.uniform(10.0, 12.0)),
+            "vehicles": int(rng.integers(20, 30)),
+            "truck_share": float(rng.uniform(0.05, 0.15)),
+            "traffic_seed": int(rng.integers(2**31)),
+        }
+
+    def build(self, p: dict) -> Episode:
+        town = Town.get(p["town_seed"])
+        route, stops = town.path(Drive(tuple(p["start"]), p["first_arm"], tuple(p["turns"])))
+        world = World(town.layout, route, ego_s=START_S, ego_speed=0.8 * p["free_speed"],
+                      dt=1.0 / self.config["simulation_frequency"], signal=town.signal,
+                      stop_sign_approaches=town.stop_sign_approaches)
+        world.add_signal_poles()
+        world.add_stop_signs()
+        self._add_traffic(world, town, p)
+        return Episode(world, free_speed=p["free_speed"], junctions=tuple((float(s), turn) for s, turn, _ in stops))
+
+    @staticmethod
+    def _add_traffic(world: World, town: Town, p: dict) -> None:
+        """Background vehicles, each on a drive of its own from a random place on a block, at least 15 m
+        apart on a block and clear of the ego's start."""
+        rng = np.random.default_rng(p["traffic_seed"])
+        ego_block = (tuple(p["start"]), p["first_arm"])
+        taken: dict[tuple, list[float]] = {ego_block: [START_S]}
+        for _ in range(p["vehicles"]):
+            for _attempt in range(20):
+                node = town.nodes[int(rng.integers(len(town.nodes)))]
+                arms = town.arms_inside(node)
+                arm = arms[int(rng.integers(len(arms)))]
+                length = town.block_length(node, arm)
+                s0 = float(rng.uniform(5.0, length - 10.0))
+                gaps = taken.setdefault((node, arm), [])
+                clear = 40.0 if (node, arm) == ego_block else 15.0
+                if all(abs(s0 - other) > clear for other in gaps):
+                    gaps.append(s0)
+                    break
+            else:
+                continue
+            drive = town.random_drive(rng, 1500.0, start=(node, arm), end_fraction=1.0)
+            path, _ = town.path(drive)
+            truck = rng.random() < p["truck_share"]
+            size = TRUCK_SIZE if truck else CAR_SIZE
+            v = p["free_speed"] * float(rng.uniform(0.85, 1.05))
+            world.add_moving(kind=ActorKind.TRUCK if truck else ActorKind.CAR, path=path, s=s0, speed=v, size=size,
+                             target_speed=v, stop_points=world.stop_points_on(path), leaves_at_end=True)

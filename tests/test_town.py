@@ -1,0 +1,128 @@
+"""DOS-Town (dos_envs.envs.town, dos_envs.common.town): the API, the town's roads, routes, determinism and the
+expert on a whole route. All ten routes driven by the expert: `-m slow`."""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import dos_envs
+from dos_envs.common.town import BLOCK, COLS, ROWS, Town, junction_name
+from dos_envs.envs.town import NUM_ROUTES, ROUTE_LENGTH, TRAINING_TOWNS
+from dos_envs.rollout import rollout
+from experts.expert import PrivilegedExpert
+
+OFF = {"sensors": {"enabled": False}}
+
+
+def make(config: dict | None = None) -> gym.Env:
+    return gym.make(dos_envs.TOWN_ENV_ID, config=OFF if config is None else config)
+
+
+def test_check_env_with_the_default_sensors():
+    env = make({})
+    check_env(env.unwrapped, skip_render_check=True)
+
+
+def test_neighbouring_junctions_meet_end_to_end():
+    layout = Town.get(0).layout
+    for r in range(ROWS):
+        for c in range(COLS - 1):  # eastbound: (r, c)'s east arm out -> (r, c+1)'s west arm in
+            a, b = junction_name((r, c)), junction_name((r, c + 1))
+            out_end = layout.lane(f"{a}e_out", f"{a}e_far", 0).position(layout.lane(f"{a}e_out", f"{a}e_far", 0).length, 0)
+            in_start = layout.lane(f"{b}w_far", f"{b}w_in", 0).position(0.0, 0.0)
+            assert np.allclose(out_end, in_start) and np.isclose(out_end[0], (c + 0.5) * BLOCK)
+
+
+def test_the_benchmark_routes_are_long_with_turns_of_every_kind():
+    env = make().unwrapped
+    turns = set()
+    for k in range(NUM_ROUTES):
+        env.reset(options={"route": k})
+        assert env.params["town_seed"] == 0
+        assert ROUTE_LENGTH[0] <= env.route_length <= ROUTE_LENGTH[1]
+        turns |= {turn for _, turn in env.episode.junctions}
+        assert len(env.episode.world.ego_stop_points) == len(env.episode.junctions)  # a stop line at every one
+    assert turns == {"left", "right", "straight"}
+
+
+def test_a_route_and_a_seed_give_the_same_episode():
+    env = make().unwrapped
+
+    def trace(**reset):
+        env.reset(**reset)
+        out = []
+        for _ in range(30):
+            _, _, _, _, info = env.step(np.array([0.3, 0.0], np.float32))
+            scene = info["privileged"].scene
+            out.append(np.r_[scene.ego_position, scene.actors.position.ravel()])
+        return np.concatenate(out)
+
+    assert np.array_equal(trace(options={"route": 3}), trace(options={"route": 3}))
+    assert np.array_equal(trace(seed=7), trace(seed=7))
+    env.reset(seed=7)
+    assert 1 <= env.params["town_seed"] <= TRAINING_TOWNS  # procedural routes run through the training towns
+
+
+def test_a_route_is_the_same_in_another_process():
+    """Actor ids and order too: nothing may depend on Python's per-process string hashing (the set of
+    stop-sign approaches once did)."""
+    code = (
+        "import hashlib, numpy as np, gymnasium as gym, dos_envs\n"
+        "env = gym.make('dos/Town-v0', config={'sensors': {'enabled': False}})\n"
+        "obs, info = env.reset(options={'route': 2})\n"
+        "a = info['privileged'].scene.actors\n"
+        "print(hashlib.sha1(np.r_[a.id, a.position.ravel()].tobytes()).hexdigest())\n"
+    )
+    digests = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                              env={**os.environ, "PYTHONHASHSEED": seed}).stdout for seed in ("1", "2")}
+    assert len(digests) == 1 and len(digests.pop()) > 0
+
+
+def test_bad_route_options_name_the_problem():
+    env = make()
+    with pytest.raises(ValueError, match=r"route must be an integer in 0\.\.9"):
+        env.reset(options={"route": NUM_ROUTES})
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['case'\]; valid: \['route'\]"):
+        env.reset(options={"case": 1})
+
+
+def test_signals_and_stop_signs_stand_at_the_town_s_junctions():
+    town = Town.get(0)
+    env = make().unwrapped
+    env.reset(options={"route": 0})
+    world = env.episode.world
+    for node in town.nodes:
+        for approach in town.approaches(node):
+            assert (approach in world.stop_sign_approaches) != town.signalised[node]
+            assert (world.light_id(approach) is not None) == town.signalised[node]
+
+
+def _drive_expert(route: int) -> dict:
+    return rollout(make(), PrivilegedExpert(), case=route).info["metrics"]
+
+
+def test_the_expert_drives_a_whole_route():
+    m = _drive_expert(4)  # one of the routes it drives without a slow segment (design §10)
+    assert m["termination"] == "route_completed" and m["success"] and m["driving_score"] == 100.0
+
+
+@pytest.mark.slow
+def test_the_expert_drives_every_route():
+    """The issue's target: the expert completes every route, with DS >= 95 over the ten."""
+    metrics = [_drive_expert(route) for route in range(NUM_ROUTES)]
+    assert all(m["termination"] == "route_completed" for m in metrics)
+    assert np.mean([m["driving_score"] for m in metrics]) >= 95.0
+
+
+def test_the_collector_refuses_the_town_s_evaluation_routes():
+    from experts.dataset.collect import Args, ArgumentError, episode_specs
+
+    with pytest.raises(ArgumentError, match="DOS-Town's fixed routes are its evaluation routes"):
+        episode_specs(Args(scenarios="town", cases="train"))
+    assert {s.scenario for s in episode_specs(Args(scenarios="town", episodes=2))} == {"town"}
