@@ -23,6 +23,7 @@ HORIZON = 4.0  # [s] a vehicle crossing the route this far ahead in time is acte
 # [m] a vehicle farther than this from where its path crosses the route is not yet on its way across it (a
 # town vehicle's path may cross the route again far along it)
 CROSSING_APPROACH = 100.0
+CROSSING_CULL = 15.0  # [m] generous beside any actor's reach: the cull only skips points that cannot cross
 
 
 @dataclass
@@ -316,7 +317,7 @@ def _crossings(actor: MovingActor, route: Path, clearance: float = 0.5) -> list[
     angle (paths along the route, e.g. the lane beside it, do not cross it): the first such point of each
     crossing, 20 m or more apart along the path (a town vehicle's path may cross the route at several junctions)."""
     reach = (actor.size[1] + 1.9) / 2 + clearance
-    candidates = np.nonzero(route.maybe_near(actor.path.points, 10.0 + reach))[0]  # long town paths: cull first
+    candidates = np.nonzero(route.maybe_near(actor.path.points, CROSSING_CULL))[0]  # long town paths: cull first
     s_route, lat = route.project(actor.path.points[candidates])
     near = (np.abs(lat) < reach) & (s_route > 0.0) & (s_route < route.length)
     out: list[_Crossing] = []

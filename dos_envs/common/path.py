@@ -24,6 +24,7 @@ class Path:
         self.length = float(self.s[-1])
         self.seg_heading = np.arctan2(self.seg_dir[:, 1], self.seg_dir[:, 0])
         self._s_list = self.s.tolist()  # scalar look-ups via bisect are much cheaper than numpy calls
+        self._occupied: dict[float, np.ndarray] = {}  # maybe_near's grid cells, per radius
 
     def __eq__(self, other) -> bool:
         return isinstance(other, Path) and np.array_equal(self.points, other.points)
@@ -75,9 +76,11 @@ class Path:
             ij = np.floor(p / cell).astype(np.int64)
             return ij[:, 0] * 1_000_003 + ij[:, 1]
 
-        samples, _ = self.poses(np.r_[np.arange(0.0, self.length, radius / 2), self.length])
-        ring = np.array([[di, dj] for di in (-1, 0, 1) for dj in (-1, 0, 1)]) * cell
-        occupied = np.unique(cells((samples[None] + ring[:, None]).reshape(-1, 2)))
+        occupied = self._occupied.get(radius)
+        if occupied is None:  # once per radius: the path never changes
+            samples, _ = self.poses(np.r_[np.arange(0.0, self.length, radius / 2), self.length])
+            ring = np.array([[di, dj] for di in (-1, 0, 1) for dj in (-1, 0, 1)]) * cell
+            occupied = self._occupied[radius] = np.unique(cells((samples[None] + ring[:, None]).reshape(-1, 2)))
         return np.isin(cells(np.asarray(points, dtype=np.float64)), occupied)
 
     def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

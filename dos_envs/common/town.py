@@ -138,9 +138,9 @@ class Town:
             node, arm = next_node, leave
         return out
 
-    def path(self, drive: Drive) -> tuple[Path, list[tuple[float, str, str]]]:
+    def path(self, drive: Drive) -> tuple[Path, list[tuple[float, str]]]:
         """The drive's path, ending `end_fraction` along its last block, and per junction it turns at: the
-        path s of its stop line, the turn and the approach."""
+        path s of its stop line and the turn."""
         ids = self.lanes(drive)
         path = self.layout.path(*ids)
         stops, s = [], 0.0
@@ -150,7 +150,7 @@ class Town:
             if end.endswith("_in"):  # an inbound lane ends at the stop line
                 turn = next(turns, None)
                 if turn is not None:
-                    stops.append((s, turn, start[: -len("_far")]))
+                    stops.append((s, turn))
         last = self.layout.lane(*ids[-1]).length + self.layout.lane(*ids[-2]).length
         keep = path.s <= path.length - (1.0 - drive.end_fraction) * last
         return Path(path.points[keep]), stops

@@ -373,10 +373,13 @@ class World:
                 if stop < gap:
                     gap, lead_v = stop, 0.0
                 a.speed = max(a.speed + self._idm(a, gap, lead_v) * dt, 0.0)
+        left = False
         for a in self.moving:
             if not a.crashed:
                 a.s += a.speed * dt
-        self.moving = [a for a in self.moving if not (a.leaves_at_end and a.s - a.size[0] / 2 > a.path.length)]
+                left |= a.leaves_at_end and a.s - a.size[0] / 2 > a.path.length
+        if left:
+            self.moving = [a for a in self.moving if not (a.leaves_at_end and a.s - a.size[0] / 2 > a.path.length)]
         self.ego.act({"acceleration": float(acceleration), "steering": float(steering)})
         self.ego.step(dt)
         if self.ego.speed < 0:

@@ -58,7 +58,7 @@ class TownEnv(DOSEnv):
         world.add_signal_poles()
         world.add_stop_signs()
         self._add_traffic(world, town, p)
-        return Episode(world, free_speed=p["free_speed"], junctions=tuple((float(s), turn) for s, turn, _ in stops))
+        return Episode(world, free_speed=p["free_speed"], junctions=tuple((float(s), turn) for s, turn in stops))
 
     @staticmethod
     def _add_traffic(world: World, town: Town, p: dict) -> None:
