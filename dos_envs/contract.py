@@ -27,6 +27,9 @@ MEASUREMENT_KEYS: tuple[str, ...] = ("speed", "command", "target_point")
 # by it (dos_envs.criteria): planned braking, comfortable cornering, and how close to the route's centre line
 # a pedestrian stands in or at the roadway.
 COMFORT_DECEL = 3.0  # [m/s^2]
+# [m/s^2] toward a stop line it must stop at (a red light, a stop sign), a careful driver eases off early,
+# from v^2 / (2 * LINE_EASE_DECEL) + 10 m, rather than braking late at COMFORT_DECEL
+LINE_EASE_DECEL = 1.0
 LATERAL_ACCEL = 2.5  # [m/s^2]
 PEDESTRIAN_LATERAL = 4.5  # [m]
 

@@ -17,7 +17,7 @@ from dos_envs.common.metrics import Event
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, Ground, LightState
 from dos_envs.common.world import MovingActor, World
-from dos_envs.contract import COMFORT_DECEL, LATERAL_ACCEL, PEDESTRIAN_LATERAL
+from dos_envs.contract import COMFORT_DECEL, LATERAL_ACCEL, LINE_EASE_DECEL, PEDESTRIAN_LATERAL
 
 HORIZON = 4.0  # [s] a vehicle crossing the route this far ahead in time is acted on
 # [m] a vehicle farther than this from where its path crosses the route is not yet on its way across it (a
@@ -206,10 +206,11 @@ class MinimumSpeed(Criterion):
     advance) and, after the ego was held, rising from the ego's speed at `launch_accel`. A step counts as
     `min(ego speed, reference)` against the reference, so speeding in one place buys nothing elsewhere. Steps
     where the ego is *held* are left out and restart the reference from the ego's speed: a stop line it must
-    stop at (red or yellow light, a stop sign not yet stood at); a vehicle ahead in its lane; a moving
-    vehicle on its way across the route ahead (within HORIZON seconds at the free-flow speed); a pedestrian
-    in or beside the roadway ahead (within PEDESTRIAN_LATERAL of the route) — each within the distance at
-    which a careful driver acts on it (at least the braking distance from the free-flow speed at
+    stop at (red or yellow light, a stop sign not yet stood at), from where a careful driver eases off toward it
+    (the free-flow speed's stopping distance at LINE_EASE_DECEL, plus 10 m); a vehicle ahead in its lane; a
+    moving vehicle on its way across the route ahead (within HORIZON seconds at the free-flow speed); a
+    pedestrian in or beside the roadway ahead (within PEDESTRIAN_LATERAL of the route) — each within the
+    distance at which a careful driver acts on it (at least the braking distance from the free-flow speed at
     COMFORT_DECEL, plus 10 m) — and for `grace` seconds after a hold, the time a careful driver takes to make
     sure the hazard has passed before it goes on. When a segment ends (or the route ends) with at least
     `segment / 4` metres of reference in it, a ratio below `ratio` is a "min_speed" infraction with that ratio
@@ -221,6 +222,7 @@ class MinimumSpeed(Criterion):
         self.route, self.free_speed, self.stop_sign = route, free_speed, stop_sign
         self.segment_length, self.ratio, self.launch_accel, self.grace = segment, ratio, launch_accel, grace
         self.reach = free_speed**2 / (2 * COMFORT_DECEL) + 10.0  # where a careful driver starts acting
+        self.line_reach = free_speed**2 / (2 * LINE_EASE_DECEL) + 10.0
         self.vehicle_reach = max(self.reach, HORIZON * free_speed)
         self._held_until = -np.inf  # the end of the last hold plus the grace time
         self.profile = free_flow_profile(route, free_speed)
@@ -264,7 +266,7 @@ class MinimumSpeed(Criterion):
         v = ego.speed
         for s_line, approach in world.ego_stop_points:
             d = s_line - tick.front
-            if -0.5 <= d <= self.reach:
+            if -0.5 <= d <= self.line_reach:
                 state = world.light_state(approach)
                 sign = approach in world.stop_sign_approaches and not self.stop_sign.stopped_at(approach)
                 if sign or state == LightState.RED or (state == LightState.YELLOW and d > v * v / (2 * COMFORT_DECEL)):

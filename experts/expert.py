@@ -18,12 +18,12 @@ from dos_envs.agent import Agent
 from dos_envs.common.geometry import box_corners, boxes_overlap
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, LightState, Scene
-from dos_envs.contract import (COMFORT_DECEL, EGO_LENGTH, EGO_WIDTH, LATERAL_ACCEL, MAX_DECELERATION,
-                               PEDESTRIAN_LATERAL, controls_to_action)
+from dos_envs.contract import (COMFORT_DECEL, EGO_LENGTH, EGO_WIDTH, LATERAL_ACCEL, LINE_EASE_DECEL,
+                               MAX_DECELERATION, PEDESTRIAN_LATERAL, controls_to_action)
 from dos_envs.views import PerceptionView, PrivilegedView
 
 HORIZON = np.arange(0.0, 4.01, 0.25)  # roll-out times [s]
-CANDIDATE_ACCELS = np.array([2.0, 1.0, 0.0, -1.0, -2.0, -3.0, -4.5, -6.0, -8.0])  # [m/s^2]
+CANDIDATE_ACCELS = np.array([2.0, 1.0, 0.5, 0.0, -1.0, -2.0, -3.0, -4.5, -6.0, -8.0])  # [m/s^2]
 PASS_SPEED = 4.0  # [m/s] from which the ego stops within about a metre
 # [m/s^2] a moving vehicle is also predicted speeding up at this rate (a car approaching a junction may
 # well do so), so that the ego does not enter a conflict it could clear only if the car keeps its speed
@@ -111,7 +111,7 @@ class RuleAgent(Agent):
             must_stop = must_stop or not self._stopped_at_sign
         else:  # past it (the view shows a sign only within 30 m of its line): the next sign is a new one
             self._stopped_at_sign = False
-        if not must_stop or d < -0.5 or d > v * v / 2.0 + 10.0:  # no stop needed, passed, or still far
+        if not must_stop or d < -0.5 or d > v * v / (2 * LINE_EASE_DECEL) + 10.0:  # no stop needed, passed, or still far
             return np.inf
         if d <= 0.3:
             return -MAX_DECELERATION
