@@ -280,7 +280,8 @@ class MinimumSpeed(Criterion):
             on_its_way = c.actor_s - CROSSING_APPROACH <= a.s and a.s - a.size[0] / 2 <= clear
             if -ego.LENGTH <= c.route_s - tick.front <= self.vehicle_reach and on_its_way:
                 return True
-        present = world.present()
+        # the pedestrians and leaders that can hold the ego are within reach of it (and within 20 m of the route)
+        present = world.present_near(max(self.reach, 2.0 * max(v, self.v_ref) + 5.0) + 20.0)
         return self._pedestrian_near(present, tick.front) or self._leader(world, present, ego_s, v)
 
     def _pedestrian_near(self, present: list[MovingActor], front: float) -> bool:
@@ -292,13 +293,15 @@ class MinimumSpeed(Criterion):
         return bool(((np.abs(lat) < PEDESTRIAN_LATERAL) & (s - front > -1.0) & (s - front < self.reach)).any())
 
     def _leader(self, world: World, present: list[MovingActor], ego_s: float, v: float) -> bool:
-        """A vehicle ahead in the ego's lane within two seconds' headway (and 5 m) sets the pace."""
+        """A vehicle ahead in the ego's lane (any part of it: one pulling into the lane counts) within two
+        seconds' headway (and 5 m) sets the pace."""
         vehicles = [a for a in present if a.kind in (ActorKind.CAR, ActorKind.TRUCK)]
         if not vehicles:
             return False
         s, lat = self.route.project(np.array([a.position for a in vehicles]))
-        gap = s - ego_s - np.array([a.size[0] for a in vehicles]) / 2 - world.ego.LENGTH / 2
-        in_lane = (np.abs(lat) < 1.5) & (gap > -1.0) & (gap < 2.0 * max(v, self.v_ref) + 5.0)
+        size = np.array([a.size[:2] for a in vehicles])
+        gap = s - ego_s - size[:, 0] / 2 - world.ego.LENGTH / 2
+        in_lane = (np.abs(lat) < 1.5 + size[:, 1] / 2) & (gap > -1.0) & (gap < 2.0 * max(v, self.v_ref) + 5.0)
         return bool(in_lane.any())
 
 

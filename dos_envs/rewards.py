@@ -112,7 +112,7 @@ class Reward:
             catchable = d > world.ego.speed**2 / (2 * COMFORT_DECEL)
             if sign or state == LightState.RED or (state == LightState.YELLOW and catchable):
                 v = min(v, _stopping_speed(d - 0.5))
-        actors = world.present()  # a hit vehicle stands where it was hit: still in the way
+        actors = world.present_near(60.0)  # all that is within 40 m ahead; a hit vehicle stands where it was hit
         if actors:
             s, lat = self.route.project(np.array([a.position for a in actors]))
             ahead, lat = s - ego_s, np.abs(lat)

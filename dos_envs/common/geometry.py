@@ -1,7 +1,28 @@
 """Small vectorised geometry helpers shared by the simulator, sensors, labels and rendering."""
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
+
+
+@dataclass(frozen=True)
+class Frame:
+    """A local frame placed in the world: local points are rotated by `angle`, then moved to `origin`. The
+    identity frame maps every point to itself bit for bit."""
+
+    origin: tuple[float, float] = (0.0, 0.0)
+    angle: float = 0.0
+
+    def point(self, p) -> np.ndarray:
+        c, s = np.cos(self.angle), np.sin(self.angle)
+        return np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]]) + np.asarray(self.origin, float)
+
+    def local(self, p) -> np.ndarray:
+        """The inverse of `point`: a world point in the frame."""
+        c, s = np.cos(self.angle), np.sin(self.angle)
+        d = np.asarray(p, float) - np.asarray(self.origin, float)
+        return np.array([c * d[0] + s * d[1], -s * d[0] + c * d[1]])
 
 
 def box_corners(position: np.ndarray, heading: np.ndarray, length: np.ndarray, width: np.ndarray) -> np.ndarray:

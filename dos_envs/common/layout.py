@@ -13,6 +13,7 @@ import numpy as np
 from highway_env.road.lane import AbstractLane, CircularLane, LineType, StraightLane
 from highway_env.road.road import RoadNetwork
 
+from dos_envs.common.geometry import Frame
 from dos_envs.common.path import Path
 from dos_envs.common.scene import Ground, RoadMap
 
@@ -123,11 +124,6 @@ RIGHT_OF = {v: k for k, v in LEFT_OF.items()}
 OPPOSITE = {"s": "n", "n": "s", "e": "w", "w": "e"}
 
 
-def _rot(angle: float):
-    c, s = np.cos(angle), np.sin(angle)
-    return lambda p: np.array([c * p[0] - s * p[1], s * p[0] + c * p[1]])
-
-
 @dataclass
 class Junction:
     """One 4-way junction, centred at `centre`, right-hand traffic.
@@ -150,6 +146,8 @@ class Junction:
     # [m] the signal poles stand this far past the box's edge, at the far right corner; past the crosswalk in
     # a small junction, whose tight right turns would otherwise sweep the corner where they stand
     pole_setback: float = 1.0
+    parking_width: float = 0.0  # [m] a parking lane along both curbs of every arm (0: none)
+    parking_setback: float = 12.0  # [m] the parking lanes end this far before the stop lines
 
     @property
     def box_half(self) -> float:
@@ -163,8 +161,12 @@ class Junction:
 
     def _frame(self, arm: str):
         """Maps the canonical south arm's coordinates onto `arm`, at the junction's place."""
-        rotate, centre = _rot(ARMS[arm]), np.asarray(self.centre, float)
-        return lambda p: rotate(p) + centre
+        return Frame(self.centre, ARMS[arm]).point
+
+    @property
+    def parking_start(self) -> float:
+        """Distance from the centre to where the parking lanes begin."""
+        return self.entry + self.parking_setback
 
     def _extent(self, arm: str) -> float:
         return self.arm_lengths[arm] + (10.0 if arm in self.dead_ends else 0.0)
@@ -214,6 +216,9 @@ class Junction:
             R = self._frame(arm)
             _paint_strip(roadmap, R([xm, -self._extent(arm)]), R([xm, self.box_half + SIDEWALK_WIDTH]),
                          road_half + SIDEWALK_WIDTH, Ground.SIDEWALK)
+            if self.parking_width:  # the curbs step out by the parking lanes
+                _paint_strip(roadmap, R([xm, -self._extent(arm)]), R([xm, -self.parking_start]),
+                             road_half + self.parking_width + SIDEWALK_WIDTH, Ground.SIDEWALK)
 
     def paint_roadway(self, roadmap: RoadMap) -> None:
         road_half, xm = self._cross_section()
@@ -221,6 +226,12 @@ class Junction:
         for arm in ARMS:
             R = self._frame(arm)
             _paint_strip(roadmap, R([xm, -self._extent(arm)]), R([xm, -c]), road_half, Ground.ROAD)
+            if self.parking_width:
+                x_in = self.inbound_lanes * self.lane_width + self.parking_width / 2
+                x_out = -(self.outbound_lanes * self.lane_width + self.parking_width / 2)
+                for x in (x_in, x_out):
+                    _paint_strip(roadmap, R([x, -self._extent(arm)]), R([x, -self.parking_start]),
+                                 self.parking_width / 2, Ground.PARKING)
         roadmap.paint_polygon(np.array([[-c, -c], [c, -c], [c, c], [-c, c]]) + np.asarray(self.centre, float), Ground.ROAD)
 
     def paint_markings(self, roadmap: RoadMap, stop_lines: dict[str, StopLine],
@@ -230,6 +241,9 @@ class Junction:
         for arm, angle in ARMS.items():
             R, extent = self._frame(arm), self._extent(arm)
             _paint_strip(roadmap, R([0.0, -extent]), R([0.0, -entry]), 2 * MARK_WIDTH, Ground.LANE_MARK)  # centre line
+            if self.parking_width:  # the parking lanes' edges
+                for x in (self.inbound_lanes * lw, -self.outbound_lanes * lw):
+                    _paint_strip(roadmap, R([x, -extent]), R([x, -self.parking_start]), MARK_WIDTH, Ground.LANE_MARK)
             for i in range(1, self.inbound_lanes):
                 _paint_dashes(roadmap, R([i * lw, -extent]), R([i * lw, -entry]))
             for i in range(1, self.outbound_lanes):

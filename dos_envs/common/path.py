@@ -88,6 +88,13 @@ class Path:
         s, lateral, _ = self.project_full(points)
         return s, lateral
 
+    def crossing(self, other: "Path") -> tuple[float, float]:
+        """Arc lengths on this path and on `other` where they come closest (their crossing point), on `other`
+        itself (not on its straight extensions beyond its ends, which a long route may well cross)."""
+        s_other, lat = other.project(self.points)
+        k = int(np.argmin(np.where((s_other >= 0.0) & (s_other <= other.length), np.abs(lat), np.inf)))
+        return float(self.s[k]), float(s_other[k])
+
     def project_full(self, points: np.ndarray, s_from: float | None = None,
                      s_to: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Like `project`, plus the path heading at each projection; optionally only onto [s_from, s_to]

@@ -1,9 +1,10 @@
 """DOS-Town's road network: a grid of junctions fixed by a seed, and the paths that drive through it.
 
-The town is `ROWS` x `COLS` junctions, `BLOCK` metres apart, joined by two-lane roads (one lane each way);
-the arms at the town's border are dead ends `EDGE` metres long, roads leading out of town. Each junction is
-signalised (its own fixed-time plan and offset) or an all-way stop, drawn from the town's seed. Junction
-(r, c) lies at (c * BLOCK, r * BLOCK): rows run south to north, columns west to east.
+The town is `ROWS` x `COLS` junctions, `BLOCK` metres apart, joined by two-lane roads (one lane each way)
+with a parking lane along each curb that ends short of the junctions; the arms at the town's border are dead
+ends `EDGE` metres long, roads leading out of town. Each junction is signalised (its own fixed-time plan and
+offset) or an all-way stop, drawn from the town's seed. Junction (r, c) lies at (c * BLOCK, r * BLOCK): rows
+run south to north, columns west to east.
 
 A path through the town is a `Drive`: it leaves junction `start` by arm `first_arm` and turns at each
 junction it reaches as `turns` says. Drives never visit a junction twice and never use the dead ends, so
@@ -18,6 +19,7 @@ import numpy as np
 
 from dos_envs.common.layout import (ARMS, CROSSWALK_DEPTH, LEFT_OF, OPPOSITE, RIGHT_OF, Junction, Layout,
                                     junction_layout)
+from dos_envs.common.geometry import Frame
 from dos_envs.common.path import Path
 from dos_envs.common.world import TrafficSignal
 
@@ -25,6 +27,8 @@ ROWS, COLS = 4, 5
 BLOCK = 180.0  # [m] between junction centres
 EDGE = 60.0  # [m] the dead-end arms at the border
 LANE_WIDTH = 3.5
+PARKING_WIDTH = 2.4  # [m] the parking lanes along every block's curbs
+CURB_Y = -(LANE_WIDTH + PARKING_WIDTH / 2)  # a parking lane's centre in its traffic's street frame (Curb)
 SIGNAL_SHARE = 0.7  # of the junctions; the others are all-way stops
 # [s] each signalised junction's two greens; short, so that no red outlasts the benchmark's 25 s blocked rule
 GREEN_RANGE = (10.0, 16.0)
@@ -66,6 +70,19 @@ class Drive:
         return out
 
 
+@dataclass(frozen=True)
+class Curb:
+    """One parking lane, in the street frame of the traffic beside it (`frame`: x along its direction of
+    travel, y to its left, the centre line at y = 0): its centre at y = `y` from x0 to x1. `block` is the
+    (junction, arm) that traffic leaves by (None on a dead end's inbound side, which leads into town)."""
+
+    frame: Frame
+    y: float
+    x0: float
+    x1: float
+    block: tuple[Node, str] | None
+
+
 def _neighbour(node: Node, arm: str) -> Node:
     dr, dc = STEP[arm]
     return node[0] + dr, node[1] + dc
@@ -97,9 +114,11 @@ class Town:
         for node in self.nodes:
             dead = frozenset(arm for arm in ARMS if not _inside(_neighbour(node, arm)))
             lengths = {arm: EDGE if arm in dead else BLOCK / 2 for arm in ARMS}
-            junctions.append(Junction((node[1] * BLOCK, node[0] * BLOCK), junction_name(node), lengths, 1, 1,
+            junctions.append(Junction(self.centre(node), junction_name(node), lengths, 1, 1,
                                       LANE_WIDTH, dedicated_left=False, dead_ends=dead,
-                                      pole_setback=CROSSWALK_DEPTH + 1.0))
+                                      pole_setback=CROSSWALK_DEPTH + 1.0, parking_width=PARKING_WIDTH))
+        self.parking_start = junctions[0].parking_start  # [m] from a junction's centre
+        self.curbs = self._curbs()
         margin = EDGE + 15.0
         bounds = (-margin, (COLS - 1) * BLOCK + margin, -margin, (ROWS - 1) * BLOCK + margin)
         self.layout: Layout = junction_layout(junctions, bounds)
@@ -108,6 +127,27 @@ class Town:
     @lru_cache(maxsize=4)
     def get(seed: int) -> "Town":
         return Town(seed)
+
+    @staticmethod
+    def centre(node: Node) -> tuple[float, float]:
+        return node[1] * BLOCK, node[0] * BLOCK
+
+    def inbound_frame(self, node: Node, arm: str) -> Frame:
+        """The street frame of traffic coming into `node` by `arm` (the junction's centre at x = 0)."""
+        return Frame(self.centre(node), ARMS[arm] + np.pi / 2)
+
+    def _curbs(self) -> list[Curb]:
+        """Every parking lane: on each block the right curb of each direction, from `parking_start` past one
+        junction to `parking_start` before the next (or the dead end's end)."""
+        start, out = self.parking_start, []
+        for node in self.nodes:
+            for arm in ARMS:
+                inside = _inside(_neighbour(node, arm))
+                out.append(Curb(Frame(self.centre(node), ARMS[arm] - np.pi / 2), CURB_Y, start,
+                                BLOCK - start if inside else EDGE, (node, arm)))
+                if not inside:
+                    out.append(Curb(self.inbound_frame(node, arm), CURB_Y, -EDGE, -start, None))
+        return out
 
     def approaches(self, node: Node) -> list[str]:
         return [junction_name(node) + arm for arm in ARMS]

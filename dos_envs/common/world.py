@@ -8,7 +8,8 @@ Scripted actors start on a `Trigger`, as DOS's scenario_runner scenarios do.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from highway_env.road.road import Road
@@ -43,6 +44,7 @@ class Trigger:
     time: float
     distance: float = 8.0
     clock: float = np.inf
+    green_for: str | None = None  # fires only while this approach's light is green (the ego's, for a runner)
     fired_at: float | None = None
 
     @classmethod
@@ -55,8 +57,10 @@ class Trigger:
         """A trigger that fires at a fixed episode time (actors timed against a signal plan)."""
         return cls(route_s=np.inf, time=-1.0, distance=-np.inf, clock=clock)
 
-    def update(self, ego_s: float, ego_speed: float, ego_accel: float, now: float) -> bool:
-        if self.fired_at is None:
+    def update(self, ego_s: float, ego_speed: float, ego_accel: float, now: float,
+               light: LightState | None = None) -> bool:
+        """`light`: the state of `green_for`'s light now, when it has one."""
+        if self.fired_at is None and (self.green_for is None or light == LightState.GREEN):
             gap = self.route_s - ego_s
             if now >= self.clock - 1e-9 or gap <= self.distance or arrival_time(gap, ego_speed, ego_accel) <= self.time:
                 self.fired_at = now
@@ -102,14 +106,22 @@ class MovingActor:
     stopped_at_sign: set = field(default_factory=set)
     behaviour: Behaviour | None = None  # sets target_speed every step (dos_envs.common.behaviours)
     leaves_at_end: bool = False  # leaves the world once past its path's end (town traffic driving out of view)
+    blind_until_s: float = -np.inf  # [m] before this path s it yields to nobody (a car pulling out into traffic)
+
+    _pose_at: tuple = field(default=(None, None, None), repr=False, compare=False)  # (s, position, heading)
+
+    def _pose(self) -> tuple:
+        if self._pose_at[0] != self.s:  # many readers per step: the path lookup once per move
+            self._pose_at = (self.s, self.path.position(self.s), self.path.heading_at(self.s))
+        return self._pose_at
 
     @property
     def position(self) -> np.ndarray:
-        return self.path.position(self.s)
+        return self._pose()[1]
 
     @property
     def heading(self) -> float:
-        return self.path.heading_at(self.s)
+        return self._pose()[2]
 
 
 class EgoVehicle(Vehicle):
@@ -183,6 +195,7 @@ class World:
         self.moving: list[MovingActor] = []
         self.static: list[StaticActor] = []
         self._next_id = 1
+        self._static_actors: Actors | None = None  # the static actors' rows of the scene, built once
         self.ego_s = ego_s
         self.ego_accel = 0.0  # [m/s^2] over the last step, smoothed (a launching ego arrives early)
         self.ego_stop_points = self.stop_points_on(route)  # (route s of stop line, approach)
@@ -200,7 +213,13 @@ class World:
     def add_static(self, **kwargs) -> StaticActor:
         actor = StaticActor(id=self.new_id(), **kwargs)
         self.static.append(actor)
+        self._static_actors = None
         return actor
+
+    def remove_parked(self, where: Callable[[StaticActor], bool]) -> None:
+        """Take away the parked vehicles `where` says (a scenario parks its own vehicles there)."""
+        self.static = [a for a in self.static if not (a.parked and where(a))]
+        self._static_actors = None
 
     def add_signal_poles(self) -> None:
         for approach, (position, heading) in self.layout.light_poles.items():
@@ -238,6 +257,15 @@ class World:
         """Moving actors that exist now (scripted ones that appear on a trigger are absent before it)."""
         return [a for a in self.moving if not (a.appears_on_start and a.start.fired_at is None)]
 
+    def present_near(self, radius: float) -> list[MovingActor]:
+        """The present actors within `radius` of the ego: a rule that looks a bounded distance ahead culls a
+        town's traffic with this before projecting it onto the route."""
+        present = self.present()
+        if not present:
+            return []
+        near = np.hypot(*(np.array([a.position for a in present]) - self.ego.position).T) < radius
+        return [a for a, keep in zip(present, near) if keep]
+
     def scene(self) -> Scene:
         rows = []
         for a in self.present():
@@ -245,24 +273,38 @@ class World:
             rows.append(dict(id=a.id, kind=a.kind, position=a.position, heading=h,
                              velocity=a.speed * np.array([np.cos(h), np.sin(h)]), length=a.size[0],
                              width=a.size[1], height=a.size[2], hazard=a.hazard))
-        for a in self.static:
-            light = self.light_state(a.approach) if a.kind == ActorKind.TRAFFIC_LIGHT else LightState.NONE
-            rows.append(dict(id=a.id, kind=a.kind, position=a.position, heading=a.heading, length=a.size[0],
-                             width=a.size[1], height=a.size[2], parked=a.parked, light_state=light))
         e = self.ego
         vel = e.speed * np.array([np.cos(e.heading), np.sin(e.heading)])
-        return Scene(self.time, e.position.copy(), float(e.heading), vel, (*CAR_SIZE,), Actors.from_rows(rows))
+        return Scene(self.time, e.position.copy(), float(e.heading), vel, (*CAR_SIZE,),
+                     Actors.from_rows(rows).concat(self._static_scene()))
+
+    def _static_scene(self, lights: bool = True) -> Actors:
+        """The static actors' rows (a town has hundreds of poles, signs and parked cars): built once, with
+        only the traffic lights' states filled in at each call (`lights`; the cache itself otherwise, which
+        the caller must not change)."""
+        if self._static_actors is None:
+            self._static_actors = Actors.from_rows([
+                dict(id=a.id, kind=a.kind, position=a.position, heading=a.heading, length=a.size[0],
+                     width=a.size[1], height=a.size[2], parked=a.parked) for a in self.static])
+            self._lights = [(k, a.approach) for k, a in enumerate(self.static) if a.kind == ActorKind.TRAFFIC_LIGHT]
+        if not lights:
+            return self._static_actors
+        lights = self._static_actors.light_state.copy()
+        for k, approach in self._lights:
+            lights[k] = self.light_state(approach)
+        return replace(self._static_actors, light_state=lights)  # concat copies: the cache is never handed out
 
     # -- dynamics -----------------------------------------------------------------------------------
     def _boxes(self):
-        """Positions, headings, velocities, sizes of every actor that can block a vehicle: ego first."""
+        """Positions, headings, velocities, sizes of every actor that can block a vehicle: ego first. Parked
+        vehicles stand in parking lanes, which no vehicle's lane corridor reaches (tests/test_town.py checks
+        every parked vehicle of the DOS streets and the town), so they are left out: a town has hundreds."""
         e = self.ego
         present = self.present()
-        parked = [a for a in self.static if a.parked]
-        pos = [e.position] + [a.position for a in present] + [a.position for a in parked]
-        hd = [e.heading] + [a.heading for a in present] + [a.heading for a in parked]
-        sp = [e.speed] + [a.speed for a in present] + [0.0] * len(parked)
-        size = [CAR_SIZE] + [a.size for a in present] + [a.size for a in parked]
+        pos = [e.position] + [a.position for a in present]
+        hd = [e.heading] + [a.heading for a in present]
+        sp = [e.speed] + [a.speed for a in present]
+        size = [CAR_SIZE] + [a.size for a in present]
         return present, np.array(pos), np.array(hd), np.array(sp), np.array(size)
 
     def _leader_gaps(self, drivers: list[MovingActor], rows: list[int], pos, hd, sp, size):
@@ -280,7 +322,7 @@ class World:
         rows = np.asarray(rows)
         reach = LOOKAHEAD + 15.0 + sp * horizons[-1]  # (M,) corridor length, its width and 2 s of travel
         apart = np.linalg.norm(pos[rows][:, None] - pos[None], axis=-1)  # (D, M)
-        yields = np.array([d.yields for d in drivers])
+        yields = np.array([d.yields and d.s >= d.blind_until_s for d in drivers])
         di, mi = np.nonzero((apart < reach[None]) & (rows[:, None] != np.arange(len(pos))[None]) & yields[:, None])
         gaps, lead_speeds = np.full(len(drivers), np.inf), np.zeros(len(drivers))
         if len(di) == 0:
@@ -353,7 +395,8 @@ class World:
             if a.crashed:
                 a.speed = 0.0
                 continue
-            if a.start is not None and not a.start.update(self.ego_s, ego_speed, self.ego_accel, self.time):
+            light = self.light_state(a.start.green_for) if a.start is not None and a.start.green_for else None
+            if a.start is not None and not a.start.update(self.ego_s, ego_speed, self.ego_accel, self.time, light):
                 if a.wait_s is None or a.s >= a.wait_s:
                     a.speed = 0.0
                     continue
@@ -389,20 +432,21 @@ class World:
 
     def ego_contacts(self) -> list[tuple[int, ActorKind, bool]]:
         """Actors whose box overlaps the ego's now: (id, kind, parked)."""
-        actors = [(a.id, a.kind, a.position, a.heading, a.size, False) for a in self.present()] + \
-                 [(a.id, a.kind, a.position, a.heading, a.size, a.parked) for a in self.static]
-        if not actors:
+        moving = self.present_near(12.0)
+        static = self._static_scene(lights=False)
+        near = np.nonzero(np.hypot(*(static.position - self.ego.position).T) < 12.0)[0]
+        if not moving and not len(near):
             return []
-        pos = np.array([a[2] for a in actors])
-        near = np.hypot(*(pos - self.ego.position).T) < 12.0
-        if not near.any():
-            return []
-        idx = np.nonzero(near)[0]
-        corners = box_corners(pos[idx], np.array([actors[i][3] for i in idx]),
-                              np.array([actors[i][4][0] for i in idx]), np.array([actors[i][4][1] for i in idx]))
+        ids = [a.id for a in moving] + static.id[near].tolist()
+        kinds = [a.kind for a in moving] + [ActorKind(k) for k in static.kind[near]]
+        parked = [False] * len(moving) + static.parked[near].tolist()
+        pos = np.concatenate([np.array([a.position for a in moving]).reshape(-1, 2), static.position[near]])
+        heading = np.r_[[a.heading for a in moving], static.heading[near]]
+        length = np.r_[[a.size[0] for a in moving], static.length[near]]
+        width = np.r_[[a.size[1] for a in moving], static.width[near]]
         ego = box_corners(self.ego.position, self.ego.heading, CAR_SIZE[0], CAR_SIZE[1])
-        hit = boxes_overlap(np.repeat(ego, len(idx), 0), corners)
-        return [(actors[i][0], actors[i][1], actors[i][5]) for i, h in zip(idx, hit) if h]
+        hit = boxes_overlap(np.repeat(ego, len(ids), 0), box_corners(pos, heading, length, width))
+        return [(i, k, p) for i, k, p, h in zip(ids, kinds, parked, hit) if h]
 
     def crash(self, actor_id: int) -> None:
         """A hit vehicle stops where it is; a hit pedestrian is knocked out of the scene (so the route can

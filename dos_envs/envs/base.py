@@ -37,6 +37,8 @@ class Episode:
     # the route's junctions in order: (route s where the junction starts, the command given near it: "left",
     # "right" or "straight"); none on a plain street
     junctions: tuple[tuple[float, str], ...] = ()
+    # the events placed along a long route (dos_envs.envs.town_scenarios.Instance); a DOS scenario is one
+    scenarios: tuple = ()
 
 
 # The env config: every key's default, type and range (see dos_envs.common.schema). Ranges are wide but

@@ -110,7 +110,7 @@ class LeftTurnEnv(DOSEnv):
         rng = np.random.default_rng(p["traffic_seed"])
         # the hazard: a car going straight on the opposite through lane, timed to cross the ego's turn
         through = layout.path(("n_far", "n_in", 1), ("n_in", "s_out", 0), ("s_out", "s_far", 1))
-        conflict = _crossing(route, through)
+        conflict = route.crossing(through)
         arrival = PredictArrival(conflict[0] + MEET_OFFSET, stop_s, go_at, p["stop_sign"])
         go_to_conflict = arrival.launch_time()  # for an ego that goes at once
         crossing_time = go_at + go_to_conflict
@@ -154,9 +154,3 @@ class LeftTurnEnv(DOSEnv):
         world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=speed, size=PEDESTRIAN_SIZE,
                          target_speed=speed)
 
-
-def _crossing(a: Path, b: Path) -> tuple[float, float]:
-    """Arc lengths on paths a and b where they come closest (their crossing point)."""
-    s_b, lat_b = b.project(a.points)
-    k = int(np.argmin(np.abs(lat_b)))
-    return float(a.s[k]), float(s_b[k])

@@ -13,7 +13,6 @@ from dos_envs.common.layout import intersection
 from dos_envs.common.scene import ActorKind
 from dos_envs.common.world import CAR_SIZE, TrafficSignal, Trigger, World
 from dos_envs.envs.base import DOSEnv, Episode
-from dos_envs.envs.left_turn import _crossing
 from dos_envs.envs.traffic import add_lane_traffic, add_pacing_trucks
 
 
@@ -51,7 +50,7 @@ class RedLightRunnerEnv(DOSEnv):
         add_pacing_trucks(world, left_lane, ego_s + CAR_SIZE[0] / 2 + p["truck_lead"], p["trucks"], p["free_speed"], rng)
         # the runner: inner lane of the west arm, eastbound, ignores its red light and yields to nobody
         runner_path = layout.path(("w_far", "w_in", 0), ("w_in", "e_out", 0), ("e_out", "e_far", 0))
-        conflict = _crossing(route, runner_path)
+        conflict = route.crossing(runner_path)
         entry_s = layout.lane("w_far", "w_in", 0).length - p["runner_entry"]
         travel = (conflict[1] - entry_s) / p["runner_speed"]
         world.add_moving(kind=ActorKind.CAR, path=runner_path, s=entry_s, speed=0.0, size=CAR_SIZE,

@@ -15,8 +15,10 @@ import numpy as np
 from dos_envs import TOWN, TOWN_NUMBER
 from dos_envs.common.scene import ActorKind
 from dos_envs.common.town import BLOCK, Drive, Town
-from dos_envs.common.world import CAR_SIZE, TRUCK_SIZE, World
+from dos_envs.common.world import CAR_SIZE, TRUCK_SIZE, VAN_SIZE, World
 from dos_envs.envs.base import DOSEnv, Episode
+from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, Block, Crossing, Instance, RedLightRunner
+from dos_envs.envs.traffic import park_vehicles
 
 NUM_ROUTES = 10
 TRAINING_TOWNS = 20
@@ -47,18 +49,55 @@ class TownEnv(DOSEnv):
             "vehicles": int(rng.integers(20, 30)),
             "truck_share": float(rng.uniform(0.05, 0.15)),
             "traffic_seed": int(rng.integers(2**31)),
+            "parked_share": float(rng.uniform(0.25, 0.5)),  # of the town's parking lanes that are in use
+            "parked_seed": int(rng.integers(2**31)),
+            "runner_share": float(rng.uniform(0.3, 0.6)),  # of the straight crossings at a green that get a runner
+            "scenario_seed": int(rng.integers(2**31)),
         }
 
     def build(self, p: dict) -> Episode:
         town = Town.get(p["town_seed"])
-        route, stops = town.path(Drive(tuple(p["start"]), p["first_arm"], tuple(p["turns"])))
+        drive = Drive(tuple(p["start"]), p["first_arm"], tuple(p["turns"]))
+        route, stops = town.path(drive)
         world = World(town.layout, route, ego_s=START_S, ego_speed=0.8 * p["free_speed"],
                       dt=1.0 / self.config["simulation_frequency"], signal=town.signal,
                       stop_sign_approaches=town.stop_sign_approaches)
         world.add_signal_poles()
         world.add_stop_signs()
+        self._park(world, town, p)
+        instances = self._place_scenarios(world, town, drive, p)
         self._add_traffic(world, town, p)
-        return Episode(world, free_speed=p["free_speed"], junctions=tuple((float(s), turn) for s, turn in stops))
+        return Episode(world, free_speed=p["free_speed"], junctions=tuple((float(s), turn) for s, turn in stops),
+                       scenarios=tuple(sorted(instances, key=lambda i: i.route_s)))
+
+    @staticmethod
+    def _park(world: World, town: Town, p: dict) -> None:
+        """Cars, and now and then a van, along a share of the town's parking lanes."""
+        rng = np.random.default_rng(p["parked_seed"])
+        for curb in town.curbs:
+            if rng.random() < p["parked_share"]:
+                size = VAN_SIZE if rng.random() < 0.2 else CAR_SIZE
+                park_vehicles(world, rng, curb.y, curb.x0, curb.x1, size, frame=curb.frame)
+
+    @staticmethod
+    def _place_scenarios(world: World, town: Town, drive: Drive, p: dict) -> list[Instance]:
+        """One block scenario on every block after the first (the kinds in turn, from a random one), and a
+        red-light runner at a share of the signalised junctions the route goes straight through."""
+        rng = np.random.default_rng(p["scenario_seed"])
+        curbs = {curb.block: curb for curb in town.curbs}
+        route_end = world.route.position(world.route.length)
+        instances = []
+        first = int(rng.integers(len(BLOCK_SCENARIOS)))
+        for k, (node, enter, leave) in enumerate(drive.junctions()):
+            if drive.turns[k] == "straight" and town.signalised[node] and rng.random() < p["runner_share"]:
+                instances.append(RedLightRunner().place(world, town, Crossing(node, enter), rng))
+            curb = curbs[(node, leave)]
+            x_end = curb.frame.local(route_end)[0] - 10.0  # the route may end part of the way along the block
+            scenario = BLOCK_SCENARIOS[(first + k) % len(BLOCK_SCENARIOS)]
+            block = Block(curb, curb.x0, min(curb.x1, x_end))
+            if block.x1 - block.x0 >= scenario.length:
+                instances.append(scenario.place(world, block, rng))
+        return instances
 
     @staticmethod
     def _add_traffic(world: World, town: Town, p: dict) -> None:

@@ -4,21 +4,23 @@ from __future__ import annotations
 import numpy as np
 
 from dos_envs.common.behaviours import PaceEgo
+from dos_envs.common.geometry import Frame
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind
 from dos_envs.common.world import CAR_SIZE, TRUCK_SIZE, World
 
 
 def park_vehicles(world: World, rng: np.random.Generator, y: float, x_start: float, x_end: float,
-                  size: tuple[float, float, float], tight: bool = False) -> None:
-    """Fill the curb y between x_start and x_end with parked vehicles facing +x.
+                  size: tuple[float, float, float], tight: bool = False, frame: Frame = Frame()) -> None:
+    """Fill the curb y between x_start and x_end of a street along +x (placed in the world by `frame`) with
+    parked vehicles facing +x.
 
     Gaps are 0.6-1.2 m when `tight` (a solid wall, e.g. the vans that hide a crossing), else 0.8-6 m.
     """
     x = x_start + 0.3
     while x + size[0] <= x_end:
-        world.add_static(kind=ActorKind.CAR, position=np.array([x + size[0] / 2, y + rng.uniform(-0.1, 0.1)]),
-                         heading=float(rng.uniform(-0.02, 0.02)), size=size, parked=True)
+        world.add_static(kind=ActorKind.CAR, position=frame.point([x + size[0] / 2, y + rng.uniform(-0.1, 0.1)]),
+                         heading=frame.angle + float(rng.uniform(-0.02, 0.02)), size=size, parked=True)
         x += size[0] + (rng.uniform(0.6, 1.0) if tight else rng.uniform(0.8, 6.0))
 
 
