@@ -12,8 +12,10 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import dos_envs
+from dos_envs.common.geometry import box_corners
 from dos_envs.common.town import BLOCK, COLS, ROWS, Town, junction_name
 from dos_envs.envs.town import NUM_ROUTES, ROUTE_LENGTH, TRAINING_TOWNS
+from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, JUNCTION_SCENARIOS
 from dos_envs.rollout import rollout
 from experts.expert import PrivilegedExpert
 
@@ -103,21 +105,66 @@ def test_signals_and_stop_signs_stand_at_the_town_s_junctions():
             assert (world.light_id(approach) is not None) == town.signalised[node]
 
 
-def _drive_expert(route: int) -> dict:
-    return rollout(make(), PrivilegedExpert(), case=route).info["metrics"]
+def _drive_expert(route: int) -> tuple[dict, tuple]:
+    """The expert's metrics on a route, and the route's scenario instances after the drive."""
+    env = make()
+    metrics = rollout(env, PrivilegedExpert(), case=route).info["metrics"]
+    return metrics, env.unwrapped.episode.scenarios
 
 
-def test_the_expert_drives_a_whole_route():
-    m = _drive_expert(4)  # one of the routes it drives without a slow segment (design §10)
+def test_the_expert_drives_a_whole_route_and_meets_every_scenario_on_it():
+    m, scenarios = _drive_expert(4)
     assert m["termination"] == "route_completed" and m["success"] and m["driving_score"] == 100.0
+    assert len(scenarios) >= 4 and all(s.trigger.fired_at is not None for s in scenarios)
 
 
 @pytest.mark.slow
 def test_the_expert_drives_every_route():
-    """The issue's target: the expert completes every route, with DS >= 95 over the ten."""
-    metrics = [_drive_expert(route) for route in range(NUM_ROUTES)]
-    assert all(m["termination"] == "route_completed" for m in metrics)
-    assert np.mean([m["driving_score"] for m in metrics]) >= 95.0
+    """The issue's targets: the expert completes every route, meeting every scenario instance on it, with
+    DS >= 95 over the ten."""
+    runs = [_drive_expert(route) for route in range(NUM_ROUTES)]
+    assert all(m["termination"] == "route_completed" for m, _ in runs)
+    assert all(s.trigger.fired_at is not None for _, scenarios in runs for s in scenarios)
+    assert np.mean([m["driving_score"] for m, _ in runs]) >= 95.0
+
+
+def test_every_scenario_kind_is_on_the_benchmark_routes():
+    env = make()
+    names = set()
+    for route in range(NUM_ROUTES):
+        env.reset(options={"route": route})
+        names |= {s.name for s in env.unwrapped.episode.scenarios}
+    assert names == {s.name for s in BLOCK_SCENARIOS + JUNCTION_SCENARIOS}
+
+
+def _corridor_clearance(env_id: str, case: int) -> float:
+    """The smallest distance from a parked vehicle's corner to any lane's centre line."""
+    env = gym.make(env_id, config=OFF)
+    env.reset(options={env.unwrapped.case_option: case})
+    world = env.unwrapped.episode.world
+    parked = [a for a in world.static if a.parked]
+    corners = box_corners(np.array([a.position for a in parked]), np.array([a.heading for a in parked]),
+                          np.array([a.size[0] for a in parked]), np.array([a.size[1] for a in parked])).reshape(-1, 2)
+    graph = world.layout.network.graph
+    clearance = np.inf
+    for start in graph:
+        for end in graph[start]:
+            for index in range(len(graph[start][end])):
+                lane = world.layout.path((start, end, index))
+                near = lane.maybe_near(corners, 5.0)
+                if near.any():
+                    s, lat = lane.project(corners[near])
+                    on = (s >= 0.0) & (s <= lane.length)
+                    clearance = min(clearance, float(np.abs(lat[on]).min(initial=np.inf)))
+    return clearance
+
+
+@pytest.mark.parametrize("env_id, case", [(dos_envs.TOWN_ENV_ID, 0), ("dos/ParkedCars-v0", 5),
+                                          ("dos/SuddenBrake-v0", 6)])
+def test_parked_vehicles_stand_clear_of_every_lane_corridor(env_id, case):
+    """Why the world leaves parked vehicles out of the drivers' obstacles: no driver's corridor (its half
+    width, at most a truck's 1.25 m, plus 0.3 m) reaches one."""
+    assert _corridor_clearance(env_id, case) > 1.25 + 0.3
 
 
 def test_the_collector_refuses_the_town_s_evaluation_routes():

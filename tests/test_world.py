@@ -53,5 +53,8 @@ def test_trigger_on_the_ego_fires_on_time_or_distance():
     assert launching.update(ego_s=80.0, ego_speed=2.0, ego_accel=4.0, now=0.0)  # there in 2.7 s, not 10 s
     standing = Trigger(route_s=100.0, time=3.0, distance=5.0)
     assert not standing.update(ego_s=90.0, ego_speed=0.0, ego_accel=0.0, now=0.0)  # waits for the ego's progress
+    runner = Trigger(route_s=100.0, time=3.0, distance=5.0, green_for="s")  # waits for the ego's green
+    assert not runner.update(ego_s=96.0, ego_speed=10.0, ego_accel=0.0, now=0.0, light=LightState.RED)
+    assert runner.update(ego_s=96.0, ego_speed=10.0, ego_accel=0.0, now=0.5, light=LightState.GREEN)
     never = Trigger.never()
     assert not never.update(ego_s=1e9, ego_speed=0.0, ego_accel=0.0, now=1e9)

@@ -17,8 +17,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from dos_envs.common.layout import (ARMS, CROSSWALK_DEPTH, LEFT_OF, OPPOSITE, RIGHT_OF, Junction, Layout,
-                                    junction_layout)
+from dos_envs.common.layout import (ARMS, CROSSWALK_DEPTH, LEFT_OF, OPPOSITE, RIGHT_OF, SIDEWALK_WIDTH, Junction,
+                                    Layout, junction_layout)
 from dos_envs.common.geometry import Frame
 from dos_envs.common.path import Path
 from dos_envs.common.world import TrafficSignal
@@ -29,6 +29,7 @@ EDGE = 60.0  # [m] the dead-end arms at the border
 LANE_WIDTH = 3.5
 PARKING_WIDTH = 2.4  # [m] the parking lanes along every block's curbs
 CURB_Y = -(LANE_WIDTH + PARKING_WIDTH / 2)  # a parking lane's centre in its traffic's street frame (Curb)
+SIDEWALK_Y = LANE_WIDTH + PARKING_WIDTH + SIDEWALK_WIDTH / 2  # the sidewalks' centres there: at +-SIDEWALK_Y
 SIGNAL_SHARE = 0.7  # of the junctions; the others are all-way stops
 # [s] each signalised junction's two greens; short, so that no red outlasts the benchmark's 25 s blocked rule
 GREEN_RANGE = (10.0, 16.0)

@@ -4,7 +4,9 @@
 without a route the seed draws a procedural route through one of the training towns (seeds 1..TRAINING_TOWNS).
 Routes are 1-2 km with turns of every kind at signalised and all-way-stop junctions
 (`dos_envs.common.town`), among background traffic on routes of its own that obeys the same rules as the
-DOS scenarios' actors and leaves the town where its route ends. The observation, the views, the labels and
+DOS scenarios' actors and leaves the town where its route ends, cars parked along a share of the curbs and
+pedestrians on the sidewalks. Every block after the first holds a scenario instance, and some straight
+crossings a red-light runner (`dos_envs.envs.town_scenarios`). The observation, the views, the labels and
 the scoring are the DOS envs' own: route completion over the whole route, the per-km rates, the blocked
 and timeout rules.
 """
@@ -14,8 +16,9 @@ import numpy as np
 
 from dos_envs import TOWN, TOWN_NUMBER
 from dos_envs.common.scene import ActorKind
-from dos_envs.common.town import BLOCK, Drive, Town
-from dos_envs.common.world import CAR_SIZE, TRUCK_SIZE, VAN_SIZE, World
+from dos_envs.common.town import BLOCK, SIDEWALK_Y, Drive, Town
+from dos_envs.common.path import Path
+from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, Block, Crossing, Instance, RedLightRunner
 from dos_envs.envs.traffic import park_vehicles
@@ -53,6 +56,7 @@ class TownEnv(DOSEnv):
             "parked_seed": int(rng.integers(2**31)),
             "runner_share": float(rng.uniform(0.3, 0.6)),  # of the straight crossings at a green that get a runner
             "scenario_seed": int(rng.integers(2**31)),
+            "walker_seed": int(rng.integers(2**31)),
         }
 
     def build(self, p: dict) -> Episode:
@@ -67,6 +71,7 @@ class TownEnv(DOSEnv):
         self._park(world, town, p)
         instances = self._place_scenarios(world, town, drive, p)
         self._add_traffic(world, town, p)
+        self._add_walkers(world, town, drive, p)
         return Episode(world, free_speed=p["free_speed"], junctions=tuple((float(s), turn) for s, turn in stops),
                        scenarios=tuple(sorted(instances, key=lambda i: i.route_s)))
 
@@ -98,6 +103,26 @@ class TownEnv(DOSEnv):
             if block.x1 - block.x0 >= scenario.length:
                 instances.append(scenario.place(world, block, rng))
         return instances
+
+    @staticmethod
+    def _add_walkers(world: World, town: Town, drive: Drive, p: dict) -> None:
+        """Pedestrians walking the sidewalks of the route's blocks, either way, who go indoors at the end of
+        their walk (they leave the world); a sidewalk is farther from the route than a pedestrian who makes
+        a driver slow down stands (PEDESTRIAN_LATERAL)."""
+        rng = np.random.default_rng(p["walker_seed"])
+        curbs = {curb.block: curb for curb in town.curbs}
+        blocks = [(drive.start, drive.first_arm)] + [(node, leave) for node, _, leave in drive.junctions()]
+        for block in blocks:
+            curb = curbs[block]
+            for _ in range(int(rng.integers(0, 4))):
+                y = SIDEWALK_Y if rng.random() < 0.5 else -SIDEWALK_Y
+                x0, x1 = sorted(rng.uniform(curb.x0 - 10.0, curb.x1 + 10.0, size=2))
+                if rng.random() < 0.5:
+                    x0, x1 = x1, x0
+                path = Path.through([curb.frame.point([x0, y]), curb.frame.point([x1, y])])
+                speed = float(rng.uniform(1.0, 1.6))
+                world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=speed, size=PEDESTRIAN_SIZE,
+                                 target_speed=speed, leaves_at_end=True)
 
     @staticmethod
     def _add_traffic(world: World, town: Town, p: dict) -> None:

@@ -15,16 +15,15 @@ from typing import ClassVar
 import numpy as np
 
 from dos_envs.common.geometry import Frame
-from dos_envs.common.layout import LEFT_OF, OPPOSITE, SIDEWALK_WIDTH
+from dos_envs.common.layout import LEFT_OF, OPPOSITE
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind
-from dos_envs.common.town import CURB_Y, LANE_WIDTH, PARKING_WIDTH, Curb, Node, Town, junction_name
+from dos_envs.common.town import CURB_Y, LANE_WIDTH, PARKING_WIDTH, SIDEWALK_Y, Curb, Node, Town, junction_name
 from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, VAN_SIZE, MovingActor, Trigger, World
 from dos_envs.envs.traffic import park_vehicles
 
 LANE_Y = -LANE_WIDTH / 2  # the ego's lane centre in a block's curb frame
-FAR_SIDEWALK_Y = LANE_WIDTH + PARKING_WIDTH + SIDEWALK_WIDTH / 2
-NEAR_SIDEWALK_Y = -FAR_SIDEWALK_Y
+FAR_SIDEWALK_Y, NEAR_SIDEWALK_Y = SIDEWALK_Y, -SIDEWALK_Y
 
 
 @dataclass(frozen=True)

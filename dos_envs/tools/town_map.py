@@ -3,7 +3,8 @@
 Without `--seeds`, the benchmark's town 0 with its ten evaluation routes (a dot where each starts); with
 `--seeds 1,2,3`, the procedural routes of those reset seeds instead (each on its own training town, so only
 the first seed's town is drawn beneath them, and the others' routes are drawn over it for their shape).
-Signalised junctions are marked with a lamp, all-way stops with an octagon.
+Signalised junctions are marked with a lamp, all-way stops with an octagon, and each scenario instance on a
+route with its kind's marker in the route's colour.
 """
 from __future__ import annotations
 
@@ -40,7 +41,7 @@ def main(argv: list[str] | None = None) -> None:
     for kwargs in resets:
         env.reset(**kwargs)
         label = f"route {kwargs['options']['route']}" if "options" in kwargs else f"seed {kwargs['seed']}"
-        routes.append((label, env.route, env.route_length, env.params["town_seed"]))
+        routes.append((label, env.route, env.route_length, env.params["town_seed"], env.episode.scenarios))
     town = Town.get(routes[0][3])
     roadmap = town.layout.roadmap
     step = 4  # 1 m per pixel
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> None:
     fig, ax = plt.subplots(figsize=(11, 8.5))
     ax.imshow(image, origin="lower", extent=extent)
     colours = plt.cm.tab10(np.linspace(0, 1, 10))
-    for k, (label, route, length, _) in enumerate(routes):
+    for k, (label, route, length, _, _) in enumerate(routes):
         offset = (k - len(routes) / 2) * 0.6  # side by side where routes share a road
         normal = np.stack([-np.sin(h := np.r_[route.seg_heading, route.seg_heading[-1]]), np.cos(h)], -1)
         pts = route.points + normal * offset
@@ -58,6 +59,13 @@ def main(argv: list[str] | None = None) -> None:
         ax.plot(pts[:, 0], pts[:, 1], color=colour, lw=2.0, label=f"{label}: {length / 1000:.2f} km")
         ax.plot(*pts[0], "o", color=colour, ms=7, mec="black")
         ax.annotate("", xy=pts[-1], xytext=pts[-8], arrowprops=dict(arrowstyle="-|>", color=colour, lw=2))
+    markers = dict(zip(sorted({s.name for *_, scenarios in routes for s in scenarios}), "^vsDP*"))
+    for k, (_, route, _, _, scenarios) in enumerate(routes):
+        for scenario in scenarios:
+            ax.plot(*route.position(scenario.route_s), marker=markers[scenario.name], ms=6, mfc=colours[k % 10],
+                    mec="black", mew=0.6, ls="none", zorder=5)
+    for name, marker in markers.items():
+        ax.plot([], [], marker, mfc="white", mec="black", ls="none", label=f"scenario: {name}")
     for node in town.nodes:
         x, y = node[1] * BLOCK, node[0] * BLOCK
         ax.plot(x, y, marker="o" if town.signalised[node] else "8", ms=9, mfc="gold" if town.signalised[node] else "red",
