@@ -116,3 +116,29 @@ class Path:
         rows = np.arange(len(k))
         lateral = seg_dir[k, 0] * p[rows, k, 1] - seg_dir[k, 1] * p[rows, k, 0]
         return self.s[i0 + k] + t_c[rows, k], lateral, self.seg_heading[i0 + k]
+
+
+class PathBundle:
+    """Many paths' `poses` in one vectorised look-up: the world samples every vehicle's corridor each step,
+    and one numpy call per vehicle costs more than the arithmetic. The segments of all paths are laid end to
+    end on one arc-length axis (each path shifted past the one before); a look-up is clipped to its own
+    path's segments, so it extends straight beyond the ends as `Path.poses` does, with the same numbers."""
+
+    def __init__(self, paths: Sequence[Path]):
+        seg_counts = np.array([len(p.seg_len) for p in paths])
+        self.first = np.r_[0, np.cumsum(seg_counts)[:-1]]  # (P,) each path's first segment
+        self.last = self.first + seg_counts - 1
+        shift = np.r_[0.0, np.cumsum([p.length + 1.0 for p in paths])[:-1]]  # (P,)
+        self.shift = shift
+        self.starts = np.concatenate([p.points[:-1] for p in paths])  # (S, 2) segment start points
+        self.s0 = np.concatenate([p.s[:-1] for p in paths])  # (S,) segment start arc length, on its own path
+        self.axis = np.concatenate([p.s[:-1] + d for p, d in zip(paths, shift)])  # (S,) increasing
+        self.dir = np.concatenate([p.seg_dir for p in paths])
+        self.heading = np.concatenate([p.seg_heading for p in paths])
+
+    def poses(self, which: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions (N, K, 2) and headings (N, K) at arc lengths s (N, K) along paths `which` (N,)."""
+        s = np.asarray(s, dtype=np.float64)
+        i = np.searchsorted(self.axis, s + self.shift[which][:, None], side="right") - 1
+        i = np.clip(i, self.first[which][:, None], self.last[which][:, None])
+        return self.starts[i] + self.dir[i] * (s - self.s0[i])[..., None], self.heading[i]

@@ -18,7 +18,7 @@ from highway_env.vehicle.kinematics import Vehicle
 from dos_envs.common.behaviours import Behaviour, arrival_time
 from dos_envs.common.geometry import box_corners, boxes_overlap
 from dos_envs.common.layout import Layout
-from dos_envs.common.path import Path
+from dos_envs.common.path import Path, PathBundle
 from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
 from dos_envs.contract import EGO_SIZE
 
@@ -196,6 +196,8 @@ class World:
         self.static: list[StaticActor] = []
         self._next_id = 1
         self._static_actors: Actors | None = None  # the static actors' rows of the scene, built once
+        self._paths: tuple[dict[int, int], PathBundle] | None = None  # the moving actors' paths, bundled once
+        self._present: tuple = (None, [], np.zeros((0, 2)))  # (clock and actor count, present actors, positions)
         self.ego_s = ego_s
         self.ego_accel = 0.0  # [m/s^2] over the last step, smoothed (a launching ego arrives early)
         self.ego_stop_points = self.stop_points_on(route)  # (route s of stop line, approach)
@@ -254,16 +256,20 @@ class World:
         return next((a.id for a in self.static if a.kind == ActorKind.TRAFFIC_LIGHT and a.approach == approach), None)
 
     def present(self) -> list[MovingActor]:
-        """Moving actors that exist now (scripted ones that appear on a trigger are absent before it)."""
-        return [a for a in self.moving if not (a.appears_on_start and a.start.fired_at is None)]
+        """Moving actors that exist now (scripted ones that appear on a trigger are absent before it). Who is
+        present and where changes only in `step` (which advances the clock) and when a pedestrian is hit, so
+        the list and the positions are kept until then: every rule and view reads them each step."""
+        key = (self.time, len(self.moving))
+        if self._present[0] != key:
+            present = [a for a in self.moving if not (a.appears_on_start and a.start.fired_at is None)]
+            self._present = key, present, np.array([a.position for a in present]).reshape(-1, 2)
+        return self._present[1]
 
     def present_near(self, radius: float) -> list[MovingActor]:
         """The present actors within `radius` of the ego: a rule that looks a bounded distance ahead culls a
         town's traffic with this before projecting it onto the route."""
         present = self.present()
-        if not present:
-            return []
-        near = np.hypot(*(np.array([a.position for a in present]) - self.ego.position).T) < radius
+        near = np.hypot(*(self._present[2] - self.ego.position).T) < radius
         return [a for a, keep in zip(present, near) if keep]
 
     def scene(self) -> Scene:
@@ -301,11 +307,11 @@ class World:
         every parked vehicle of the DOS streets and the town), so they are left out: a town has hundreds."""
         e = self.ego
         present = self.present()
-        pos = [e.position] + [a.position for a in present]
+        pos = np.concatenate([e.position[None], self._present[2]])
         hd = [e.heading] + [a.heading for a in present]
         sp = [e.speed] + [a.speed for a in present]
         size = [CAR_SIZE] + [a.size for a in present]
-        return present, np.array(pos), np.array(hd), np.array(sp), np.array(size)
+        return present, pos, np.array(hd), np.array(sp), np.array(size)
 
     def _leader_gaps(self, drivers: list[MovingActor], rows: list[int], pos, hd, sp, size):
         """Bumper-to-bumper gap and along-path speed of the nearest obstacle in each driver's corridor ahead,
@@ -315,9 +321,11 @@ class World:
         reach plus its own 2 s of travel cannot be in it, so the cull changes no result (and keeps a town's
         traffic from costing drivers x obstacles)."""
         offsets = np.arange(-2.0, LOOKAHEAD, 1.0)  # (K,)
-        samples = [d.path.poses(d.s + offsets) for d in drivers]
-        P = np.stack([p for p, _ in samples])  # (D, K, 2) corridor centre line
-        H = np.stack([h for _, h in samples])  # (D, K)
+        if self._paths is None:  # every vehicle's path, once (actors never join a world after it is built)
+            self._paths = {id(a): k for k, a in enumerate(self.moving)}, PathBundle([a.path for a in self.moving])
+        index, bundle = self._paths
+        s = np.array([d.s for d in drivers])[:, None] + offsets[None]
+        P, H = bundle.poses(np.array([index[id(d)] for d in drivers]), s)  # (D, K, 2) corridor centre line, (D, K)
         horizons = np.array([0.0, 1.0, 2.0])
         rows = np.asarray(rows)
         reach = LOOKAHEAD + 15.0 + sp * horizons[-1]  # (M,) corridor length, its width and 2 s of travel
