@@ -206,10 +206,10 @@ class MinimumSpeed(Criterion):
     advance) and, after the ego was held, rising from the ego's speed at `launch_accel`. A step counts as
     `min(ego speed, reference)` against the reference, so speeding in one place buys nothing elsewhere. Steps
     where the ego is *held* are left out and restart the reference from the ego's speed: a stop line it must
-    stop at (red or yellow light, a stop sign not yet stood at), from where a careful driver eases off toward it
-    (the free-flow speed's stopping distance at LINE_EASE_DECEL, plus 10 m); a vehicle ahead in its lane; a
-    moving vehicle on its way across the route ahead (within HORIZON seconds at the free-flow speed); a
-    pedestrian in or beside the roadway ahead (within PEDESTRIAN_LATERAL of the route) — each within the
+    stop at (red or yellow light, a stop sign not yet stood at, or stood at and still within its zone), from
+    where a careful driver eases off toward it (the free-flow speed's stopping distance at LINE_EASE_DECEL,
+    plus 10 m); a vehicle with any part in its lane ahead; a moving vehicle on its way across the route ahead
+    (within HORIZON seconds at the free-flow speed); a pedestrian in or beside the roadway ahead (within PEDESTRIAN_LATERAL of the route) — each within the
     distance at which a careful driver acts on it (at least the braking distance from the free-flow speed at
     COMFORT_DECEL, plus 10 m) — and for `grace` seconds after a hold, the time a careful driver takes to make
     sure the hazard has passed before it goes on. When a segment ends (or the route ends) with at least
@@ -268,13 +268,16 @@ class MinimumSpeed(Criterion):
             d = s_line - tick.front
             if -0.5 <= d <= self.line_reach:
                 state = world.light_state(approach)
-                sign = approach in world.stop_sign_approaches and not self.stop_sign.stopped_at(approach)
+                # a stop sign holds until the ego has stood at it, and then while it is still in the sign's zone
+                # (it has stopped, looks, and goes)
+                sign = approach in world.stop_sign_approaches and \
+                    (not self.stop_sign.stopped_at(approach) or d <= self.stop_sign.zone)
                 if sign or state == LightState.RED or (state == LightState.YELLOW and d > v * v / (2 * COMFORT_DECEL)):
                     return True
         ego_s = tick.front - ego.LENGTH / 2
         for c in self.crossings:  # a vehicle on its way across the route ahead
             a = c.actor
-            if a.crashed or a.speed <= 0.5 or (a.appears_on_start and a.start.fired_at is None):
+            if a.crashed or a.speed <= 0.5 or a.absent:
                 continue
             clear = c.actor_s + ego.WIDTH / 2 + 1.0  # its rear past the ego's side of the route
             on_its_way = c.actor_s - CROSSING_APPROACH <= a.s and a.s - a.size[0] / 2 <= clear

@@ -95,6 +95,7 @@ class MovingActor:
     start: Trigger | None = None  # stands still at `wait_s` until this fires
     wait_s: float | None = None  # where to wait for `start` (None: where placed)
     appears_on_start: bool = False  # not in the world (e.g. indoors, in a garage) until `start` fires
+    appears_on: Trigger | None = None  # not in the world until this fires (out of a doorway), then on its way
     launch_speed: float | None = None  # speed set when the trigger fires (scripted actors start "rolling")
     stop_points: list[tuple[float, str]] = field(default_factory=list)  # (path s of stop line, approach)
     max_accel: float = 2.0
@@ -114,6 +115,12 @@ class MovingActor:
         if self._pose_at[0] != self.s:  # many readers per step: the path lookup once per move
             self._pose_at = (self.s, self.path.position(self.s), self.path.heading_at(self.s))
         return self._pose_at
+
+    @property
+    def absent(self) -> bool:
+        """Not in the world yet: it appears on a trigger that has not fired."""
+        return (self.appears_on_start and self.start.fired_at is None) or \
+            (self.appears_on is not None and self.appears_on.fired_at is None)
 
     @property
     def position(self) -> np.ndarray:
@@ -261,7 +268,7 @@ class World:
         the list and the positions are kept until then: every rule and view reads them each step."""
         key = (self.time, len(self.moving))
         if self._present[0] != key:
-            present = [a for a in self.moving if not (a.appears_on_start and a.start.fired_at is None)]
+            present = [a for a in self.moving if not a.absent]
             self._present = key, present, np.array([a.position for a in present]).reshape(-1, 2)
         return self._present[1]
 
@@ -401,6 +408,9 @@ class World:
         drivers = []
         for a in self.moving:
             if a.crashed:
+                a.speed = 0.0
+                continue
+            if a.appears_on is not None and not a.appears_on.update(self.ego_s, ego_speed, self.ego_accel, self.time):
                 a.speed = 0.0
                 continue
             light = self.light_state(a.start.green_for) if a.start is not None and a.start.green_for else None

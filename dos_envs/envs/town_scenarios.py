@@ -77,10 +77,9 @@ class BlockScenario:
 
 
 class PedestrianBetweenVans(BlockScenario):
-    """DOS #1 on a block: a pedestrian waits hidden in the gap between vans parked at the ego's curb and runs
-    out when the ego's time to the crossing matches its run into the lane. (On the #1 street it first walks
-    the sidewalk in view; a town route reaches the place minutes after the start, so here it already stands
-    in the gap.)"""
+    """DOS #1 on a block: a pedestrian comes out of a doorway as the ego approaches, walks the sidewalk in view
+    (its head over the parked sedans), steps into the gap between vans parked at the ego's curb, hidden, and
+    runs out when the ego's time to the crossing matches its run into the lane."""
 
     name = "parked_cars"
     length = 45.0
@@ -100,9 +99,17 @@ class PedestrianBetweenVans(BlockScenario):
         into_lane = abs(y - LANE_Y + CAR_SIZE[1] / 2)  # from the gap to the near side of the ego's footprint
         conflict_s = _route_s(world, block.point(xc, LANE_Y))
         trigger = Trigger(conflict_s - CAR_SIZE[0] / 2, into_lane / dash + float(rng.uniform(-0.1, 0.3)), distance=3.0)
-        path = Path.through([block.point(xc, y), block.point(xc, FAR_SIDEWALK_Y)])
+        walk = float(rng.uniform(1.2, 1.6))
+        walk_before = walk * float(rng.uniform(5.0, 7.0))  # [m] along the sidewalk, in view
+        step_in = abs(NEAR_SIDEWALK_Y - y)
+        path = Path.through([block.point(xc - walk_before, NEAR_SIDEWALK_Y), block.point(xc, NEAR_SIDEWALK_Y),
+                             block.point(xc, y), block.point(xc, FAR_SIDEWALK_Y)])
+        # it is out when the ego's arrival leaves it its walk to the gap, a wait there and the run
+        wait = float(rng.uniform(0.5, 1.5))
+        appear = Trigger(trigger.route_s, (walk_before + step_in) / walk + wait + trigger.time, distance=40.0)
         world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
-                         target_speed=dash, hazard=True, launch_speed=dash, start=trigger)
+                         target_speed=walk, hazard=True, wait_s=walk_before + step_in, launch_speed=dash,
+                         start=trigger, appears_on=appear)
         return Instance(self.name, conflict_s, trigger)
 
 
