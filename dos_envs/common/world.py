@@ -45,6 +45,7 @@ class Trigger:
     distance: float = 8.0
     clock: float = np.inf
     green_for: str | None = None  # fires only while this approach's light is green (the ego's, for a runner)
+    armed_from: float = -np.inf  # [m] fires only once the ego is past this route s (e.g. on the hazard's block)
     fired_at: float | None = None
 
     @classmethod
@@ -60,7 +61,7 @@ class Trigger:
     def update(self, ego_s: float, ego_speed: float, ego_accel: float, now: float,
                light: LightState | None = None) -> bool:
         """`light`: the state of `green_for`'s light now, when it has one."""
-        if self.fired_at is None and (self.green_for is None or light == LightState.GREEN):
+        if self.fired_at is None and ego_s >= self.armed_from and (self.green_for is None or light == LightState.GREEN):
             gap = self.route_s - ego_s
             if now >= self.clock - 1e-9 or gap <= self.distance or arrival_time(gap, ego_speed, ego_accel) <= self.time:
                 self.fired_at = now

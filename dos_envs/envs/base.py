@@ -7,6 +7,7 @@ separate random streams, so they are the same family but never the same scene.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import gymnasium as gym
 import numpy as np
@@ -27,6 +28,9 @@ from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.config import SENSOR_NAMES, SENSOR_SCHEMA
 from dos_envs.views import PrivilegedView
 
+if TYPE_CHECKING:  # DOS-Town's events; the base class needs nothing of the town at run time
+    from dos_envs.envs.town_scenarios import Instance
+
 
 @dataclass
 class Episode:
@@ -37,8 +41,8 @@ class Episode:
     # the route's junctions in order: (route s where the junction starts, the command given near it: "left",
     # "right" or "straight"); none on a plain street
     junctions: tuple[tuple[float, str], ...] = ()
-    # the events placed along a long route (dos_envs.envs.town_scenarios.Instance); a DOS scenario is one
-    scenarios: tuple = ()
+    # the events placed along a long route; a DOS scenario is one event and lists none
+    scenarios: tuple["Instance", ...] = ()
 
 
 # The env config: every key's default, type and range (see dos_envs.common.schema). Ranges are wide but

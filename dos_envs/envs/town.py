@@ -99,7 +99,7 @@ class TownEnv(DOSEnv):
             curb = curbs[(node, leave)]
             x_end = curb.frame.local(route_end)[0] - 10.0  # the route may end part of the way along the block
             scenario = BLOCK_SCENARIOS[(first + k) % len(BLOCK_SCENARIOS)]
-            block = Block(curb, curb.x0, min(curb.x1, x_end))
+            block = Block(curb, curb.x0, min(curb.x1, x_end), p["free_speed"])
             if block.x1 - block.x0 >= scenario.length:
                 instances.append(scenario.place(world, block, rng))
         return instances

@@ -19,7 +19,7 @@ from dos_envs.common.layout import LEFT_OF, OPPOSITE
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind
 from dos_envs.common.town import CURB_Y, LANE_WIDTH, PARKING_WIDTH, SIDEWALK_Y, Curb, Node, Town, junction_name
-from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, VAN_SIZE, MovingActor, Trigger, World
+from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, VAN_SIZE, Trigger, World
 from dos_envs.envs.traffic import park_vehicles
 
 LANE_Y = -LANE_WIDTH / 2  # the ego's lane centre in a block's curb frame
@@ -33,6 +33,7 @@ class Block:
     curb: Curb
     x0: float
     x1: float
+    free_speed: float  # [m/s] the route's
 
     def point(self, x: float, y: float) -> np.ndarray:
         return self.curb.frame.point([x, y])
@@ -78,18 +79,18 @@ class BlockScenario:
 
 class PedestrianBetweenVans(BlockScenario):
     """DOS #1 on a block: a pedestrian comes out of a doorway as the ego approaches, walks the sidewalk in view
-    (its head over the parked sedans), steps into the gap between vans parked at the ego's curb, hidden, and
-    runs out when the ego's time to the crossing matches its run into the lane."""
+    (its head over the parked sedans), then behind the vans parked at the ego's curb, steps into the gap
+    between them, hidden, and runs out when the ego's time to the crossing matches its run into the lane."""
 
     name = "parked_cars"
-    length = 45.0
+    length = 60.0
 
     def place(self, world: World, block: Block, rng: np.random.Generator) -> Instance:
         frame, y = block.curb.frame, block.curb.y
         vans_before = int(rng.integers(2, 4))
         gap = float(rng.uniform(1.2, 2.0))
         van_block = vans_before * (VAN_SIZE[0] + 1.0)
-        xc = float(rng.uniform(block.x0 + van_block + 3.0, block.x1 - VAN_SIZE[0] - 10.0))
+        xc = float(rng.uniform(0.6 * block.x0 + 0.4 * block.x1, block.x1 - VAN_SIZE[0] - 10.0))  # far along
         clear_curb(world, frame, y, block.x0, block.x1)
         park_vehicles(world, rng, y, block.x0, xc - gap / 2 - van_block, CAR_SIZE, frame=frame)
         park_vehicles(world, rng, y, xc - gap / 2 - van_block, xc - gap / 2, VAN_SIZE, tight=True, frame=frame)
@@ -100,13 +101,20 @@ class PedestrianBetweenVans(BlockScenario):
         conflict_s = _route_s(world, block.point(xc, LANE_Y))
         trigger = Trigger(conflict_s - CAR_SIZE[0] / 2, into_lane / dash + float(rng.uniform(-0.1, 0.3)), distance=3.0)
         walk = float(rng.uniform(1.2, 1.6))
-        walk_before = walk * float(rng.uniform(5.0, 7.0))  # [m] along the sidewalk, in view
         step_in = abs(NEAR_SIDEWALK_Y - y)
+        wait = float(rng.uniform(0.5, 1.5))
+        # It comes out once the ego is on the block (not while the ego may still stand at the junction before
+        # it), when the ego's arrival leaves it its walk to the gap, a wait there and the run. The walk goes
+        # behind the sedans first, where its head shows over them, then behind the vans; it is as long as an
+        # ego at the route's pace from the junction leaves time for.
+        block_s = _route_s(world, block.point(0.0, LANE_Y))
+        time_left = (trigger.route_s - block_s) / block.free_speed - wait - trigger.time
+        walk_before = float(np.clip(min(van_block + walk * rng.uniform(3.0, 5.0), walk * time_left - step_in),
+                                    1.0, xc - block.x0))
         path = Path.through([block.point(xc - walk_before, NEAR_SIDEWALK_Y), block.point(xc, NEAR_SIDEWALK_Y),
                              block.point(xc, y), block.point(xc, FAR_SIDEWALK_Y)])
-        # it is out when the ego's arrival leaves it its walk to the gap, a wait there and the run
-        wait = float(rng.uniform(0.5, 1.5))
-        appear = Trigger(trigger.route_s, (walk_before + step_in) / walk + wait + trigger.time, distance=40.0)
+        appear = Trigger(trigger.route_s, (walk_before + step_in) / walk + wait + trigger.time, distance=40.0,
+                         armed_from=block_s)
         world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
                          target_speed=walk, hazard=True, wait_s=walk_before + step_in, launch_speed=dash,
                          start=trigger, appears_on=appear)
