@@ -95,8 +95,9 @@ class MovingActor:
     yields: bool = True
     start: Trigger | None = None  # stands still at `wait_s` until this fires
     wait_s: float | None = None  # where to wait for `start` (None: where placed)
-    appears_on_start: bool = False  # not in the world (e.g. indoors, in a garage) until `start` fires
-    appears_on: Trigger | None = None  # not in the world until this fires (out of a doorway), then on its way
+    # not in the world (indoors, in a garage, out of view) until this fires, then on its way; the same trigger
+    # as `start` for an actor that appears and goes at once
+    appears_on: Trigger | None = None
     launch_speed: float | None = None  # speed set when the trigger fires (scripted actors start "rolling")
     stop_points: list[tuple[float, str]] = field(default_factory=list)  # (path s of stop line, approach)
     max_accel: float = 2.0
@@ -120,8 +121,7 @@ class MovingActor:
     @property
     def absent(self) -> bool:
         """Not in the world yet: it appears on a trigger that has not fired."""
-        return (self.appears_on_start and self.start.fired_at is None) or \
-            (self.appears_on is not None and self.appears_on.fired_at is None)
+        return self.appears_on is not None and self.appears_on.fired_at is None
 
     @property
     def position(self) -> np.ndarray:
@@ -204,6 +204,7 @@ class World:
         self.static: list[StaticActor] = []
         self._next_id = 1
         self._static_actors: Actors | None = None  # the static actors' rows of the scene, built once
+        self._lights: list[tuple[int, str]] = []  # their traffic lights: (row, approach)
         self._paths: tuple[dict[int, int], PathBundle] | None = None  # the moving actors' paths, bundled once
         self._present: tuple = (None, [], np.zeros((0, 2)))  # (clock and actor count, present actors, positions)
         self.ego_s = ego_s
@@ -303,10 +304,10 @@ class World:
             self._lights = [(k, a.approach) for k, a in enumerate(self.static) if a.kind == ActorKind.TRAFFIC_LIGHT]
         if not lights:
             return self._static_actors
-        lights = self._static_actors.light_state.copy()
+        states = self._static_actors.light_state.copy()
         for k, approach in self._lights:
-            lights[k] = self.light_state(approach)
-        return replace(self._static_actors, light_state=lights)  # concat copies: the cache is never handed out
+            states[k] = self.light_state(approach)
+        return replace(self._static_actors, light_state=states)  # concat copies: the cache is never handed out
 
     # -- dynamics -----------------------------------------------------------------------------------
     def _boxes(self):
@@ -406,16 +407,20 @@ class World:
         present, pos, hd, sp, size = self._boxes()
         row = {a.id: i for i, a in enumerate(present, start=1)}
         ego_speed = self.ego.speed
+
+        def fires(trigger: Trigger) -> bool:
+            light = self.light_state(trigger.green_for) if trigger.green_for else None
+            return trigger.update(self.ego_s, ego_speed, self.ego_accel, self.time, light)
+
         drivers = []
         for a in self.moving:
             if a.crashed:
                 a.speed = 0.0
                 continue
-            if a.appears_on is not None and not a.appears_on.update(self.ego_s, ego_speed, self.ego_accel, self.time):
+            if a.appears_on is not None and not fires(a.appears_on):
                 a.speed = 0.0
                 continue
-            light = self.light_state(a.start.green_for) if a.start is not None and a.start.green_for else None
-            if a.start is not None and not a.start.update(self.ego_s, ego_speed, self.ego_accel, self.time, light):
+            if a.start is not None and not fires(a.start):
                 if a.wait_s is None or a.s >= a.wait_s:
                     a.speed = 0.0
                     continue

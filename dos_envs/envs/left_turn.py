@@ -117,9 +117,10 @@ class LeftTurnEnv(DOSEnv):
         # it comes from the far end of its arm (beyond camera range), or is already on its way at the start
         appear_at = max(0.0, crossing_time - conflict[1] / p["hazard_speed"])
         hazard_s = conflict[1] - p["hazard_speed"] * (crossing_time - appear_at)
+        appear = Trigger.at_time(appear_at)
         world.add_moving(kind=ActorKind.CAR, path=through, s=hazard_s, speed=0.0, size=CAR_SIZE,
                          target_speed=p["hazard_speed"], hazard=True, yields=False, obeys_lights=False,
-                         appears_on_start=True, launch_speed=p["hazard_speed"], start=Trigger.at_time(appear_at),
+                         launch_speed=p["hazard_speed"], start=appear, appears_on=appear,
                          max_accel=4.0, behaviour=SyncArrival(conflict[1], arrival, *HAZARD_SPEED_RANGE))
         # the occluder: a truck pulled into the box from the opposite left-turn lane, waiting for a gap. Its
         # rear sets where its shadow ends on the through lane (seen from the ego's camera at the stop line):

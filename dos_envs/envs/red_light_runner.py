@@ -53,10 +53,10 @@ class RedLightRunnerEnv(DOSEnv):
         conflict = route.crossing(runner_path)
         entry_s = layout.lane("w_far", "w_in", 0).length - p["runner_entry"]
         travel = (conflict[1] - entry_s) / p["runner_speed"]
+        trigger = Trigger(conflict[0] - CAR_SIZE[0] / 2, travel + p["trigger_slack"], distance=4.0)
         world.add_moving(kind=ActorKind.CAR, path=runner_path, s=entry_s, speed=0.0, size=CAR_SIZE,
                          target_speed=p["runner_speed"], hazard=True, yields=False, obeys_lights=False,
-                         appears_on_start=True, launch_speed=p["runner_speed"],
-                         start=Trigger(conflict[0] - CAR_SIZE[0] / 2, travel + p["trigger_slack"], distance=4.0))
+                         launch_speed=p["runner_speed"], start=trigger, appears_on=trigger)
         # cross traffic waiting at its red light (east arm) and oncoming traffic on the opposite arm
         east = layout.path(("e_far", "e_in", 1), ("e_in", "w_out", 1))
         add_lane_traffic(world, east, p["cross_waiting"], 8.0, rng, first_s=east.length * 0.5, gap_range=(3.0, 6.0))

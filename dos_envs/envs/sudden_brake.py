@@ -67,9 +67,9 @@ class SuddenBrakeEnv(DOSEnv):
             size = CHILD_SIZE if (p["child"] and k == 0) else PEDESTRIAN_SIZE
             x = xc + 1.2 * k
             path = Path.through([[x, doorway], [x, lw + SIDEWALK_WIDTH / 2]])
+            out = Trigger(ego_conflict_s - CAR_SIZE[0] / 2 - truck_front,
+                          to_truck_lane / p["ped_speed"] + p["trigger_slack"], distance=8.0)
             world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0, size=size,
-                             target_speed=p["ped_speed"], hazard=True, appears_on_start=True,
-                             start=Trigger(ego_conflict_s - CAR_SIZE[0] / 2 - truck_front,
-                                           to_truck_lane / p["ped_speed"] + p["trigger_slack"], distance=8.0))
+                             target_speed=p["ped_speed"], hazard=True, start=out, appears_on=out)
         add_lane_traffic(world, layout.path(("e", "w", 0)), p["oncoming"], p["oncoming_speed"], rng, first_s=10.0)
         return Episode(world, free_speed=p["free_speed"])

@@ -202,7 +202,7 @@ class RedLightRunner(JunctionScenario):
         trigger = Trigger(conflict[0] - CAR_SIZE[0] / 2, travel + float(rng.uniform(-0.3, 0.3)), distance=4.0,
                           green_for=name + crossing.enter)
         world.add_moving(kind=ActorKind.CAR, path=path, s=entry_s, speed=0.0, size=CAR_SIZE, target_speed=speed,
-                         hazard=True, yields=False, obeys_lights=False, appears_on_start=True, launch_speed=speed,
+                         hazard=True, yields=False, obeys_lights=False, appears_on=trigger, launch_speed=speed,
                          start=trigger, leaves_at_end=True)
         return Instance(self.name, conflict[0], trigger)
 
