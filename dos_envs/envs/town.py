@@ -20,7 +20,7 @@ from dos_envs.common.town import BLOCK, SIDEWALK_Y, Drive, Town
 from dos_envs.common.path import Path
 from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, World
 from dos_envs.envs.base import DOSEnv, Episode
-from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, Block, Crossing, Instance, RedLightRunner
+from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, JUNCTION_SCENARIOS, Block, Crossing, Instance
 from dos_envs.envs.traffic import park_vehicles
 
 NUM_ROUTES = 10
@@ -86,8 +86,9 @@ class TownEnv(DOSEnv):
 
     @staticmethod
     def _place_scenarios(world: World, town: Town, drive: Drive, p: dict) -> list[Instance]:
-        """One block scenario on every block after the first (the kinds in turn, from a random one), and a
-        red-light runner at a share of the signalised junctions the route goes straight through."""
+        """One block scenario on every block after the first (the kinds in turn, from a random one), and the
+        junction scenarios (a red-light runner) at a share of the signalised junctions the route goes straight
+        through."""
         rng = np.random.default_rng(p["scenario_seed"])
         curbs = {curb.block: curb for curb in town.curbs}
         route_end = world.route.position(world.route.length)
@@ -95,7 +96,8 @@ class TownEnv(DOSEnv):
         first = int(rng.integers(len(BLOCK_SCENARIOS)))
         for k, (node, enter, leave) in enumerate(drive.junctions()):
             if drive.turns[k] == "straight" and town.signalised[node] and rng.random() < p["runner_share"]:
-                instances.append(RedLightRunner().place(world, town, Crossing(node, enter), rng))
+                crossing = Crossing(node, enter)
+                instances += [scenario.place(world, town, crossing, rng) for scenario in JUNCTION_SCENARIOS]
             curb = curbs[(node, leave)]
             x_end = curb.frame.local(route_end)[0] - 10.0  # the route may end part of the way along the block
             scenario = BLOCK_SCENARIOS[(first + k) % len(BLOCK_SCENARIOS)]
