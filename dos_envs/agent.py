@@ -48,6 +48,12 @@ class Agent:
         """Return the action `(acceleration/brake, steering)` in [-1, 1]^2 for this 10 Hz step."""
         raise NotImplementedError
 
+    def dashboard_panels(self, focus: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """What the agent made of its last step, for `dos-dashboard`: title -> (H, W) or (H, W, 3) image, forward
+        up and the ego's left on the left. `focus` is an ego-frame point (x, y) of interest (the hazard's).
+        None by default."""
+        return {}
+
     def view(self, info: dict[str, Any]) -> PrivilegedView | PerceptionView:
         """The view this agent is entitled to: `info["privileged"]` if it declares `privileged`, else
         `info["perception"]` (a `PrivilegedView` or `PerceptionView`, which share the measurement fields)."""

@@ -21,6 +21,7 @@ from dos_envs.contract import CAMERA_NAMES
 
 from .checkpoint import load_model, read_checkpoint
 from .controller import Controller, ControllerConfig
+from .panels import prediction_panels
 
 DEFAULT_CHECKPOINT = str(Path(__file__).resolve().parents[1] / "checkpoints" / "cpu.pt")
 
@@ -34,6 +35,7 @@ class ReasonNetAgent(Agent):
         self.sensors = meta["sensors"]
         self.controller = Controller(self.model.cfg, ControllerConfig.from_dict(controller or {}))
         self.checked = False
+        self.outputs: dict[str, torch.Tensor] = {}  # the last step's model outputs
 
     @classmethod
     def env_config_for(cls, checkpoint: str = DEFAULT_CHECKPOINT, **_: Any) -> dict[str, Any]:
@@ -57,5 +59,10 @@ class ReasonNetAgent(Agent):
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
         if not self.checked:
             self.check_observation(obs)
-        out = self.model.step(obs)
-        return self.controller.step(out, speed=float(np.asarray(obs["speed"]).reshape(-1)[0]))
+        self.outputs = self.model.step(obs)
+        return self.controller.step(self.outputs, speed=float(np.asarray(obs["speed"]).reshape(-1)[0]))
+
+    def dashboard_panels(self, focus: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The last step's predictions (BEV map, waypoints, signs, occupancy) and the memory attention of the
+        BEV cell at the ego-frame point `focus` (`panels.py`)."""
+        return prediction_panels(self.outputs, self.model.cfg, self.model.temporal.attention, focus)

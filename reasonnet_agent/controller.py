@@ -1,12 +1,15 @@
 """From ReasonNet's predictions to the env's action (paper §3.3's controller, after InterFuser and LBC).
 
 Two PID controllers: lateral on the heading to an aim point `aim_distance` metres along the predicted
-waypoints, longitudinal on the speed the first waypoint implies (its distance per 0.5 s). Rules on top, each a
-brake request with a reason:
+waypoints, longitudinal on the speed between the first two waypoints (their distance per 0.5 s, as InterFuser:
+from rest, a launch's first waypoint is a few centimetres ahead, the second already shows the speed). When that
+speed is below the ego's, it brakes at the deceleration the waypoints imply (InterFuser brakes fully there).
+Rules on top, each a brake request with a reason:
 - a predicted red or yellow light: a comfortable stop (`stop_deceleration`);
 - a predicted stop sign: brake to a full stop, hold `stop_hold_s`, then ignore stop signs for `stop_ignore_s`;
 - emergency stop (`max_deceleration`): the ego's current box meets occupancy above `occupancy_threshold` at the
-  first horizon, or the ego's footprint at a future waypoint meets a BEV object above `bev_threshold`.
+  first horizon, or the ego's footprint at a future waypoint meets a BEV object above `bev_threshold`; with
+  `occupancy_horizons` > 0 (a departure), also its box at waypoint k the occupancy predicted for that time.
 The output maps (acceleration, wheel angle) to the action with `dos_envs.contract.controls_to_action`.
 """
 from __future__ import annotations
@@ -19,6 +22,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from dos_envs.common.scene import LightState
 from dos_envs.contract import EGO_LENGTH, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, controls_to_action
 from dos_envs.labels import FUTURE_DT
 
@@ -26,7 +30,6 @@ from .bev_grid import ego_to_sample_grid
 from .config import ReasonNetConfig
 from .losses import footprint_points
 
-RED, YELLOW = 1, 2  # dos_envs.common.scene.LightState
 
 
 @dataclass(frozen=True)
@@ -39,7 +42,7 @@ class ControllerConfig:
     speed_ki: float = 0.2
     speed_kd: float = 0.1
     pid_window: int = 20  # steps the integral term averages
-    max_speed: float = 12.0  # m/s, cap on the speed the waypoints ask for
+    max_speed: float = 14.0  # m/s, cap on the speed the waypoints ask for (the fastest free speed is 13.5)
     brake_speed: float = 0.4  # m/s: asked speeds below this are a stop
     brake_ratio: float = 1.1  # brake when the ego is this much faster than asked
     stop_deceleration: float = 4.0  # m/s^2 for lights, stop signs and slowing down
@@ -48,6 +51,9 @@ class ControllerConfig:
     stop_hold_s: float = 1.0
     stop_ignore_s: float = 4.0
     occupancy_threshold: float = 0.5
+    # horizons at which the ego's box at waypoint k is checked against the occupancy predicted for that time
+    # (0: only the paper's check of the current box at the first horizon)
+    occupancy_horizons: int = 0
     bev_threshold: float = 0.5
     frame_rate: float = 10.0
 
@@ -110,14 +116,20 @@ class Controller:
         cfg, mc = self.cfg, self.model_cfg
         wp = torch.as_tensor(waypoints, dtype=torch.float32)[None]  # (1, T_f, 2)
         h, w = mc.bev_h * mc.bev_resolution, mc.bev_w * mc.bev_resolution
+        path = footprint_points(wp, mc)  # (1, T_f, S, 2): the ego's box at each future waypoint
+        in_front = path[..., 0] >= EGO_LENGTH / 2  # (1, T_f, S): the path ahead of the ego's front bumper
         if "occupancy" in out:
+            occupancy = out["occupancy"].float()  # (1, T_f, H, W): horizon k is 0.5 (k + 1) s ahead, as waypoint k
             here = footprint_points(torch.zeros(1, 1, 2), mc)  # the ego's current box
             grid = ego_to_sample_grid(here, mc.bev_back, h, w).view(1, 1, -1, 2)
-            occ = torch.nn.functional.grid_sample(out["occupancy"][:, :1].float(), grid, align_corners=False)
-            if float(occ.max()) > cfg.occupancy_threshold:
+            if float(torch.nn.functional.grid_sample(occupancy[:, :1], grid, align_corners=False).max()) > cfg.occupancy_threshold:
                 return "occupancy under the ego"
-        path = footprint_points(wp, mc)  # (1, T_f, S, 2): the ego's box at each future waypoint
-        in_front = (path[..., 0] >= EGO_LENGTH / 2).view(-1)  # the path ahead of the ego's front bumper
+            for k in range(min(cfg.occupancy_horizons, occupancy.shape[1])):
+                grid = ego_to_sample_grid(path[:, k], mc.bev_back, h, w).view(1, 1, -1, 2)
+                occ = torch.nn.functional.grid_sample(occupancy[:, k:k + 1], grid, align_corners=False).view(-1)
+                if float((occ * in_front[0, k]).max()) > cfg.occupancy_threshold:
+                    return f"occupancy on the path at +{FUTURE_DT * (k + 1):.1f} s"
+        in_front = in_front.view(-1)
         grid = ego_to_sample_grid(path, mc.bev_back, h, w).view(1, 1, -1, 2)
         heat = torch.nn.functional.grid_sample(out["bev_map"][:, :1].float(), grid, align_corners=False).view(-1)
         if float((heat * in_front).max()) > cfg.bev_threshold:
@@ -132,13 +144,14 @@ class Controller:
         aim = aim_point(waypoints, cfg.aim_distance + EGO_LENGTH / 2)
         angle = math.atan2(aim[1], aim[0]) if np.hypot(*aim) > 0.5 else 0.0
         steer = float(np.clip(self.turn.step(angle), -MAX_STEERING, MAX_STEERING))
-        # longitudinal: the speed the first waypoint implies
-        desired = min(float(np.hypot(*waypoints[0])) / FUTURE_DT, cfg.max_speed)
+        # longitudinal: the mean speed from the first waypoint to the second, speed + 1.5 a FUTURE_DT under a
+        # constant acceleration a
+        desired = min(float(np.hypot(*(waypoints[1] - waypoints[0]))) / FUTURE_DT, cfg.max_speed)
         light = torch.softmax(out["light_logits"][0].float(), -1)
         stop_sign = float(torch.sigmoid(out["stop_logit"].float().reshape(-1)[0]))
         reason = self.emergency(out, waypoints)
         decel = MAX_DECELERATION if reason else 0.0
-        if reason is None and float(light[RED] + light[YELLOW]) > cfg.light_threshold:
+        if reason is None and float(light[LightState.RED] + light[LightState.YELLOW]) > cfg.light_threshold:
             reason, decel = "light", cfg.stop_deceleration
         self.ignore_stop_s = max(self.ignore_stop_s - dt, 0.0)
         if reason is None and stop_sign > cfg.stop_sign_threshold and self.ignore_stop_s == 0.0:
@@ -148,7 +161,11 @@ class Controller:
             else:
                 reason, decel = "stop sign", cfg.stop_deceleration
         if reason is None and (desired < cfg.brake_speed or speed > cfg.brake_ratio * desired):
-            reason, decel = "slowing down", cfg.stop_deceleration if desired < cfg.brake_speed else 1.0
+            # brake at the deceleration the waypoints imply (a fixed gentle rate let the ego run into hazards
+            # they had already slowed for), at least `stop_deceleration` when they ask for a stop
+            implied = (speed - desired) / (1.5 * FUTURE_DT)
+            floor = cfg.stop_deceleration if desired < cfg.brake_speed else 0.0
+            reason, decel = "slowing down", min(max(implied, floor), MAX_DECELERATION)
         if reason is None:
             accel = float(np.clip(self.speed.step(desired - speed), 0.0, MAX_ACCELERATION))
         else:

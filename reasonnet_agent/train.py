@@ -5,6 +5,7 @@
     dos-train eval --checkpoint runs/cpu_stage2/model.pt --untrained              # validation metrics, beside
                                                                                   # an untrained model's
     dos-train plot --run runs/cpu_stage2                                          # curves.png
+    dos-train ablations --config configs/train/cpu_stage2.yaml                    # the paper's ablation table
     torchrun --nproc_per_node 2 -m reasonnet_agent.train --config ...             # data-parallel (DDP)
 
 Stage 1 trains perception with the stage-1 BEV-map and sign heads and the waypoint GRU; stage 2 loads a
@@ -470,7 +471,11 @@ def main(argv: list[str] | None = None) -> None:
     import argparse
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    command = argv.pop(0) if argv and argv[0] in ("train", "eval", "plot") else "train"
+    command = argv.pop(0) if argv and argv[0] in ("train", "eval", "plot", "ablations") else "train"
+    if command == "ablations":
+        from .ablations import main as ablations
+
+        raise SystemExit(ablations(argv))
     parser = argparse.ArgumentParser(prog=f"dos-train {command}", description=__doc__.split("\n\n")[0],
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("overrides", nargs="*", help="key=value train-config overrides")

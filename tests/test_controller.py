@@ -60,6 +60,37 @@ def test_occupancy_under_the_ego_is_an_emergency_stop():
     assert action_to_controls(c.step(out, 5.0))[0] == pytest.approx(-MAX_DECELERATION)
 
 
+def test_waypoints_that_slow_down_brake_at_the_deceleration_they_imply():
+    # the expert braking at 6 m/s^2 from 9 m/s: its waypoints at 0.5 s steps under constant deceleration
+    t = 0.5 * np.arange(1, 5)
+    x = np.minimum(9.0 * t - 3.0 * t**2, 9.0**2 / 12.0)
+    out = prediction()
+    out["waypoints"] = torch.tensor(np.stack([x, 0 * x], 1), dtype=torch.float32)[None]
+    c = Controller(CFG)
+    accel, _ = action_to_controls(c.step(out, speed=9.0))
+    assert c.last["brake"] == "slowing down" and accel == pytest.approx(-6.0, abs=0.2)
+
+
+def test_a_launch_from_rest_goes_although_its_first_waypoint_is_centimetres_ahead():
+    t = 0.5 * np.arange(1, 5)
+    out = prediction()
+    out["waypoints"] = torch.tensor(np.stack([0.5 * 1.0 * t**2, 0 * t], 1), dtype=torch.float32)[None]  # 1 m/s^2
+    c = Controller(CFG)
+    accel, _ = action_to_controls(c.step(out, speed=0.0))
+    assert c.last["brake"] is None and accel > 0
+
+
+def test_occupancy_on_a_future_waypoint_brakes_only_when_those_horizons_are_checked():
+    from reasonnet_agent.controller import ControllerConfig
+
+    out = prediction(8.0)  # the ego's box at waypoint 1 (+1 s) is 8 m ahead
+    out["occupancy"][0, 1, int(CFG.bev_back) + 7 : int(CFG.bev_back) + 10, W // 2 - 1 : W // 2 + 1] = 0.9
+    assert action_to_controls(Controller(CFG).step(out, 8.0))[0] >= 0  # the paper's rule: the current box only
+    c = Controller(CFG, ControllerConfig(occupancy_horizons=2))
+    assert action_to_controls(c.step(out, 8.0))[0] == pytest.approx(-MAX_DECELERATION)
+    assert c.last["brake"] == "occupancy on the path at +1.0 s"
+
+
 def test_a_red_light_stops_the_ego_before_the_line():
     line = 20.0  # red predicted from 20 m before the line at 8 m/s
     speeds, distance = drive(Controller(CFG), lambda i, d: prediction(8.0, light=1), speed=8.0, steps=60)
@@ -103,6 +134,11 @@ def test_the_agent_drives_an_episode_from_the_observation_alone(tmp_path):
         assert agent.model.memory.num_frames() <= CFG.max_memory_frames
         if terminated or truncated:
             break
+    panels = agent.dashboard_panels(focus=np.array([10.0, 2.0]))  # what it thought at the last step
+    bev, occupancy, attention = panels.values()
+    assert bev.shape == (H, W, 3) and occupancy.shape == (H, CFG.future_steps * W)
+    frames = CFG.max_memory_frames
+    assert attention.shape == (CFG.grid_h, frames * CFG.grid_w + frames - 1)
     env.close()
     wrong = gym.make("dos_envs:dos/ParkedCars-v0")
     obs, _ = wrong.reset(options={"case": 0})

@@ -44,7 +44,7 @@ def test_usage_criterion_keeps_the_most_read_cells():
     keys = torch.eye(N, CK * 2)[:, :CK][None] * 5  # distinct, well separated keys (cells 4, 5 are zero)
     bank.write(keys, values, objectness)
     for _ in range(3):  # queries sit on cells 2 and 0 -> those cells are read most
-        _, usage = l2_readout(keys[:, [2, 0, 2]], *bank.frames())
+        _, usage, _ = l2_readout(keys[:, [2, 0, 2]], *bank.frames())
         bank.record_usage(usage)
     bank.write(*frame(1))
     assert sorted(long_term_cells(bank)) == [(0, 0), (0, 2)]
@@ -55,7 +55,7 @@ def test_full_strategy_is_the_union_and_random_keeps_k_cells():
     bank = MemoryBank(cfg)
     keys, values, _ = frame(0)
     bank.write(keys, values, torch.tensor([[0, 0, 0, 0.9, 0, 0]]))
-    _, usage = l2_readout(keys[:, [5]], *bank.frames())
+    _, usage, _ = l2_readout(keys[:, [5]], *bank.frames())
     bank.record_usage(usage)
     bank.write(*frame(1))
     assert sorted(long_term_cells(bank)) == [(0, 3), (0, 5)]
@@ -123,8 +123,9 @@ def test_l2_readout_is_a_per_frame_distribution_favouring_near_keys():
     values = torch.tensor([[[[1.0], [2.0], [3.0]], [[0.0], [0.0], [0.0]]]])
     mask = torch.tensor([[[True, True, True], [False, False, False]]])
     query = torch.tensor([[[0.9, 0.0]]])
-    readout, usage = l2_readout(query, keys, values, mask)
+    readout, usage, all_weights = l2_readout(query, keys, values, mask)
     weights = usage[0, 0]  # one query: usage = its weights
+    assert all_weights.shape == (1, 2, 1, 3) and torch.equal(all_weights[0, 0, 0], weights)
     d2 = ((keys[0, 0] - query[0, 0]) ** 2).sum(-1)
     assert torch.allclose(weights, torch.softmax(-d2 / 2**0.5, 0), atol=1e-6)  # STCN L2 similarity
     assert weights.argmax() == 1 and weights.sum().item() == pytest.approx(1.0)

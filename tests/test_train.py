@@ -187,6 +187,37 @@ def test_two_ddp_processes_agree_with_each_other_and_with_one_process(root, stag
         assert ddp[step] == pytest.approx(single[step], rel=1e-4), step
 
 
+def test_ablations_train_each_variant_drive_it_and_resume_without_redoing_anything(root, stage1, tmp_path, capsys):
+    config = config_file(tmp_path, root, stage=2, init=str(stage1), epochs=1)
+    out = tmp_path / "ablations"
+    argv = ["ablations", "--config", str(config), "--out", str(out), "--variants", "full,no-global", "--nproc", "1",
+            "--workers", "1", "--scenarios", "parked_cars", "--cases", "5"]
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 0
+    first = capsys.readouterr().out
+    assert "[1/2] full: training" in first and "[2/2] no-global: training" in first
+    no_global, _ = load_model(out / "no-global" / "train" / "model.pt")
+    assert not no_global.cfg.use_global_reasoning and no_global.cfg.short_term_frames == get_config("tiny").short_term_frames
+    for variant in ("full", "no-global"):
+        record = json.loads((out / variant / "bench" / "episodes" / "parked_cars" / "case5_rep0.json").read_text())
+        assert record["error"] is None and record["metrics"]["duration_s"] > 0
+    table = (out / "ablations.md").read_text().splitlines()
+    assert table[0].startswith("| variant | setting | SR #1") and len(table) == 4
+    assert table[2].startswith("| `full` |") and table[2].endswith("| 63 | 73 | 80 | 70 |")
+    assert "| - |" in table[3]  # no occupancy head, no occluded AP
+    stamp = (out / "full" / "train" / "model.pt").stat().st_mtime_ns
+    with pytest.raises(SystemExit):
+        main(argv)
+    again = capsys.readouterr().out
+    assert "[1/2] full: trained" in again and "training" not in again
+    assert (out / "full" / "train" / "model.pt").stat().st_mtime_ns == stamp
+    assert (out / "ablations.md").read_text().splitlines() == table
+    with pytest.raises(SystemExit) as e:
+        main(["ablations", "--config", str(config), "--variants", "full,no-memory"])
+    assert e.value.code == 2 and "unknown variant(s) ['no-memory']" in capsys.readouterr().err
+
+
 def error_of(args: list[str], capsys) -> str:
     with pytest.raises(SystemExit) as e:
         main(args)

@@ -40,6 +40,7 @@ def parse_args(cls: type[A], argv: Sequence[str] | None = None, description: str
         kind = hints[f.name]
         base = next((t for t in getattr(kind, "__args__", ()) if t is not type(None)), kind)
         flags = dict.fromkeys([f"--{f.name.replace('_', '-')}", f"--{f.name}"])
+        extra = {"nargs": "?", "const": True} if base is bool else {}  # `--flag` alone means true
         parser.add_argument(*flags, dest=f.name, default=f.default,
-                            type=_bool if base is bool else base, help=f.metadata.get("help", " "))
+                            type=_bool if base is bool else base, help=f.metadata.get("help", " "), **extra)
     return cls(**vars(parser.parse_args(argv)))

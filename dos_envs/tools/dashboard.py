@@ -1,19 +1,23 @@
-"""`dos-dashboard`: what the ego sees and what is really there, for one scenario/case/step.
+"""`dos-dashboard`: what the ego sees, what is really there and what the agent made of it, for one step.
 
     dos-dashboard --scenario parked_cars --case 5                 # PNG at the moment of occlusion
     dos-dashboard --scenario left_turn --case 7 --step 60 --out lt.png
     dos-dashboard --scenario red_light_runner --case 5 --video    # GIF of the episode (every 3rd step)
+    dos-dashboard --agent reasonnet --scenario parked_cars --case 5 --video --steps 60:130
 
 The episode is driven by `--agent` (default `visible`, which reacts only to what it sees, so the ego meets
 the hazard as the scene intends). Panels: the five cameras, LiDAR from above with hidden actors marked,
-the top-down view, and the ground-truth labels of that frame (BEV heat map and future occupancy).
+the top-down view, and the ground-truth labels of that frame (BEV heat map and future occupancy); then the
+agent's own panels where it has any (`Agent.dashboard_panels`: ReasonNet's predicted BEV map, waypoints,
+signs, occupancy, and its memory readout's attention for the hazard's cell).
 `--step auto` picks the last frame before the hazard enters the ego's path in which it is hidden.
 """
 from __future__ import annotations
 
-import argparse
-from dataclasses import dataclass, fields
+import sys
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import NoReturn
 
 import gymnasium as gym
 import numpy as np
@@ -22,7 +26,8 @@ from PIL import Image
 import dos_envs
 from dos_envs.agent import Agent
 from dos_envs.analysis.occlusion import hazard_in_path
-from dos_envs.benchmark.agents import resolve_agent
+from dos_envs.benchmark.agents import AgentError, resolve_agent
+from dos_envs.common.cli import json_object, parse_args
 from dos_envs.common.render import render_top_down
 from dos_envs.labels import build_labels
 from dos_envs.rollout import Step, rollout
@@ -30,32 +35,41 @@ from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.dashboard import dashboard_image
 
 
+def _help(text: str) -> dict:
+    return {"help": text}
+
+
 @dataclass
 class Args:
-    scenario: str = "parked_cars"  # parked_cars, sudden_brake, left_turn, red_light_runner (or ParkedCars, dos/ParkedCars-v0)
-    case: int = 5  # 0..24
-    step: str = "auto"  # a 10 Hz step index, or "auto" (the hazard's last hidden frame before it enters the path)
-    agent: str = "visible"  # the driver of the episode (a registered agent name)
-    out: str = ""  # output file (default: dashboard_<scenario>_<case>.png / .gif)
-    video: bool = False  # a GIF of the whole episode instead of one PNG
-    video_every: int = 3  # GIF: one frame every N steps
+    scenario: str = field(default="parked_cars", metadata=_help("parked_cars, sudden_brake, left_turn, red_light_runner (or ParkedCars, dos/ParkedCars-v0)"))
+    case: int = field(default=5, metadata=_help("0..24"))
+    step: str = field(default="auto", metadata=_help('a 10 Hz step index, or "auto" (the hazard\'s last hidden frame before it enters the path)'))
+    agent: str = field(default="visible", metadata=_help("the driver of the episode (a registered agent name)"))
+    agent_kwargs: str = field(default="{}", metadata=_help("JSON object of agent constructor arguments"))
+    out: str = field(default="", metadata=_help("output file (default: dashboard_<scenario>_<case>.png / .gif)"))
+    video: bool = field(default=False, metadata=_help("a GIF of the episode instead of one PNG"))
+    video_every: int = field(default=3, metadata=_help("GIF: one frame every N steps"))
+    steps: str = field(default="", metadata=_help("GIF: the steps A:B only (default: the whole episode)"))
 
 
 def record_episode(env: gym.Env, agent: Agent, case: int):
-    """Drive one episode; return its scenes, visibility flags and the step the hazard entered the path (the
-    env's ground truth at every step; the agent gets only what it declares)."""
-    scenes, visible, entered = [], [], None
+    """Drive one episode; return its scenes, visibility flags, the agent's panels at each step and the step the
+    hazard entered the path (the env's ground truth at every step; the agent gets only what it declares)."""
+    scenes, visible, panels, entered = [], [], [], None
 
     def observe(step: Step) -> None:
         nonlocal entered
         p = step.info["privileged"]
         scenes.append(p.scene)
         visible.append(p.visible)
+        hazard = p.scene.actors.hazard
+        focus = p.scene.to_ego_frame(p.scene.actors.position[hazard][0]) if hazard.any() else None
+        panels.append(agent.dashboard_panels(focus))
         if entered is None and hazard_in_path(p):
             entered = step.index
 
     rollout(env, agent, case=case, on_step=observe)
-    return scenes, visible, entered
+    return scenes, visible, panels, entered
 
 
 def occlusion_step(scenes, visible, entered: int | None) -> int:
@@ -67,7 +81,7 @@ def occlusion_step(scenes, visible, entered: int | None) -> int:
     return hidden[-1] if hidden else max(entered - 10, 0)
 
 
-def frame_image(env: gym.Env, sensors: SensorSuite, scenes, visible, t: int) -> np.ndarray:
+def frame_image(env: gym.Env, sensors: SensorSuite, scenes, visible, agent_panels, t: int) -> np.ndarray:
     base = env.unwrapped
     scene = scenes[t]
     obs, _ = sensors.observe_with_visibility(scene, base.roadmap)
@@ -79,41 +93,54 @@ def frame_image(env: gym.Env, sensors: SensorSuite, scenes, visible, t: int) -> 
                                                                       size=320),
         "label: BEV object heat": labels["bev_map"][0][::-1, ::-1],
         "label: occupancy +0.5..+2 s": occupancy,
+        **agent_panels[t],
     }
     return dashboard_image(obs, scene, base.roadmap, visible[t], panels)
 
 
+def _step_range(text: str, length: int) -> range:
+    if not text:
+        return range(length)
+    first, sep, last = text.partition(":")
+    try:
+        a, b = int(first or 0), int(last or length) if sep else None
+    except ValueError:
+        raise ValueError(f"--steps must be A:B (10 Hz step indices), got {text!r}") from None
+    if b is None or not 0 <= a < min(b, length):
+        raise ValueError(f"--steps must be A:B with 0 <= A < B and A < {length} (this episode's steps), got {text!r}")
+    return range(a, min(b, length))
+
+
+def fail(err: Exception) -> NoReturn:
+    print(f"dos-dashboard: error: {err}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    for f in fields(Args):
-        if f.type == "bool" or isinstance(f.default, bool):
-            parser.add_argument(f"--{f.name.replace('_', '-')}", action="store_true")
-        else:
-            parser.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
-    args = Args(**vars(parser.parse_args(argv)))
+    args = parse_args(Args, argv, description=__doc__.split("\n\n")[0])
     try:
         args.scenario = dos_envs.scenario_name(args.scenario)
-    except ValueError as err:
-        parser.error(str(err))
-    env_id = dos_envs.env_id(args.scenario)
-    agent = resolve_agent(args.agent).build()
-    env = gym.make(env_id, config=agent.env_config)
-    scenes, visible, entered = record_episode(env, agent, args.case)
+        recipe = resolve_agent(args.agent, json_object(args.agent_kwargs, "--agent-kwargs"))
+    except (ValueError, AgentError) as err:
+        fail(err)
+    agent = recipe.build()
+    env = gym.make(dos_envs.env_id(args.scenario), config=recipe.env_config)
+    scenes, visible, agent_panels, entered = record_episode(env, agent, args.case)
     sensors = SensorSuite()  # the paper rig, whatever the driver needed
     suffix = "gif" if args.video else "png"
     out = Path(args.out or f"dashboard_{args.scenario}_{args.case}.{suffix}")
-    if args.video:
-        frames = [Image.fromarray(frame_image(env, sensors, scenes, visible, t))
-                  for t in range(0, len(scenes), args.video_every)]
-        frames[0].save(out, save_all=True, append_images=frames[1:], duration=100 * args.video_every, loop=0)
-    else:
-        if args.step == "auto":
-            t = occlusion_step(scenes, visible, entered)
+    try:
+        if args.video:
+            steps = _step_range(args.steps, len(scenes))[::args.video_every]
+            frames = [Image.fromarray(frame_image(env, sensors, scenes, visible, agent_panels, t)) for t in steps]
+            frames[0].save(out, save_all=True, append_images=frames[1:], duration=100 * args.video_every, loop=0)
         else:
-            t = int(args.step)
+            t = occlusion_step(scenes, visible, entered) if args.step == "auto" else int(args.step)
             if not 0 <= t < len(scenes):
-                parser.error(f"--step must be in 0..{len(scenes) - 1} for this episode, got {t}")
-        Image.fromarray(frame_image(env, sensors, scenes, visible, t)).save(out)
+                raise ValueError(f"--step must be in 0..{len(scenes) - 1} for this episode, got {t}")
+            Image.fromarray(frame_image(env, sensors, scenes, visible, agent_panels, t)).save(out)
+    except ValueError as err:
+        fail(err)
     print(f"wrote {out}")
 
 

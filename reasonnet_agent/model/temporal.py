@@ -26,12 +26,12 @@ from .perception import PerceptionFeatures
 
 def l2_readout(
     query: torch.Tensor, keys: torch.Tensor, values: torch.Tensor, mask: torch.Tensor
-) -> tuple[torch.Tensor, torch.Tensor]:
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Per-frame STCN L2 readout (Eq. 1-2).
 
     query: (B, Nq, Ck); keys: (B, F, N, Ck); values: (B, F, N, Cv); mask: (B, F, N) bool, False for
-    empty long-term slots. Returns readout (B, F, Nq, Cv) and usage (B, F, N): the similarity each
-    memory cell received, summed over the queries.
+    empty long-term slots. Returns readout (B, F, Nq, Cv), usage (B, F, N): the similarity each
+    memory cell received, summed over the queries, and the weights (B, F, Nq, N) themselves.
     """
     b, f, n, ck = keys.shape
     scale = 1.0 / math.sqrt(ck)
@@ -42,7 +42,7 @@ def l2_readout(
     logits = torch.baddbmm(bias.view(b * f, 1, n), q, keys.reshape(b * f, n, ck).transpose(1, 2))
     weights = torch.softmax(logits, dim=-1)  # (B*F, Nq, N)
     readout = torch.bmm(weights, values.reshape(b * f, n, -1))
-    return readout.view(b, f, -1, values.shape[-1]), weights.sum(dim=1).view(b, f, n)
+    return readout.view(b, f, -1, values.shape[-1]), weights.sum(dim=1).view(b, f, n), weights.view(b, f, -1, n)
 
 
 @dataclass
@@ -149,7 +149,13 @@ class MemoryBank:
 
 class TemporalReasoning(nn.Module):
     """Reads the memory with the current query, fuses readouts and the current value with a GRU
-    (-> M_fused), predicts the BEV map M_p and, when asked, writes (q, value) to the memory."""
+    (-> M_fused), predicts the BEV map M_p and, when asked, writes (q, value) to the memory.
+
+    `attention` holds the last readout's weights (B, F, N_query, N_memory), oldest memory frame first, for
+    dashboards (None while the memory is empty); the readout computes them anyway, so keeping a reference
+    until the next frame costs nothing."""
+
+    attention: torch.Tensor | None = None
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__()
@@ -169,9 +175,11 @@ class TemporalReasoning(nn.Module):
         b, c, h, w = feats.bev.shape
         query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)  # (B, N, Ck)
         steps = [feats.bev.flatten(2).transpose(1, 2)[:, None]]  # current value, (B, 1, N, C)
+        self.attention = None
         if memory.num_frames():
             keys, values, mask = memory.frames()
-            readout, usage = l2_readout(query, keys, values, mask)  # (B, F, N, C)
+            readout, usage, weights = l2_readout(query, keys, values, mask)  # (B, F, N, C)
+            self.attention = weights.detach()
             memory.record_usage(usage)
             steps.insert(0, readout)
         seq = torch.cat(steps, dim=1)  # (B, F + 1, N, C), oldest first, current frame last

@@ -1,0 +1,147 @@
+"""The paper's ablation table (its Tables 2-4) on DOS, from a dataset, in one resumable command.
+
+    dos-train ablations --config configs/train/cpu_stage2.yaml --out runs/ablations
+
+Every variant is a stage-2 run of `--config` (the same data, stage-1 perception, schedule and seed) with its
+`model_overrides` on top, trained by `dos-train` in a subprocess (`torchrun` with `--nproc` > 1), then driven
+by the `reasonnet` agent through `dos-bench` on the eval split. Each step leaves its result on disk: a
+finished variant is not trained again, an interrupted training continues from its `checkpoints/last.pt`, and
+the benchmark keeps its episode records, so rerunning the command after a crash picks up where it stopped.
+It prints one line per step ("[3/8] no-global: training") and, at the end, a Markdown table of closed-loop
+SR per scenario and DS beside the occupancy AP on occluded actors (the evidence when an ordering differs
+from the paper's) and the paper's published SR, written to `<out>/ablations.md`.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import dos_envs
+from dos_envs.benchmark.runner import RunSpec, run_benchmark
+from dos_envs.benchmark.summary import Summary
+from dos_envs.common.cli import parse_args
+
+
+@dataclass(frozen=True)
+class Variant:
+    name: str
+    overrides: dict[str, Any]  # ReasonNetConfig fields on top of the train config's model_overrides
+    paper_sr: tuple[int, int, int, int]  # the paper's SR #1-#4 on CARLA's DOS (Tables 2-4)
+    setting: str  # what changes, as the paper's tables say it
+
+
+VARIANTS = (
+    Variant("full", {}, (63, 73, 80, 70), "T_s = 4, T_l = 2, full selection, global reasoning, consistency loss"),
+    Variant("no-temporal", {"short_term_frames": 0, "long_term_frames": 0}, (22, 28, 26, 25), "T_s = T_l = 0"),
+    Variant("no-long-term", {"long_term_frames": 0}, (32, 58, 40, 55), "T_l = 0"),
+    Variant("selection-random", {"long_term_selection": "random"}, (33, 55, 42, 53), "long-term selection: random"),
+    Variant("selection-usage", {"long_term_selection": "usage"}, (45, 62, 53, 62), "long-term selection: usage only"),
+    Variant("selection-object", {"long_term_selection": "object"}, (57, 65, 73, 60), "long-term selection: objects only"),
+    Variant("no-global", {"use_global_reasoning": False}, (28, 34, 29, 27), "no global reasoning"),
+    Variant("no-consistency", {"use_consistency_loss": False}, (60, 72, 77, 68), "no consistency loss"),
+)
+BY_NAME = {v.name: v for v in VARIANTS}
+
+
+@dataclass
+class Args:
+    """Train and benchmark every ablation of the paper's Tables 2-4 from one stage-2 train config."""
+
+    config: str = field(default="configs/train/cpu_stage2.yaml", metadata={"help": "the stage-2 train config every variant starts from"})
+    out: str = field(default="runs/ablations", metadata={"help": "one folder per variant under this (train/, bench/)"})
+    variants: str = field(default=",".join(BY_NAME), metadata={"help": "comma-separated variants to run"})
+    nproc: int = field(default=2, metadata={"help": "data-parallel training processes (torchrun) per variant"})
+    workers: int = field(default=2, metadata={"help": "dos-bench worker processes"})
+    split: str = field(default="eval", metadata={"help": "dos-bench case split"})
+    scenarios: str = field(default="all", metadata={"help": "dos-bench scenarios"})
+    cases: str | None = field(default=None, metadata={"help": "dos-bench cases (overrides --split)"})
+    repeats: int = field(default=1, metadata={"help": "dos-bench runs of every case (the agent and the cases are deterministic)"})
+
+    def __post_init__(self) -> None:
+        unknown = [v for v in self.variant_names if v not in BY_NAME]
+        if unknown:
+            raise ValueError(f"unknown variant(s) {unknown}; valid: {', '.join(BY_NAME)}")
+        if self.nproc < 1:
+            raise ValueError(f"--nproc must be >= 1, got {self.nproc}")
+        if not Path(self.config).is_file():
+            raise ValueError(f"no train config at {self.config} (see configs/train/)")
+
+    @property
+    def variant_names(self) -> list[str]:
+        return [v for v in self.variants.split(",") if v]
+
+
+def train_command(args: Args, variant: Variant, run_dir: Path) -> list[str]:
+    """The dos-train command line of one variant (resuming where its last checkpoint is)."""
+    launcher = [sys.executable, "-m", "reasonnet_agent.train"] if args.nproc == 1 else \
+        [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(args.nproc),
+         "-m", "reasonnet_agent.train"]
+    overrides = [f"model_overrides.{k}={json.dumps(v)}" for k, v in variant.overrides.items()]
+    resume = ["--resume"] if (run_dir / "checkpoints" / "last.pt").exists() else []
+    return [*launcher, "--config", args.config, f"out={run_dir}", *overrides, *resume]
+
+
+def run_variant(args: Args, variant: Variant, index: int, total: int) -> tuple[Summary, dict[str, float]]:
+    """Train (unless `model.pt` exists) and benchmark one variant; its summary and validation metrics."""
+    root = Path(args.out) / variant.name
+    run_dir, model = root / "train", root / "train" / "model.pt"
+    tag = f"[{index}/{total}] {variant.name}"
+    if model.exists():
+        print(f"{tag}: trained ({model})", flush=True)
+    else:
+        command = train_command(args, variant, run_dir)
+        print(f"{tag}: training{' (resuming)' if '--resume' in command else ''}: {' '.join(command[1:])}", flush=True)
+        subprocess.run(command, check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
+    print(f"{tag}: dos-bench --agent reasonnet --split {args.split}", flush=True)
+    spec = RunSpec(agent="reasonnet", agent_kwargs={"checkpoint": str(model)}, scenarios=args.scenarios,
+                   split=args.split, cases=None if args.cases is None else [int(c) for c in args.cases.split(",")],
+                   repeats=args.repeats, workers=args.workers, out=root / "bench")
+    summary = run_benchmark(spec)
+    validation = json.loads((run_dir / "val.json").read_text())
+    return summary, validation
+
+
+def occluded_ap(validation: dict[str, float]) -> float:
+    """Mean occupancy AP on actors hidden from the sensors now, over the horizons (nan without global reasoning)."""
+    values = [v for k, v in validation.items() if k.startswith("occupancy_ap_occluded")]
+    return sum(values) / len(values) if values else float("nan")
+
+
+def ablation_table(results: dict[str, tuple[Summary, dict[str, float]]]) -> str:
+    """Markdown: a row per variant: ours (SR #1-#4, DS all, occluded occupancy AP) beside the paper's SR."""
+    numbers = [f"#{k}" for k in range(1, len(dos_envs.SCENARIOS) + 1)]
+    head = ["variant", "setting", *(f"SR {n}" for n in numbers), "DS all", "occluded occupancy AP",
+            *(f"paper SR {n}" for n in numbers)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, (summary, validation) in results.items():
+        variant = BY_NAME[name]
+        rows = {row.scenario: row for row in summary.rows}
+        sr = [f"{rows[s].stats['SR'].mean:.0f}" if s in rows else "-" for s in dos_envs.SCENARIOS]
+        total = summary.rows[-1].stats["DS"].mean
+        ap = occluded_ap(validation)
+        lines.append("| " + " | ".join([f"`{name}`", variant.setting, *sr, f"{total:.1f}",
+                                        "-" if ap != ap else f"{ap:.3f}", *map(str, variant.paper_sr)]) + " |")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = parse_args(Args, argv)
+    except ValueError as err:
+        print(f"dos-train ablations: error: {err}", file=sys.stderr)
+        return 2
+    names = args.variant_names
+    results = {}
+    for i, name in enumerate(names, 1):
+        results[name] = run_variant(args, BY_NAME[name], i, len(names))
+    table = ablation_table(results)
+    out = Path(args.out) / "ablations.md"
+    out.write_text(table + "\n")
+    print(table)
+    print(f"written to {out}")
+    return 0
