@@ -9,7 +9,9 @@ Rules on top, each a brake request with a reason:
 - a predicted stop sign: brake to a full stop, hold `stop_hold_s`, then ignore stop signs for `stop_ignore_s`;
 - emergency stop (`max_deceleration`): the ego's current box meets occupancy above `occupancy_threshold` at the
   first horizon, or the ego's footprint at a future waypoint meets a BEV object above `bev_threshold`; with
-  `occupancy_horizons` > 0 (a departure), also its box at waypoint k the occupancy predicted for that time.
+  `occupancy_horizons` > 0 (a departure), also its box at waypoint k the occupancy predicted for that time;
+- creep (a departure, after TransFuser's unblocking): at rest for `creep_after_s` with only the waypoints
+  asking to stay, drive at `creep_speed` for `creep_s`; the rules above still brake it.
 The output maps (acceleration, wheel angle) to the action with `dos_envs.contract.controls_to_action`.
 """
 from __future__ import annotations
@@ -51,6 +53,9 @@ class ControllerConfig:
     stop_hold_s: float = 1.0
     stop_ignore_s: float = 4.0
     occupancy_threshold: float = 0.5
+    creep_after_s: float = 3.0  # at rest this long with only the waypoints asking to stay: creep (inf: never)
+    creep_speed: float = 2.0  # m/s
+    creep_s: float = 1.5
     # horizons at which the ego's box at waypoint k is checked against the occupancy predicted for that time
     # (0: only the paper's check of the current box at the first horizon)
     occupancy_horizons: int = 0
@@ -109,6 +114,8 @@ class Controller:
         self.speed.reset()
         self.stopped_s = 0.0  # time spent at rest while a stop sign is predicted
         self.ignore_stop_s = 0.0  # remaining time stop signs are ignored after a completed stop
+        self.held_s = 0.0  # time at rest with only the waypoints asking to stay
+        self.creep_left_s = 0.0  # remaining time of a creep
         self.last: dict[str, Any] = {}
 
     # -- the rules --
@@ -149,7 +156,11 @@ class Controller:
         desired = min(float(np.hypot(*(waypoints[1] - waypoints[0]))) / FUTURE_DT, cfg.max_speed)
         light = torch.softmax(out["light_logits"][0].float(), -1)
         stop_sign = float(torch.sigmoid(out["stop_logit"].float().reshape(-1)[0]))
-        reason = self.emergency(out, waypoints)
+        if self.creep_left_s > 0.0:  # look where the creep goes: straight ahead at creep_speed
+            steps = np.arange(1, len(waypoints) + 1)[:, None]
+            reason = self.emergency(out, steps * np.array([cfg.creep_speed * FUTURE_DT, 0.0]))
+        else:
+            reason = self.emergency(out, waypoints)
         decel = MAX_DECELERATION if reason else 0.0
         if reason is None and float(light[LightState.RED] + light[LightState.YELLOW]) > cfg.light_threshold:
             reason, decel = "light", cfg.stop_deceleration
@@ -160,6 +171,15 @@ class Controller:
                 self.ignore_stop_s, self.stopped_s = cfg.stop_ignore_s, 0.0
             else:
                 reason, decel = "stop sign", cfg.stop_deceleration
+        # Creep: after `creep_after_s` at rest with nothing but the waypoints asking to stay, drive at
+        # `creep_speed` for `creep_s` (imitation's inertia: at rest the model keeps predicting rest)
+        held = reason is None and speed < 0.1 and desired < cfg.brake_speed
+        self.held_s = self.held_s + dt if held else 0.0
+        if self.held_s >= cfg.creep_after_s:
+            self.creep_left_s, self.held_s = cfg.creep_s, 0.0
+        self.creep_left_s = max(self.creep_left_s - dt, 0.0) if reason is None else 0.0
+        if self.creep_left_s > 0.0:
+            desired = max(desired, cfg.creep_speed)
         if reason is None and (desired < cfg.brake_speed or speed > cfg.brake_ratio * desired):
             # brake at the deceleration the waypoints imply (a fixed gentle rate let the ego run into hazards
             # they had already slowed for), at least `stop_deceleration` when they ask for a stop

@@ -91,6 +91,19 @@ def test_occupancy_on_a_future_waypoint_brakes_only_when_those_horizons_are_chec
     assert c.last["brake"] == "occupancy on the path at +1.0 s"
 
 
+def test_at_rest_under_waypoints_that_stay_it_creeps_after_a_while_unless_something_is_ahead():
+    def stay(i, d, **kw):
+        out = prediction(**kw)
+        out["waypoints"] = torch.zeros_like(out["waypoints"])
+        return out
+
+    speeds, _ = drive(Controller(CFG), stay, speed=0.0, steps=50)
+    assert speeds[:25].max() == 0.0 and speeds.max() > 1.0  # 3 s at rest, then it moves
+    speeds, _ = drive(Controller(CFG), lambda i, d: stay(i, d, object_at=(5.0, 0.0)), speed=0.0, steps=50)
+    speeds_red, _ = drive(Controller(CFG), lambda i, d: stay(i, d, light=1), speed=0.0, steps=50)
+    assert speeds.max() < 0.5 and speeds_red.max() == 0.0  # not into an object, nor through a red light
+
+
 def test_a_red_light_stops_the_ego_before_the_line():
     line = 20.0  # red predicted from 20 m before the line at 8 m/s
     speeds, distance = drive(Controller(CFG), lambda i, d: prediction(8.0, light=1), speed=8.0, steps=60)
