@@ -4,6 +4,7 @@ import pytest
 import torch
 
 from reasonnet_agent import ReasonNet, get_config, reasonnet_loss
+from reasonnet_agent.ablations import BY_NAME
 from reasonnet_agent.synthetic import synthetic_labels, synthetic_observation
 
 
@@ -59,3 +60,17 @@ def test_stage1_backward_at_contract_image_sizes():
     loss, _ = reasonnet_loss(model.forward_clip(synthetic_observation(lead, points=2048)), synthetic_labels(cfg, lead), cfg)
     loss.backward()
     assert model.perception.image_backbone.stem[0].weight.grad.abs().sum() > 0
+
+
+@pytest.mark.parametrize("variant", list(BY_NAME))
+def test_every_ablation_variant_gives_every_trainable_parameter_a_gradient(variant):
+    """Data-parallel training (DDP) refuses parameters that get no gradient: each variant of `dos-train ablations`
+    must build only what it uses."""
+    torch.manual_seed(0)
+    cfg = get_config("tiny", object_threshold=0.0, **BY_NAME[variant].overrides)
+    model = ReasonNet(cfg, stage=2).train()
+    obs = synthetic_observation((2, 4), front=64, side=32, points=2048)
+    loss, _ = reasonnet_loss(model.forward_clip(obs), synthetic_labels(cfg, (2, 4)), cfg)
+    loss.backward()
+    missing = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
+    assert missing == []

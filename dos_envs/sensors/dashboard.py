@@ -47,7 +47,8 @@ def _top_down(ax, obs: dict, scene: Scene, visible: np.ndarray) -> None:
 
 
 def dashboard_image(
-    obs: dict, scene: Scene, roadmap: RoadMap, visible: np.ndarray, extra_panels: dict[str, np.ndarray] | None = None
+    obs: dict, scene: Scene, roadmap: RoadMap, visible: np.ndarray, extra_panels: dict[str, np.ndarray] | None = None,
+    heading: str = "",
 ) -> np.ndarray:
     """Compose one (H, W, 3) uint8 RGB dashboard.
 
@@ -57,6 +58,7 @@ def dashboard_image(
         roadmap: the ground map (drawn faintly under the top-down panel for orientation).
         visible: (N,) bool visible-to-ego flags; hidden actors are marked in red.
         extra_panels: title -> image (H, W) or (H, W, 3), e.g. BEV or occupancy labels.
+        heading: a line above the panels (the dashboard's: the time and the ego's speed).
     """
     extra_panels = extra_panels or {}
     cameras = [name for name in ("left", "front", "right", "rear", "focus") if name in obs]
@@ -80,6 +82,8 @@ def dashboard_image(
             ax.set_yticks([])
     for ax in axes[panels:]:
         ax.axis("off")
+    if heading:
+        fig.suptitle(heading, fontsize=10)
     fig.tight_layout()
     fig.canvas.draw()
     image = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()

@@ -95,7 +95,8 @@ def frame_image(env: gym.Env, sensors: SensorSuite, scenes, visible, agent_panel
         "label: occupancy +0.5..+2 s": occupancy,
         **agent_panels[t],
     }
-    return dashboard_image(obs, scene, base.roadmap, visible[t], panels)
+    title = f"{base.spec.id if base.spec else type(base).__name__}, t = {scene.time:.1f} s, ego {scene.ego_speed:.1f} m/s"
+    return dashboard_image(obs, scene, base.roadmap, visible[t], panels, title)
 
 
 def _step_range(text: str, length: int) -> range:

@@ -160,23 +160,29 @@ class TemporalReasoning(nn.Module):
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__()
         self.cfg = cfg
-        self.query_encoder = nn.Sequential(
-            nn.Conv2d(cfg.dim, cfg.dim, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(cfg.dim, cfg.key_dim, 1)
-        )
         self.fuse = nn.GRU(cfg.dim, cfg.dim, batch_first=True)  # per BEV cell, over T_h + 1 steps
         self.bev_head = BEVMapHead(cfg)  # M_p
-        s2 = cfg.feature_stride**2
-        self.value_encoder = nn.Sequential(
-            nn.Conv2d(cfg.dim + BEV_CHANNELS * s2, cfg.dim, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(cfg.dim, cfg.dim, 3, padding=1)
-        )
+        # Without a memory (T_s = T_l = 0, the paper's no-temporal ablation) nothing is read or written, and
+        # the key and value encoders would be parameters without gradients (which DDP refuses).
+        self.remembers = cfg.max_memory_frames > 0
+        if self.remembers:
+            self.query_encoder = nn.Sequential(
+                nn.Conv2d(cfg.dim, cfg.dim, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(cfg.dim, cfg.key_dim, 1)
+            )
+            s2 = cfg.feature_stride**2
+            self.value_encoder = nn.Sequential(
+                nn.Conv2d(cfg.dim + BEV_CHANNELS * s2, cfg.dim, 3, padding=1), nn.ReLU(inplace=True),
+                nn.Conv2d(cfg.dim, cfg.dim, 3, padding=1)
+            )
 
     def forward(self, feats: PerceptionFeatures, memory: MemoryBank, write: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """Returns M_fused (B, C, h, w) and M_p (B, 7, H, W); updates `memory` in place."""
         b, c, h, w = feats.bev.shape
-        query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)  # (B, N, Ck)
         steps = [feats.bev.flatten(2).transpose(1, 2)[:, None]]  # current value, (B, 1, N, C)
         self.attention = None
-        if memory.num_frames():
+        if self.remembers:
+            query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)  # (B, N, Ck)
+        if self.remembers and memory.num_frames():
             keys, values, mask = memory.frames()
             readout, usage, weights = l2_readout(query, keys, values, mask)  # (B, F, N, C)
             self.attention = weights.detach()
@@ -186,7 +192,7 @@ class TemporalReasoning(nn.Module):
         _, hidden = self.fuse(seq.permute(0, 2, 1, 3).reshape(b * h * w, -1, c))
         m_fused = hidden[-1].view(b, h, w, c).permute(0, 3, 1, 2)
         m_p = self.bev_head(m_fused)
-        if write:
+        if write and self.remembers:
             s = self.cfg.feature_stride
             objectness = cell_objectness(m_p, s)
             value = self.value_encoder(torch.cat([m_fused, nn.functional.pixel_unshuffle(m_p, s)], dim=1))
