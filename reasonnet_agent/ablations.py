@@ -17,14 +17,14 @@ import json
 import os
 import subprocess
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import dos_envs
 from dos_envs.benchmark.runner import RunSpec, run_benchmark
 from dos_envs.benchmark.summary import Summary
-from dos_envs.common.cli import parse_args
+from dos_envs.common.cli import option, parse_args
 
 
 @dataclass(frozen=True)
@@ -52,15 +52,15 @@ BY_NAME = {v.name: v for v in VARIANTS}
 class Args:
     """Train and benchmark every ablation of the paper's Tables 2-4 from one stage-2 train config."""
 
-    config: str = field(default="configs/train/cpu_stage2.yaml", metadata={"help": "the stage-2 train config every variant starts from"})
-    out: str = field(default="runs/ablations", metadata={"help": "one folder per variant under this (train/, bench/)"})
-    variants: str = field(default=",".join(BY_NAME), metadata={"help": "comma-separated variants to run"})
-    nproc: int = field(default=2, metadata={"help": "data-parallel training processes (torchrun) per variant"})
-    workers: int = field(default=2, metadata={"help": "dos-bench worker processes"})
-    split: str = field(default="eval", metadata={"help": "dos-bench case split"})
-    scenarios: str = field(default="all", metadata={"help": "dos-bench scenarios"})
-    cases: str | None = field(default=None, metadata={"help": "dos-bench cases (overrides --split)"})
-    repeats: int = field(default=1, metadata={"help": "dos-bench runs of every case (the agent and the cases are deterministic)"})
+    config: str = option("configs/train/cpu_stage2.yaml", "the stage-2 train config every variant starts from")
+    out: str = option("runs/ablations", "one folder per variant under this (train/, bench/)")
+    variants: str = option(",".join(BY_NAME), "comma-separated variants to run")
+    nproc: int = option(2, "data-parallel training processes (torchrun) per variant")
+    workers: int = option(2, "dos-bench worker processes")
+    split: str = option("eval", "dos-bench case split")
+    scenarios: str = option("all", "dos-bench scenarios")
+    cases: str | None = option(None, "dos-bench cases (overrides --split)")
+    repeats: int = option(1, "dos-bench runs of every case (the agent and the cases are deterministic)")
 
     def __post_init__(self) -> None:
         unknown = [v for v in self.variant_names if v not in BY_NAME]

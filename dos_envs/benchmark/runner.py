@@ -16,7 +16,7 @@ import os
 import re
 import sys
 from collections.abc import Sequence
-from dataclasses import MISSING, asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +28,7 @@ from dos_envs.benchmark.agents import AGENTS, AgentError, AgentRecipe, resolve_a
 from dos_envs.benchmark.pool import run_episodes
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
 from dos_envs.benchmark.summary import Summary, table_row
-from dos_envs.common.cli import json_object
+from dos_envs.common.cli import json_object, option
 from dos_envs.common.parallel import BACKENDS
 from dos_envs.common.process import run_command
 
@@ -50,45 +50,40 @@ def default_workers() -> int:
     return min(2, os.cpu_count() or 1)
 
 
-def _option(default: Any = MISSING, help: str = "", **kwargs: Any) -> Any:
-    """A RunSpec field with its command-line help, so the help is written once."""
-    return field(default=default, metadata={"help": help}, **kwargs)
-
-
 @dataclass
 class RunSpec:
     """One benchmark run. `__post_init__` checks every field and resolves "all" and the split, so that
     `scenarios`, `cases` and `video` hold exactly what will run. Lists may also be given as comma-separated
     strings, as on the command line."""
 
-    agent: str = _option("expert", f"{', '.join(AGENTS)}; or module:Class; or sb3:[ALGO:]model.zip")
-    agent_kwargs: dict[str, Any] = _option(help="JSON object of agent constructor arguments", default_factory=dict)
-    scenarios: Sequence[str] = _option(
+    agent: str = option("expert", f"{', '.join(AGENTS)}; or module:Class; or sb3:[ALGO:]model.zip")
+    agent_kwargs: dict[str, Any] = option(help="JSON object of agent constructor arguments", default_factory=dict)
+    scenarios: Sequence[str] = option(
         (ALL,), f"comma-separated: {', '.join(dos_envs.SCENARIOS)} (or env IDs: ParkedCars, dos/ParkedCars-v0); or "
         f"all (the four); or {dos_envs.TOWN} (DOS-Town's {NUM_ROUTES} routes, whatever the split)"
     )
-    split: str = _option("eval", "case split: train (0-4), eval (5-24) or all (0-24)")
-    cases: Sequence[int] | None = _option(
+    split: str = option("eval", "case split: train (0-4), eval (5-24) or all (0-24)")
+    cases: Sequence[int] | None = option(
         None, f"comma-separated cases 0..{dos_envs.NUM_CASES - 1} (overrides --split)"
     )
-    repeats: int = _option(1, "runs of every case")
-    seed: int = _option(0, "base seed; repeat r uses seed + r")
-    workers: int = _option(
+    repeats: int = option(1, "runs of every case")
+    seed: int = option(0, "base seed; repeat r uses seed + r")
+    workers: int = option(
         help="parallel worker processes (backend ray: the CPUs of a new local Ray instance)",
         default_factory=default_workers,
     )
-    backend: str = _option("local", "where episodes run: local (worker processes) or ray (one Ray task each)")
-    ray_address: str | None = _option(
+    backend: str = option("local", "where episodes run: local (worker processes) or ray (one Ray task each)")
+    ray_address: str | None = option(
         None, "backend ray: the cluster to connect to from one of its nodes, e.g. auto or <head-ip>:6379 (default: "
         "$RAY_ADDRESS, else a new local instance); --out must then be on a filesystem all its nodes share"
     )
-    episode_timeout: float = _option(
+    episode_timeout: float = option(
         DEFAULT_EPISODE_TIMEOUT_S,
         "wall-clock limit of one episode in seconds (agent and env together); an episode past it is recorded "
         "as an error naming the limit, and the run goes on",
     )
-    out: str | Path | None = _option(None, "output folder; reruns on it resume (default: results/<agent>)")
-    video: Sequence[str] = _option((), "save GIFs of these episodes: scenario:case,... or all")
+    out: str | Path | None = option(None, "output folder; reruns on it resume (default: results/<agent>)")
+    video: Sequence[str] = option((), "save GIFs of these episodes: scenario:case,... or all")
 
     def __post_init__(self) -> None:
         scenarios = _items(self.scenarios)

@@ -6,7 +6,7 @@ import argparse
 import dataclasses
 import json
 from collections.abc import Sequence
-from typing import TypeVar, get_type_hints
+from typing import Any, TypeVar, get_type_hints
 
 A = TypeVar("A")
 
@@ -29,6 +29,11 @@ def json_object(text: str, flag: str) -> dict:
     if not isinstance(value, dict):
         raise ValueError(f"{flag} must be a JSON object ({{...}}), got {text!r}")
     return value
+
+
+def option(default: Any = dataclasses.MISSING, help: str = "", **kwargs: Any) -> Any:
+    """A dataclass field with its command-line help (read by `parse_args`), so the help is written once."""
+    return dataclasses.field(default=default, metadata={"help": help}, **kwargs)
 
 
 def parse_args(cls: type[A], argv: Sequence[str] | None = None, description: str | None = None) -> A:

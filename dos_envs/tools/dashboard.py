@@ -15,7 +15,7 @@ signs, occupancy, and its memory readout's attention for the hazard's cell).
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
 
@@ -27,7 +27,7 @@ import dos_envs
 from dos_envs.agent import Agent
 from dos_envs.analysis.occlusion import hazard_in_path
 from dos_envs.benchmark.agents import AgentError, resolve_agent
-from dos_envs.common.cli import json_object, parse_args
+from dos_envs.common.cli import json_object, option, parse_args
 from dos_envs.common.render import render_top_down
 from dos_envs.labels import build_labels
 from dos_envs.rollout import Step, rollout
@@ -35,21 +35,17 @@ from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.dashboard import dashboard_image
 
 
-def _help(text: str) -> dict:
-    return {"help": text}
-
-
 @dataclass
 class Args:
-    scenario: str = field(default="parked_cars", metadata=_help("parked_cars, sudden_brake, left_turn, red_light_runner (or ParkedCars, dos/ParkedCars-v0)"))
-    case: int = field(default=5, metadata=_help("0..24"))
-    step: str = field(default="auto", metadata=_help('a 10 Hz step index, or "auto" (the hazard\'s last hidden frame before it enters the path)'))
-    agent: str = field(default="visible", metadata=_help("the driver of the episode (a registered agent name)"))
-    agent_kwargs: str = field(default="{}", metadata=_help("JSON object of agent constructor arguments"))
-    out: str = field(default="", metadata=_help("output file (default: dashboard_<scenario>_<case>.png / .gif)"))
-    video: bool = field(default=False, metadata=_help("a GIF of the episode instead of one PNG"))
-    video_every: int = field(default=3, metadata=_help("GIF: one frame every N steps"))
-    steps: str = field(default="", metadata=_help("GIF: the steps A:B only (default: the whole episode)"))
+    scenario: str = option("parked_cars", "parked_cars, sudden_brake, left_turn, red_light_runner (or ParkedCars, dos/ParkedCars-v0)")
+    case: int = option(5, "0..24")
+    step: str = option("auto", 'a 10 Hz step index, or "auto" (the hazard\'s last hidden frame before it enters the path)')
+    agent: str = option("visible", "the driver of the episode (a registered agent name)")
+    agent_kwargs: str = option("{}", "JSON object of agent constructor arguments")
+    out: str = option("", "output file (default: dashboard_<scenario>_<case>.png / .gif)")
+    video: bool = option(False, "a GIF of the episode instead of one PNG")
+    video_every: int = option(3, "GIF: one frame every N steps")
+    steps: str = option("", "GIF: the steps A:B only (default: the whole episode)")
 
 
 def record_episode(env: gym.Env, agent: Agent, case: int):
