@@ -322,17 +322,21 @@ def free_flow_profile(route: Path, free_speed: float, step: float = 1.0) -> np.n
 
 def _crossings(actor: MovingActor, route: Path, clearance: float = 0.5) -> list[_Crossing]:
     """Where `actor`'s path comes within half the two widths (+ clearance) of the route's centre line at a real
-    angle (paths along the route, e.g. the lane beside it, do not cross it): the first such point of each
-    crossing, 20 m or more apart along the path (a town vehicle's path may cross the route at several junctions)."""
+    angle (paths along the route, e.g. the lane beside it, do not cross it), or joins it from elsewhere (a
+    vehicle turning into the route's lane ahead, or changing into it): the first such point of each crossing,
+    20 m or more apart along the path (a town vehicle's path may cross the route at several junctions)."""
     reach = (actor.size[1] + 1.9) / 2 + clearance
     candidates = np.nonzero(route.maybe_near(actor.path.points, CROSSING_CULL))[0]  # long town paths: cull first
     s_route, lat = route.project(actor.path.points[candidates])
     near = (np.abs(lat) < reach) & (s_route > 0.0) & (s_route < route.length)
     out: list[_Crossing] = []
+    previous = None
     for k, s_r in zip(candidates[near], s_route[near]):
+        joins = k > 0 and k - 1 != previous  # the first point of a stretch along the route, not its path's start
+        previous = k
         if out and actor.path.s[k] - out[-1].actor_s < 20.0:
             continue  # the same crossing
-        if abs(np.sin(actor.path.heading_at(float(actor.path.s[k])) - route.heading_at(float(s_r)))) > 0.5:
+        if joins or abs(np.sin(actor.path.heading_at(float(actor.path.s[k])) - route.heading_at(float(s_r)))) > 0.5:
             out.append(_Crossing(actor, float(actor.path.s[k]), float(s_r)))
     return out
 

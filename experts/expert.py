@@ -28,6 +28,7 @@ PASS_SPEED = 4.0  # [m/s] from which the ego stops within about a metre
 # [m/s^2] a moving vehicle is also predicted speeding up at this rate (a car approaching a junction may
 # well do so), so that the ego does not enter a conflict it could clear only if the car keeps its speed
 OTHERS_SPEED_UP = 2.0
+JUNCTION_REACH = 10.0  # [m] a junction's box, about: its centre this far past the stop line, this radius
 
 
 def pass_slowly(points: np.ndarray, route: Path, s: float, lateral: float, speed: float,
@@ -108,7 +109,7 @@ class RuleAgent(Agent):
         if view.stop_sign:
             if v < 0.2 and d < 4.0:
                 self._stopped_at_sign = True
-            must_stop = must_stop or not self._stopped_at_sign
+            must_stop = must_stop or not self._stopped_at_sign or (d < 4.0 and self._junction_busy(view, d))
         else:  # past it (the view shows a sign only within 30 m of its line): the next sign is a new one
             self._stopped_at_sign = False
         if not must_stop or d < -0.5 or d > v * v / (2 * LINE_EASE_DECEL) + 10.0:  # no stop needed, passed, or still far
@@ -118,6 +119,17 @@ class RuleAgent(Agent):
         if v < 1.0 and d > 2.0:  # stopped short of the line: creep up to it
             return 0.5
         return float(max(-v * v / (2 * d), -MAX_DECELERATION))  # constant deceleration that ends at the line
+
+    @staticmethod
+    def _junction_busy(view: PrivilegedView | PerceptionView, d: float) -> bool:
+        """A vehicle moving in the junction past the stop line: at a stop sign the ego goes only once the box
+        is clear (an all-way stop's rule), since a vehicle turning in it may turn into the ego's way."""
+        actors = view.scene.actors
+        vehicles = (actors.kind == ActorKind.CAR) | (actors.kind == ActorKind.TRUCK)
+        moving = np.hypot(*actors.velocity.T) > 0.5
+        centre = view.route.position(view.route_s + EGO_LENGTH / 2 + d + JUNCTION_REACH)
+        inside = np.hypot(*(actors.position - centre).T) < JUNCTION_REACH
+        return bool((vehicles & moving & inside).any())
 
     def _safe_accel(self, scene: Scene, route: Path, s: float, v: float, v_ref: float, a_max: float) -> float:
         """Highest candidate acceleration (<= a_max) whose roll-out stays clear of every predicted actor."""
@@ -163,9 +175,13 @@ class RuleAgent(Agent):
             ego_c = box_corners(centres[ai, ti], heads[ai, ti], ego_len[ai, ti], np.full(len(ai), ego_wid))
             act_c = box_corners(pos_t[ti, ni], a.heading[ni], length[ni], width[ni])
             hit[ai, ti, ni] = boxes_overlap(ego_c, act_c)
-        # only actors ahead can be avoided by braking; one beside or behind us must not freeze the plan
-        ahead = scene.to_ego_frame(a.position)[:, 0] > EGO_LENGTH / 2 - 0.5
-        hit &= ahead[None, None, :]
+        # only actors ahead can be avoided by braking; one behind us must not freeze the plan. A vehicle in the
+        # lane beside, going our way, can be let by: braking is how the ego merges behind it (a lane change)
+        local = scene.to_ego_frame(a.position)
+        ahead = local[:, 0] > EGO_LENGTH / 2 - 0.5
+        alongside = np.abs(np.angle(np.exp(1j * (a.heading - scene.ego_heading)))) < 0.35
+        beside = (a.kind != ActorKind.PEDESTRIAN) & alongside & (np.abs(local[:, 1]) > 2.0) & (local[:, 0] > -12.0)
+        hit &= (ahead | beside)[None, None, :]
         safe = ~hit.any(axis=(1, 2))
         if safe.any():
             return float(cands[np.argmax(safe)])

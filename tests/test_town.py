@@ -13,7 +13,9 @@ from gymnasium.utils.env_checker import check_env
 
 import dos_envs
 from dos_envs.common.geometry import box_corners
-from dos_envs.common.town import BLOCK, COLS, ROWS, Town, junction_name
+from dos_envs.common.layout import OPPOSITE
+from dos_envs.common.town import (AVENUE_LANES, BLOCK, COLS, LANE_WIDTH, ROWS, Curb, Detour, Drive, Town, junction_name,
+                                  leave_arm, neighbour)
 from dos_envs.envs.town import NUM_ROUTES, ROUTE_LENGTH, TRAINING_TOWNS
 from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, JUNCTION_SCENARIOS
 from dos_envs.rollout import rollout
@@ -32,13 +34,64 @@ def test_check_env_with_the_default_sensors():
 
 
 def test_neighbouring_junctions_meet_end_to_end():
-    layout = Town.get(0).layout
+    town = Town.get(0)
+    layout = town.layout
     for r in range(ROWS):
-        for c in range(COLS - 1):  # eastbound: (r, c)'s east arm out -> (r, c+1)'s west arm in
+        for c in range(COLS - 1):  # eastbound: (r, c)'s east arm out -> (r, c+1)'s west arm in, every lane
             a, b = junction_name((r, c)), junction_name((r, c + 1))
-            out_end = layout.lane(f"{a}e_out", f"{a}e_far", 0).position(layout.lane(f"{a}e_out", f"{a}e_far", 0).length, 0)
-            in_start = layout.lane(f"{b}w_far", f"{b}w_in", 0).position(0.0, 0.0)
-            assert np.allclose(out_end, in_start) and np.isclose(out_end[0], (c + 0.5) * BLOCK)
+            assert town.lanes((r, c), "e") == town.lanes((r, c + 1), "w") == (AVENUE_LANES if r == town.avenue_row else 1)
+            for lane in range(town.lanes((r, c), "e")):
+                out = layout.lane(f"{a}e_out", f"{a}e_far", lane)
+                in_start = layout.lane(f"{b}w_far", f"{b}w_in", lane).position(0.0, 0.0)
+                assert np.allclose(out.position(out.length, 0), in_start) and np.isclose(in_start[0], (c + 0.5) * BLOCK)
+
+
+def _turning_drives(town: Town) -> list[Drive]:
+    """Every drive of two blocks that turns (or not) at a junction on the avenue column, then goes straight."""
+    inside = lambda node: 0 <= node[0] < ROWS and 0 <= node[1] < COLS
+    c, out = town.avenue_col, []
+    for r in range(ROWS):
+        for first, start in (("n", (r - 1, c)), ("s", (r + 1, c))):
+            for turn in ("left", "right", "straight"):
+                leave = leave_arm(OPPOSITE[first], turn)
+                if inside(start) and inside(neighbour((r, c), leave)) and inside(neighbour(neighbour((r, c), leave), leave)):
+                    out.append(Drive(start, first, (turn, "straight"), end_fraction=1.0))
+    return out
+
+
+def test_drives_are_continuous_and_pick_their_lanes_on_the_avenues():
+    """A left turn off an avenue leaves from its inner lane and a right turn from its outer one, a drive
+    changes lanes mid-block where its next turn needs it, and nothing jumps: not the lane changes, nor the
+    right turns between roads of different widths."""
+    town = Town.get(0)
+    drives = _turning_drives(town)
+    assert len(drives) >= 6
+    for drive in drives:
+        path, stops = town.path(drive)
+        assert np.diff(path.s).max() < 1.5  # no jump anywhere
+        lanes = town.block_lanes(drive)
+        first, turn = lanes[0], drive.turns[0]
+        if first.curb.lanes == AVENUE_LANES:
+            assert first.leave == {"left": 0, "right": AVENUE_LANES - 1, "straight": first.arrive}[turn]
+        # the stop lines sit where the path says
+        for (s, _), (node, enter, _leave) in zip(stops, drive.junctions()):
+            line = town.layout.stop_lines[junction_name(node) + enter]
+            assert np.linalg.norm(path.position(s) - line.position) <= line.half_width + 0.1
+
+
+def test_a_detour_takes_every_drive_round_the_obstacle():
+    town = Town.get(0)
+    r = town.avenue_row
+    drive = Drive((r, 0), "e", ("straight", "straight"), end_fraction=1.0)
+    x0, x1 = town.block_span((r, 1), "e")
+    detour = Detour((x0 + x1) / 2, 0)
+    plain, _ = town.path(drive)
+    path, _ = town.path(drive, {((r, 1), "e"): detour})
+    assert np.diff(path.s).max() < 1.5
+    obstacle = town.curb((r, 1), "e").frame.point([detour.x, Curb.lane_y(0)])
+    assert plain.project(obstacle[None])[1][0] == pytest.approx(0.0, abs=0.1)  # the drive's lane, undisturbed
+    assert abs(path.project(obstacle[None])[1][0]) == pytest.approx(LANE_WIDTH, abs=0.1)  # one lane over there
+    assert town.block_lanes(drive, {((r, 1), "e"): detour})[1].leave == 0  # and back after it
 
 
 def test_the_benchmark_routes_are_long_with_turns_of_every_kind():
@@ -113,7 +166,7 @@ def _drive_expert(route: int) -> tuple[dict, tuple]:
 
 
 def test_the_expert_drives_a_whole_route_and_meets_every_scenario_on_it():
-    m, scenarios = _drive_expert(4)
+    m, scenarios = _drive_expert(5)  # a #2, a #3 and a #4 instance on it
     assert m["termination"] == "route_completed" and m["success"] and m["driving_score"] == 100.0
     assert len(scenarios) >= 4 and all(s.trigger.fired_at is not None for s in scenarios)
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from highway_env.road.lane import AbstractLane, CircularLane, StraightLane
+from highway_env.road.lane import AbstractLane, CircularLane, PolyLaneFixedWidth, StraightLane
 from highway_env.road.road import RoadNetwork
 
 from dos_envs.common.geometry import Frame
@@ -128,9 +128,10 @@ OPPOSITE = {"s": "n", "n": "s", "e": "w", "w": "e"}
 class Junction:
     """One 4-way junction, centred at `centre`, right-hand traffic.
 
-    Each arm has `inbound_lanes` towards the centre (lane 0 innermost; a left-turn-only lane when
-    `dedicated_left` and there are two or more, else it also goes straight) and `outbound_lanes` away from
-    it, `arm_lengths[arm]` metres long from the centre; the ground of an arm in `dead_ends` is painted 10 m
+    Each arm has `lanes[arm]` lanes each way: inbound towards the centre (lane 0 innermost; a left-turn-only
+    lane when `dedicated_left` and there are two or more, else it also goes straight) and outbound away from
+    it, `arm_lengths[arm]` metres long from the centre (a town's four-lane avenue crosses a two-lane street
+    in one junction); the ground of an arm in `dead_ends` is painted 10 m
     past its lanes. Node names: `{name}{arm}_far` -> `{name}{arm}_in` (inbound, ending at the stop line),
     `{name}{arm}_in` -> `{name}{b}_out` (connectors through the box), `{name}{b}_out` -> `{name}{b}_far`
     (outbound); stop lines and signals are keyed by the approach `{name}{arm}`."""
@@ -138,8 +139,7 @@ class Junction:
     centre: tuple[float, float]
     name: str
     arm_lengths: dict[str, float]
-    inbound_lanes: int = 2
-    outbound_lanes: int = 2
+    lanes: dict[str, int]
     lane_width: float = 3.5
     dedicated_left: bool = True
     dead_ends: frozenset[str] = frozenset(ARMS)
@@ -148,16 +148,19 @@ class Junction:
     pole_setback: float = 1.0
     parking_width: float = 0.0  # [m] a parking lane along both curbs of every arm (0: none)
     parking_setback: float = 12.0  # [m] the parking lanes end this far before the stop lines
+    # [m] from the crosswalk back to the stop line; a town's is deeper, so that a truck turning right from
+    # a one-lane street clears a car waiting at the line of the street it turns into
+    stop_setback: float = 0.5
 
     @property
     def box_half(self) -> float:
         """Half the size of the box: the roadway plus a little room for the stop line."""
-        return max(self.inbound_lanes, self.outbound_lanes) * self.lane_width + 1.0
+        return max(self.lanes.values()) * self.lane_width + 1.0
 
     @property
     def entry(self) -> float:
         """Distance from the centre to the stop lines, where the inbound lanes end."""
-        return self.box_half + CROSSWALK_DEPTH + 0.5
+        return self.box_half + CROSSWALK_DEPTH + self.stop_setback
 
     def _frame(self, arm: str):
         """Maps the canonical south arm's coordinates onto `arm`, at the junction's place."""
@@ -174,19 +177,20 @@ class Junction:
     def add_lanes(self, net: RoadNetwork, speed_limit: float) -> None:
         lw, n, entry = self.lane_width, self.name, self.entry
         for arm, angle in ARMS.items():
-            R, length = self._frame(arm), self.arm_lengths[arm]
-            for i in range(self.inbound_lanes):
+            R, length, lanes = self._frame(arm), self.arm_lengths[arm], self.lanes[arm]
+            for i in range(lanes):
                 x = (i + 0.5) * lw
                 net.add_lane(f"{n}{arm}_far", f"{n}{arm}_in",
                              StraightLane(R([x, -length]), R([x, -entry]), width=lw, speed_limit=speed_limit))
-            for i in range(self.outbound_lanes):
+            for i in range(lanes):
                 x = -(i + 0.5) * lw
                 net.add_lane(f"{n}{arm}_out", f"{n}{arm}_far",
                              StraightLane(R([x, -entry]), R([x, -length]), width=lw, speed_limit=speed_limit))
-            # Connectors from this arm's inbound lanes, built in the canonical frame then placed.
-            dedicated = self.inbound_lanes > 1 and self.dedicated_left
-            for i in range(1, self.inbound_lanes) if dedicated else range(self.inbound_lanes):
-                xo = (min(i, self.outbound_lanes - 1) + 0.5) * lw
+            # Connectors from this arm's inbound lanes, built in the canonical frame then placed; lane i goes
+            # straight on into outbound lane i, or the outermost one where the road ahead has fewer.
+            dedicated = lanes > 1 and self.dedicated_left
+            for i in range(1, lanes) if dedicated else range(lanes):
+                xo = (min(i, self.lanes[OPPOSITE[arm]] - 1) + 0.5) * lw
                 net.add_lane(f"{n}{arm}_in", f"{n}{OPPOSITE[arm]}_out",
                              StraightLane(R([(i + 0.5) * lw, -entry]), R([xo, entry]), width=lw, speed_limit=speed_limit))
             # Left turn: innermost inbound lane -> innermost outbound lane of the left arm, via a quarter circle
@@ -195,41 +199,44 @@ class Junction:
             left = CircularLane(R([-entry, -entry]), entry + 0.5 * lw, angle + 0.0, angle + np.pi / 2, clockwise=True,
                                 width=lw, speed_limit=speed_limit)
             net.add_lane(f"{n}{arm}_in", f"{n}{LEFT_OF[arm]}_out", left)
-            # Right turn: outermost inbound lane -> outermost outbound lane of the right arm.
-            xr = (self.inbound_lanes - 0.5) * lw
-            xro = (self.outbound_lanes - 0.5) * lw
-            if entry - xr > 1.0 and abs(xr - xro) < 1e-6:
-                right = CircularLane(R([entry, -entry]), entry - xr, angle + np.pi, angle + np.pi / 2, clockwise=False,
-                                     width=lw, speed_limit=speed_limit)
+            # Right turn: outermost inbound lane -> outermost outbound lane of the right arm, via a quarter circle
+            # tangent to both, with a straight run into (or out of) the box where the two roads' widths differ.
+            xr, xro = (lanes - 0.5) * lw, (self.lanes[RIGHT_OF[arm]] - 0.5) * lw
+            radius = entry - max(xr, xro)
+            if radius > 1.0:
+                if xr == xro:
+                    right = CircularLane(R([entry, -entry]), radius, angle + np.pi, angle + np.pi / 2, clockwise=False,
+                                         width=lw, speed_limit=speed_limit)
+                else:
+                    phase = np.linspace(np.pi, np.pi / 2, 16)
+                    arc = np.stack([xr + radius + radius * np.cos(phase), -xro - radius + radius * np.sin(phase)], -1)
+                    points = np.array([[xr, -entry], *arc, [entry, -xro]])
+                    points = points[np.r_[True, np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6]]
+                    right = PolyLaneFixedWidth([tuple(R(p)) for p in points], width=lw, speed_limit=speed_limit)
                 net.add_lane(f"{n}{arm}_in", f"{n}{RIGHT_OF[arm]}_out", right)
 
     # The ground is painted in three passes over all of a layout's junctions (sidewalks, roadway, markings),
     # so that where two junctions' arms meet, one's sidewalk never covers the other's road.
-    def _cross_section(self) -> tuple[float, float]:
-        """Half the roadway's width and its centre's offset from the centre line."""
-        lw = self.lane_width
-        return (self.inbound_lanes + self.outbound_lanes) * lw / 2, (self.inbound_lanes - self.outbound_lanes) * lw / 2
+    def _road_half(self, arm: str) -> float:
+        """Half the arm's roadway width (its centre is the centre line: as many lanes each way)."""
+        return self.lanes[arm] * self.lane_width
 
     def paint_sidewalks(self, roadmap: RoadMap) -> None:
-        road_half, xm = self._cross_section()
         for arm in ARMS:  # the strips overlap at the corners, which stay sidewalk; roadway is painted on top
-            R = self._frame(arm)
-            _paint_strip(roadmap, R([xm, -self._extent(arm)]), R([xm, self.box_half + SIDEWALK_WIDTH]),
+            R, road_half = self._frame(arm), self._road_half(arm)
+            _paint_strip(roadmap, R([0.0, -self._extent(arm)]), R([0.0, self.box_half + SIDEWALK_WIDTH]),
                          road_half + SIDEWALK_WIDTH, Ground.SIDEWALK)
             if self.parking_width:  # the curbs step out by the parking lanes
-                _paint_strip(roadmap, R([xm, -self._extent(arm)]), R([xm, -self.parking_start]),
+                _paint_strip(roadmap, R([0.0, -self._extent(arm)]), R([0.0, -self.parking_start]),
                              road_half + self.parking_width + SIDEWALK_WIDTH, Ground.SIDEWALK)
 
     def paint_roadway(self, roadmap: RoadMap) -> None:
-        road_half, xm = self._cross_section()
         c = self.box_half
         for arm in ARMS:
-            R = self._frame(arm)
-            _paint_strip(roadmap, R([xm, -self._extent(arm)]), R([xm, -c]), road_half, Ground.ROAD)
+            R, road_half = self._frame(arm), self._road_half(arm)
+            _paint_strip(roadmap, R([0.0, -self._extent(arm)]), R([0.0, -c]), road_half, Ground.ROAD)
             if self.parking_width:
-                x_in = self.inbound_lanes * self.lane_width + self.parking_width / 2
-                x_out = -(self.outbound_lanes * self.lane_width + self.parking_width / 2)
-                for x in (x_in, x_out):
+                for x in (road_half + self.parking_width / 2, -(road_half + self.parking_width / 2)):
                     _paint_strip(roadmap, R([x, -self._extent(arm)]), R([x, -self.parking_start]),
                                  self.parking_width / 2, Ground.PARKING)
         roadmap.paint_polygon(np.array([[-c, -c], [c, -c], [c, c], [-c, c]]) + np.asarray(self.centre, float), Ground.ROAD)
@@ -239,17 +246,16 @@ class Junction:
         """Lines, dashes, crosswalks and stop lines; records each approach's stop line and signal pole."""
         lw, c, entry = self.lane_width, self.box_half, self.entry
         for arm, angle in ARMS.items():
-            R, extent = self._frame(arm), self._extent(arm)
+            R, extent, lanes = self._frame(arm), self._extent(arm), self.lanes[arm]
             _paint_strip(roadmap, R([0.0, -extent]), R([0.0, -entry]), 2 * MARK_WIDTH, Ground.LANE_MARK)  # centre line
             if self.parking_width:  # the parking lanes' edges
-                for x in (self.inbound_lanes * lw, -self.outbound_lanes * lw):
+                for x in (lanes * lw, -lanes * lw):
                     _paint_strip(roadmap, R([x, -extent]), R([x, -self.parking_start]), MARK_WIDTH, Ground.LANE_MARK)
-            for i in range(1, self.inbound_lanes):
+            for i in range(1, lanes):
                 _paint_dashes(roadmap, R([i * lw, -extent]), R([i * lw, -entry]))
-            for i in range(1, self.outbound_lanes):
                 _paint_dashes(roadmap, R([-i * lw, -extent]), R([-i * lw, -entry]))
             # zebra crosswalk across the whole arm between the box and the stop line
-            x_lo, x_hi = -self.outbound_lanes * lw, self.inbound_lanes * lw
+            x_lo, x_hi = -lanes * lw, lanes * lw
             for xz in np.arange(x_lo + 0.4, x_hi - 0.2, 1.0):
                 _paint_strip(roadmap, R([xz, -c - CROSSWALK_DEPTH]), R([xz, -c]), 0.25, Ground.CROSSWALK)
             _paint_strip(roadmap, R([0.1, -entry]), R([x_hi, -entry]), 0.25, Ground.STOP_LINE)  # across the inbound lanes
@@ -280,8 +286,7 @@ def junction_layout(junctions: list[Junction], bounds: tuple[float, float, float
 
 
 def intersection(
-    inbound_lanes: int = 2,
-    outbound_lanes: int = 2,
+    lanes: int = 2,
     lane_width: float = 3.5,
     arm_length: float = 90.0,
     speed_limit: float = 13.9,
@@ -289,7 +294,7 @@ def intersection(
 ) -> Layout:
     """A lone signalised 4-way `Junction` centred at the origin, named "": the canonical south arm's inbound
     lanes run north at x = (i + 0.5) * lane_width, its nodes are "s_far", "s_in", "s_out", its approach "s"."""
-    junction = Junction((0.0, 0.0), "", {arm: arm_length for arm in ARMS}, inbound_lanes, outbound_lanes,
+    junction = Junction((0.0, 0.0), "", {arm: arm_length for arm in ARMS}, {arm: lanes for arm in ARMS},
                         lane_width, dedicated_left)
     extent = arm_length + 10
     return junction_layout([junction], (-extent, extent, -extent, extent), speed_limit)

@@ -91,7 +91,7 @@ class LeftTurnEnv(DOSEnv):
 
     def build(self, p: dict) -> Episode:
         lw = p["lane_width"]
-        layout = intersection(inbound_lanes=2, outbound_lanes=2, lane_width=lw, arm_length=p["arm_length"])
+        layout = intersection(lanes=2, lane_width=lw, arm_length=p["arm_length"])
         route = layout.path(("s_far", "s_in", 0), ("s_in", "w_out", 0), ("w_out", "w_far", 0))
         stop_s = layout.lane("s_far", "s_in", 0).length
         ego_s = stop_s - CAR_SIZE[0] / 2 - 0.5  # waiting with its front at the stop line

@@ -38,7 +38,7 @@ class RedLightRunnerEnv(DOSEnv):
 
     def build(self, p: dict) -> Episode:
         lw = p["lane_width"]
-        layout = intersection(inbound_lanes=2, outbound_lanes=2, lane_width=lw, arm_length=p["arm_length"],
+        layout = intersection(lanes=2, lane_width=lw, arm_length=p["arm_length"],
                               dedicated_left=False)
         route = layout.path(("s_far", "s_in", 1), ("s_in", "n_out", 1), ("n_out", "n_far", 1))
         dt = 1.0 / self.config["simulation_frequency"]

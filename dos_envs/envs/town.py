@@ -12,15 +12,17 @@ and timeout rules.
 """
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from dos_envs import TOWN, TOWN_NUMBER
 from dos_envs.common.scene import ActorKind
-from dos_envs.common.town import BLOCK, SIDEWALK_Y, Drive, Town
+from dos_envs.common.town import BLOCK, Drive, Town
 from dos_envs.common.path import Path
 from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, World
 from dos_envs.envs.base import DOSEnv, Episode
-from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, JUNCTION_SCENARIOS, Block, Crossing, Instance
+from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, JUNCTION_SCENARIOS, Block, BlockScenario, Crossing, Instance
 from dos_envs.envs.traffic import park_vehicles
 
 NUM_ROUTES = 10
@@ -54,7 +56,7 @@ class TownEnv(DOSEnv):
             "traffic_seed": int(rng.integers(2**31)),
             "parked_share": float(rng.uniform(0.25, 0.5)),  # of the town's parking lanes that are in use
             "parked_seed": int(rng.integers(2**31)),
-            "runner_share": float(rng.uniform(0.3, 0.6)),  # of the straight crossings at a green that get a runner
+            "junction_share": float(rng.uniform(0.3, 0.6)),  # of the junctions where a junction scenario fits
             "scenario_seed": int(rng.integers(2**31)),
             "walker_seed": int(rng.integers(2**31)),
         }
@@ -62,15 +64,18 @@ class TownEnv(DOSEnv):
     def build(self, p: dict) -> Episode:
         town = Town.get(p["town_seed"])
         drive = Drive(tuple(p["start"]), p["first_arm"], tuple(p["turns"]))
-        route, stops = town.path(drive)
+        rng = np.random.default_rng(p["scenario_seed"])
+        chosen = self._choose_scenarios(town, drive, p, rng)
+        detours = {block.lanes.curb.block: block.detour for _, block in chosen if block.detour is not None}
+        route, stops = town.path(drive, detours)
         world = World(town.layout, route, ego_s=START_S, ego_speed=0.8 * p["free_speed"],
                       dt=1.0 / self.config["simulation_frequency"], signal=town.signal,
                       stop_sign_approaches=town.stop_sign_approaches)
         world.add_signal_poles()
         world.add_stop_signs()
         self._park(world, town, p)
-        instances = self._place_scenarios(world, town, drive, p)
-        self._add_traffic(world, town, p)
+        instances = self._place_scenarios(world, town, drive, chosen, detours, p, rng)
+        self._add_traffic(world, town, p, detours)
         self._add_walkers(world, town, drive, p)
         return Episode(world, free_speed=p["free_speed"], junctions=tuple((float(s), turn) for s, turn in stops),
                        scenarios=tuple(sorted(instances, key=lambda i: i.route_s)))
@@ -85,25 +90,40 @@ class TownEnv(DOSEnv):
                 park_vehicles(world, rng, curb.y, curb.x0, curb.x1, size, frame=curb.frame)
 
     @staticmethod
-    def _place_scenarios(world: World, town: Town, drive: Drive, p: dict) -> list[Instance]:
-        """One block scenario on every block after the first (the kinds in turn, from a random one), and the
-        junction scenarios (a red-light runner) at a share of the signalised junctions the route goes straight
-        through."""
-        rng = np.random.default_rng(p["scenario_seed"])
-        curbs = {curb.block: curb for curb in town.curbs}
-        route_end = world.route.position(world.route.length)
+    def _choose_scenarios(town: Town, drive: Drive, p: dict, rng: np.random.Generator
+                          ) -> list[tuple[BlockScenario, Block]]:
+        """One block scenario on every block after the first, where one fits: the kinds that fit in turn,
+        from a random one, the avenue kinds first on an avenue; with the detour it asks of the route."""
+        route_lanes = town.block_lanes(drive)
+        turn = int(rng.integers(len(BLOCK_SCENARIOS)))
+        chosen = []
+        for k, lanes in enumerate(route_lanes[1:]):
+            x_end = lanes.x1 if k + 2 < len(route_lanes) else lanes.x0 + drive.end_fraction * (lanes.x1 - lanes.x0) - 10.0
+            block = Block(lanes, lanes.curb.x0, min(lanes.curb.x1, x_end), p["free_speed"])
+            fitting = [sc for sc in BLOCK_SCENARIOS if sc.fits(block)]
+            wide = [sc for sc in fitting if sc.lanes > 1]
+            options = wide or fitting
+            if not options:
+                continue
+            scenario = options[(turn + k) % len(options)]
+            detour = scenario.detour(block, rng)
+            chosen.append((scenario, replace(block, detour=detour)))
+        return chosen
+
+    @staticmethod
+    def _place_scenarios(world: World, town: Town, drive: Drive, chosen: list[tuple[BlockScenario, Block]],
+                         detours: dict, p: dict, rng: np.random.Generator) -> list[Instance]:
+        """A junction scenario (a red-light runner where the route goes straight, an oncoming car behind a truck
+        where it turns left off an avenue) at a share of the signalised junctions where one fits, and the
+        chosen block scenarios, on the route's lanes as built (detours included)."""
         instances = []
-        first = int(rng.integers(len(BLOCK_SCENARIOS)))
-        for k, (node, enter, leave) in enumerate(drive.junctions()):
-            if drive.turns[k] == "straight" and town.signalised[node] and rng.random() < p["runner_share"]:
-                crossing = Crossing(node, enter)
-                instances += [scenario.place(world, town, crossing, rng) for scenario in JUNCTION_SCENARIOS]
-            curb = curbs[(node, leave)]
-            x_end = curb.frame.local(route_end)[0] - 10.0  # the route may end part of the way along the block
-            scenario = BLOCK_SCENARIOS[(first + k) % len(BLOCK_SCENARIOS)]
-            block = Block(curb, curb.x0, min(curb.x1, x_end), p["free_speed"])
-            if block.x1 - block.x0 >= scenario.length:
-                instances.append(scenario.place(world, block, rng))
+        for k, (node, enter, _leave) in enumerate(drive.junctions()):
+            fitting = [sc for sc in JUNCTION_SCENARIOS if sc.fits(town, node, enter, drive.turns[k])]
+            if fitting and rng.random() < p["junction_share"]:
+                instances.append(fitting[0].place(world, town, Crossing(node, enter), rng))
+        built = {lanes.curb.block: lanes for lanes in town.block_lanes(drive, detours)}
+        for scenario, block in chosen:
+            instances.append(scenario.place(world, replace(block, lanes=built[block.lanes.curb.block]), rng))
         return instances
 
     @staticmethod
@@ -112,12 +132,11 @@ class TownEnv(DOSEnv):
         their walk (they leave the world); a sidewalk is farther from the route than a pedestrian who makes
         a driver slow down stands (PEDESTRIAN_LATERAL)."""
         rng = np.random.default_rng(p["walker_seed"])
-        curbs = {curb.block: curb for curb in town.curbs}
         blocks = [(drive.start, drive.first_arm)] + [(node, leave) for node, _, leave in drive.junctions()]
         for block in blocks:
-            curb = curbs[block]
+            curb = town.curb(*block)
             for _ in range(int(rng.integers(0, 4))):
-                y = SIDEWALK_Y if rng.random() < 0.5 else -SIDEWALK_Y
+                y = curb.sidewalk_y if rng.random() < 0.5 else -curb.sidewalk_y
                 x0, x1 = sorted(rng.uniform(curb.x0 - 10.0, curb.x1 + 10.0, size=2))
                 if rng.random() < 0.5:
                     x0, x1 = x1, x0
@@ -127,9 +146,9 @@ class TownEnv(DOSEnv):
                                  target_speed=speed, leaves_at_end=True)
 
     @staticmethod
-    def _add_traffic(world: World, town: Town, p: dict) -> None:
+    def _add_traffic(world: World, town: Town, p: dict, detours: dict) -> None:
         """Background vehicles, each on a drive of its own from a random place on a block, at least 15 m
-        apart on a block and clear of the ego's start."""
+        apart on a block and clear of the ego's start, round the route's obstacles as the ego goes."""
         rng = np.random.default_rng(p["traffic_seed"])
         ego_block = (tuple(p["start"]), p["first_arm"])
         taken: dict[tuple, list[float]] = {ego_block: [START_S]}
@@ -148,7 +167,7 @@ class TownEnv(DOSEnv):
             else:
                 continue
             drive = town.random_drive(rng, 1500.0, start=(node, arm), end_fraction=1.0)
-            path, _ = town.path(drive)
+            path, _ = town.path(drive, detours)
             truck = rng.random() < p["truck_share"]
             size = TRUCK_SIZE if truck else CAR_SIZE
             v = p["free_speed"] * float(rng.uniform(0.85, 1.05))

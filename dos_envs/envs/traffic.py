@@ -7,7 +7,7 @@ from dos_envs.common.behaviours import PaceEgo
 from dos_envs.common.geometry import Frame
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind
-from dos_envs.common.world import CAR_SIZE, TRUCK_SIZE, World
+from dos_envs.common.world import CAR_SIZE, TRUCK_SIZE, Trigger, World
 
 
 def park_vehicles(world: World, rng: np.random.Generator, y: float, x_start: float, x_end: float,
@@ -43,21 +43,24 @@ def add_lane_traffic(world: World, path: Path, count: int, speed: float, rng: np
 
 
 def add_pacing_trucks(world: World, lane: Path, first_s: float, count: int, speed: float,
-                      rng: np.random.Generator) -> None:
+                      rng: np.random.Generator, ego_front: float | None = None, appears_on: Trigger | None = None) -> None:
     """A close platoon of trucks in the lane beside the ego, at the ego's speed, the first one's rear at
     `first_s`. They stay between the ego and the hazard and brake for it through the ordinary yielding rule.
     Each truck paces the ego (`PaceEgo`), holding its place in the formation whatever the ego's speed, so
     neither slowing down nor speeding up takes the ego out of their shadow; the spacing starts at IDM's
-    equilibrium gap for `speed`, and IDM keeps them apart if the ego's pace changes.
+    equilibrium gap for `speed`, and IDM keeps them apart if the ego's pace changes. `ego_front` is the
+    ego front's route s the formation is set from (default: now); trucks that come into the world on
+    `appears_on` set it from where the ego will be then.
     """
     headway, min_gap = 0.5, 2.0
     gap = 1.5 * (min_gap + headway * speed)
     s = first_s + TRUCK_SIZE[0] / 2
     shift = float(world.route.project(lane.position(s)[None])[0][0]) - s  # lane s -> route s
-    ego_front = world.ego_s + world.ego.LENGTH / 2
+    ego_front = world.ego_s + world.ego.LENGTH / 2 if ego_front is None else ego_front
     for _ in range(count):
         offset = s + shift - TRUCK_SIZE[0] / 2 - ego_front
         world.add_moving(kind=ActorKind.TRUCK, path=lane, s=s, speed=speed, size=TRUCK_SIZE, target_speed=speed,
                          max_decel=7.0, headway=headway, min_gap=min_gap, stop_points=world.stop_points_on(lane),
-                         behaviour=PaceEgo(offset, shift, min_speed=0.5 * speed))
+                         behaviour=PaceEgo(offset, shift, min_speed=0.5 * speed), appears_on=appears_on,
+                         leaves_at_end=appears_on is not None)
         s += TRUCK_SIZE[0] + gap + rng.uniform(0.0, 1.0)

@@ -59,7 +59,7 @@ def main(argv: list[str] | None = None) -> None:
         ax.plot(pts[:, 0], pts[:, 1], color=colour, lw=2.0, label=f"{label}: {length / 1000:.2f} km")
         ax.plot(*pts[0], "o", color=colour, ms=7, mec="black")
         ax.annotate("", xy=pts[-1], xytext=pts[-8], arrowprops=dict(arrowstyle="-|>", color=colour, lw=2))
-    markers = dict(zip(sorted({s.name for *_, scenarios in routes for s in scenarios}), "^vsDP*"))
+    markers = dict(zip(sorted({s.name for *_, scenarios in routes for s in scenarios}), "^vsDP*Xh"))
     for k, (_, route, _, _, scenarios) in enumerate(routes):
         for scenario in scenarios:
             ax.plot(*route.position(scenario.route_s), marker=markers[scenario.name], ms=6, mfc=colours[k % 10],
