@@ -24,7 +24,7 @@ from PIL import Image
 import dos_envs
 from dos_envs.benchmark import RunSpec, run_benchmark
 from dos_envs.benchmark.pool import _Queue
-from dos_envs.benchmark.records import Episode, RunError
+from dos_envs.benchmark.records import Episode, RunError, code_version
 from dos_envs.benchmark.runner import main
 from dos_envs.common.parallel import imap_unordered
 from experts.baselines import ConstantSpeedAgent
@@ -212,6 +212,18 @@ def test_rerun_skips_recorded_episodes(events: Path, tmp_path: Path) -> None:
     more = run_benchmark(RunSpec(**spec, repeats=2))  # only the new repeat runs
     assert sorted(_resets(events)[2:]) == ["reset 2", "reset 3"]
     assert (more.ran, more.skipped, more.rows[-1].episodes) == (2, 2, 4)
+
+
+def test_a_record_made_by_other_code_is_run_again(events: Path, tmp_path: Path) -> None:
+    """A changed scenario, rule or agent makes earlier records another benchmark's results."""
+    spec = dict(agent="constant-speed", scenarios="parked_cars", cases=[2], workers=1, out=tmp_path / "out")
+    run_benchmark(RunSpec(**spec))
+    path = tmp_path / "out" / "episodes" / "parked_cars" / "case2_rep0.json"
+    record = json.loads(path.read_text())
+    assert record["code"] == code_version()
+    path.write_text(json.dumps({**record, "code": "0" * 16}))
+    again = run_benchmark(RunSpec(**spec))
+    assert (again.ran, again.skipped) == (1, 0) and len(_resets(events)) == 2
 
 
 def test_crashing_agent_is_recorded_and_retried(events: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

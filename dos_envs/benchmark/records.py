@@ -9,6 +9,9 @@ decide which recorded episodes a rerun may keep.
 from __future__ import annotations
 
 import contextlib
+import functools
+import hashlib
+import importlib.util
 import json
 import os
 from collections.abc import Iterator
@@ -17,6 +20,9 @@ from pathlib import Path
 from typing import Any
 
 from dos_envs.common.process import FolderError, exclusive_folder
+
+
+CODE_PACKAGES = ("dos_envs", "experts", "reasonnet_agent", "rl_agent")
 
 
 class RunError(RuntimeError):
@@ -39,19 +45,38 @@ class Episode:
         return f"{self.scenario}/case{self.case}_rep{self.repeat}"
 
 
+@functools.lru_cache(maxsize=1)
+def code_version() -> str:
+    """A digest of the Python source of the packages a run executes (the envs, the experts, the agents): a
+    record made by other code (a changed scenario, rule or agent) is not this run's result."""
+    digest = hashlib.sha1()
+    for package in CODE_PACKAGES:
+        spec = importlib.util.find_spec(package)
+        if spec is None or spec.origin is None:
+            continue
+        root = Path(spec.origin).parent
+        for path in sorted(root.rglob("*.py")):
+            digest.update(str(path.relative_to(root.parent)).encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 @dataclass(frozen=True)
 class AgentIdentity:
     """What makes episodes recorded earlier comparable with this run's: the same agent, built the same way,
-    driving the same env config. Values are stored as they read back from JSON, so they compare equal."""
+    driving the same env config, with the same code. Values are stored as they read back from JSON, so they
+    compare equal."""
 
     agent: str
     agent_kwargs: dict[str, Any]
     env_config: dict[str, Any]
     privileged: bool
+    code: str
 
     @classmethod
     def of(cls, agent: str, agent_kwargs: dict[str, Any], env_config: dict[str, Any], privileged: bool):
-        return cls(agent, _json_roundtrip(agent_kwargs), _json_roundtrip(env_config), bool(privileged))
+        return cls(agent, _json_roundtrip(agent_kwargs), _json_roundtrip(env_config), bool(privileged),
+                   code_version())
 
     def matches(self, record: dict[str, Any]) -> bool:
         return all(record.get(key) == value for key, value in asdict(self).items())
@@ -151,8 +176,8 @@ class RecordStore:
                 )
 
     def is_done(self, episode: Episode, identity: AgentIdentity) -> bool:
-        """Whether a rerun may keep the episode's record: it finished without error, with this agent and
-        config, and its video exists if one is asked for. Error records are always run again."""
+        """Whether a rerun may keep the episode's record: it finished without error, with this agent, config
+        and code, and its video exists if one is asked for. Error records are always run again."""
         record = self.read(episode)
         return (
             record is not None

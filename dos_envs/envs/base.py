@@ -102,6 +102,8 @@ class DOSEnv(gym.Env):
     scenario_index: int = 0  # the paper's number (#1..#4), also seeds the case streams
     case_option: str = "case"  # the reset option that picks a fixed case (DOS-Town's are its routes)
     num_cases: int = NUM_CASES
+    # [s] added to the timeout per junction on the route: a long route waits at some of its lights and signs
+    junction_allowance_s: float = 0.0
 
     @classmethod
     def default_config(cls) -> dict:
@@ -171,7 +173,8 @@ class DOSEnv(gym.Env):
         self._steps = 0
         self._done_reason = ""
         self._ended = False
-        self.timeout_s = self.config["timeout_factor"] * self.route_length / self.episode.free_speed + 10.0
+        self.timeout_s = (self.config["timeout_factor"] * self.route_length / self.episode.free_speed + 10.0
+                          + self.junction_allowance_s * len(self.episode.junctions))
         cfg = self.config
         self.reward = Reward(cfg["reward"], self.route, self.episode.free_speed, self.criteria.rule(MinimumSpeed).profile,
                              cfg["off_route_distance"], 1.0 / cfg["policy_frequency"])

@@ -36,6 +36,7 @@ class TownEnv(DOSEnv):
     scenario_index = TOWN_NUMBER
     case_option = "route"
     num_cases = NUM_ROUTES
+    junction_allowance_s = 30.0  # about a signal cycle (two greens of 10-16 s, yellows and all-reds)
 
     def sample_params(self, rng: np.random.Generator, case: int | None) -> dict:
         town_seed = 0 if case is not None else int(rng.integers(1, TRAINING_TOWNS + 1))
@@ -114,12 +115,14 @@ class TownEnv(DOSEnv):
     def _place_scenarios(world: World, town: Town, drive: Drive, chosen: list[tuple[BlockScenario, Block]],
                          detours: dict, p: dict, rng: np.random.Generator) -> list[Instance]:
         """A junction scenario (a red-light runner where the route goes straight, an oncoming car behind a truck
-        where it turns left off an avenue) at a share of the signalised junctions where one fits, and the
+        where it turns left off an avenue) at a share of the signalised junctions where one fits (at every one
+        for the kinds that are `always` placed), and the
         chosen block scenarios, on the route's lanes as built (detours included)."""
         instances = []
         for k, (node, enter, _leave) in enumerate(drive.junctions()):
             fitting = [sc for sc in JUNCTION_SCENARIOS if sc.fits(town, node, enter, drive.turns[k])]
-            if fitting and rng.random() < p["junction_share"]:
+            draw = rng.random()
+            if fitting and (fitting[0].always or draw < p["junction_share"]):
                 instances.append(fitting[0].place(world, town, Crossing(node, enter), rng))
         built = {lanes.curb.block: lanes for lanes in town.block_lanes(drive, detours)}
         for scenario, block in chosen:

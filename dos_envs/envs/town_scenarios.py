@@ -273,6 +273,7 @@ class ObstacleInLane(BlockScenario):
 
 class JunctionScenario:
     name: ClassVar[str]
+    always: ClassVar[bool] = False  # placed wherever it fits (a rare fit), not at a share of those junctions
 
     def fits(self, town: Town, node: Node, enter: str, turn: str) -> bool:
         """Whether it can go at junction `node`, entered by arm `enter`, where the route turns `turn`."""
@@ -334,14 +335,32 @@ class TurnArrival:
         return EgoArrival(eta, hesitating=v < 0.5 and self.line_s - front < 3.0)
 
 
+@dataclass
+class GapComes(Trigger):
+    """When a left-turner waiting in the box goes: once the ego has turned (its gap), or when its own green
+    ends, as any driver clears the box then (waiting on, it would lock the junction's cross traffic)."""
+
+    seen_green: bool = False
+
+    def update(self, ego_s: float, ego_speed: float, ego_accel: float, now: float,
+               light: LightState | None = None) -> bool:
+        if self.fired_at is None:
+            if light == LightState.GREEN:
+                self.seen_green = True
+            if ego_s >= self.route_s or (self.seen_green and light != LightState.GREEN):
+                self.fired_at = now
+        return self.fired_at is not None
+
+
 class OncomingBehindTruck(JunctionScenario):
     """DOS #3 where the route turns left off an avenue at a signalised junction: opposite, a truck pulls into
     the box at the green to turn left and waits there, close to the through lane beside it, until the ego has
-    turned; an oncoming car in that lane, hidden behind it, paces itself (`SyncArrival`) to meet the ego in
+    turned (or its green ends: `GapComes`); an oncoming car in that lane, hidden behind it, paces itself (`SyncArrival`) to meet the ego in
     its turn. The car comes on at the ego's green, from beyond the sensors' reach (an ego that arrives at a
     red launches from the line and is usually through before the car arrives)."""
 
     name = "left_turn"
+    always = True  # a left turn off an avenue at a signal: two or three per ten routes
     appear_time = 10.0  # [s] of the ego's predicted travel to the conflict, when the car comes on
 
     def fits(self, town: Town, node: Node, enter: str, turn: str) -> bool:
@@ -369,7 +388,7 @@ class OncomingBehindTruck(JunctionScenario):
                            (f"{name}{LEFT_OF[oncoming]}_out", f"{name}{LEFT_OF[oncoming]}_far", 0))
         line = layout.lane(f"{name}{oncoming}_far", f"{name}{oncoming}_in", 0).length
         size = (float(rng.uniform(10.0, 12.0)), *TRUCK_SIZE[1:])
-        gone = Trigger(conflict[0] + 10.0, time=-1.0, distance=0.0)  # the ego has turned: its gap has come
+        gone = GapComes(conflict[0] + 10.0, time=-1.0, distance=0.0, green_for=name + oncoming)
         world.add_moving(kind=ActorKind.TRUCK, path=turn, s=line - size[0] / 2 - 0.5, speed=0.0, size=size,
                          target_speed=4.0, wait_s=line + float(rng.uniform(5.5, 7.0)) - size[0] / 2, start=gone,
                          stop_points=world.stop_points_on(turn), leaves_at_end=True)
