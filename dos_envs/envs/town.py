@@ -5,8 +5,8 @@ without a route the seed draws a procedural route through one of the training to
 Routes are 1-2 km with turns of every kind at signalised and all-way-stop junctions
 (`dos_envs.common.town`), among background traffic on routes of its own that obeys the same rules as the
 DOS scenarios' actors and leaves the town where its route ends, cars parked along a share of the curbs and
-pedestrians on the sidewalks. Every block after the first holds a scenario instance, and some straight
-crossings a red-light runner (`dos_envs.envs.town_scenarios`). The observation, the views, the labels and
+pedestrians on the sidewalks. Every block after the first where one fits holds a scenario instance, and
+some junctions one of the junction kinds (`dos_envs.envs.town_scenarios`). The observation, the views, the labels and
 the scoring are the DOS envs' own: route completion over the whole route, the per-km rates, the blocked
 and timeout rules.
 """

@@ -285,8 +285,8 @@ class JunctionScenario:
 
 class RedLightRunner(JunctionScenario):
     """DOS #4 at a signalised junction the ego goes straight through: a car from the left runs its red while
-    the ego has green, hidden until late by vans parked along its street before the junction (the town's
-    single-lane roads have no lane beside the ego for #4's platoon of trucks)."""
+    the ego has green, hidden until late by vans parked along its street before the junction (parked vans,
+    not #4's platoon of trucks: most of the town's roads have no lane beside the ego for one)."""
 
     name = "red_light_runner"
 
