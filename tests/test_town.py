@@ -79,6 +79,20 @@ def test_drives_are_continuous_and_pick_their_lanes_on_the_avenues():
             assert np.linalg.norm(path.position(s) - line.position) <= line.half_width + 0.1
 
 
+def test_junction_scenarios_fit_only_where_their_actors_have_roads():
+    """#3's hidden car comes along the block opposite the ego: not where that arm is a dead end out of town
+    (a procedural route once turned left there and the reset failed)."""
+    town = Town.get(0)
+    left_turn = next(sc for sc in JUNCTION_SCENARIOS if sc.name == "left_turn")
+    for node in town.nodes:
+        for enter in town.arms_inside(node):
+            if left_turn.fits(town, node, enter, "left"):
+                assert OPPOSITE[enter] in town.arms_inside(node) and town.signalised[node]
+    env = make().unwrapped
+    for seed in range(12):  # procedural routes through the training towns
+        env.reset(seed=seed)
+
+
 def test_a_detour_takes_every_drive_round_the_obstacle():
     town = Town.get(0)
     r = town.avenue_row

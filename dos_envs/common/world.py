@@ -207,6 +207,7 @@ class World:
         self._lights: list[tuple[int, str]] = []  # their traffic lights: (row, approach)
         self._paths: tuple[dict[int, int], PathBundle] | None = None  # the moving actors' paths, bundled once
         self._present: tuple = (None, [], np.zeros((0, 2)))  # (clock and actor count, present actors, positions)
+        self._lights_at: tuple[float | None, dict] = (None, {})  # (clock, approach -> light state then)
         self.ego_s = ego_s
         self.ego_accel = 0.0  # [m/s^2] over the last step, smoothed (a launching ego arrives early)
         self.ego_stop_points = self.stop_points_on(route)  # (route s of stop line, approach)
@@ -258,7 +259,13 @@ class World:
 
     # -- state --------------------------------------------------------------------------------------
     def light_state(self, approach: str) -> LightState:
-        return self.signal.state(approach, self.time)
+        """The light's state now; kept per clock tick, since every driver asks for every stop line ahead."""
+        if self._lights_at[0] != self.time:
+            self._lights_at = (self.time, {})
+        states = self._lights_at[1]
+        if approach not in states:
+            states[approach] = self.signal.state(approach, self.time)
+        return states[approach]
 
     def light_id(self, approach: str) -> int | None:
         """The id of the traffic light that controls `approach` (None where there is none)."""
@@ -282,16 +289,20 @@ class World:
         return [a for a, keep in zip(present, near) if keep]
 
     def scene(self) -> Scene:
-        rows = []
-        for a in self.present():
-            h = a.heading
-            rows.append(dict(id=a.id, kind=a.kind, position=a.position, heading=h,
-                             velocity=a.speed * np.array([np.cos(h), np.sin(h)]), length=a.size[0],
-                             width=a.size[1], height=a.size[2], hazard=a.hazard))
+        present = self.present()
+        n = len(present)
+        heading = np.array([a.heading for a in present], np.float64)
+        size = np.array([a.size for a in present], np.float64).reshape(n, 3)
+        # each velocity as the scalar maths always made it (numpy's vector cos may differ in the last bit)
+        velocity = np.array([a.speed * np.array([np.cos(h), np.sin(h)]) for a, h in zip(present, heading)]).reshape(n, 2)
+        moving = Actors(id=np.array([a.id for a in present], np.int64), kind=np.array([a.kind for a in present], np.int8),
+                        position=self._present[2].copy(), heading=heading, velocity=velocity, length=size[:, 0],
+                        width=size[:, 1], height=size[:, 2], light_state=np.zeros(n, np.int8),
+                        parked=np.zeros(n, bool), hazard=np.array([a.hazard for a in present], bool))
         e = self.ego
         vel = e.speed * np.array([np.cos(e.heading), np.sin(e.heading)])
         return Scene(self.time, e.position.copy(), float(e.heading), vel, (*CAR_SIZE,),
-                     Actors.from_rows(rows).concat(self._static_scene()))
+                     moving.concat(self._static_scene()))
 
     def _static_scene(self, lights: bool = True) -> Actors:
         """The static actors' rows (a town has hundreds of poles, signs and parked cars): built once, with
@@ -468,9 +479,14 @@ class World:
         heading = np.r_[[a.heading for a in moving], static.heading[near]]
         length = np.r_[[a.size[0] for a in moving], static.length[near]]
         width = np.r_[[a.size[1] for a in moving], static.width[near]]
+        # boxes can touch only where their bounding circles do: the exact test for those alone
+        reach = np.hypot(length, width) / 2 + np.hypot(*CAR_SIZE[:2]) / 2
+        maybe = np.nonzero(np.hypot(*(pos - self.ego.position).T) <= reach)[0]
+        if not len(maybe):
+            return []
         ego = box_corners(self.ego.position, self.ego.heading, CAR_SIZE[0], CAR_SIZE[1])
-        hit = boxes_overlap(np.repeat(ego, len(ids), 0), box_corners(pos, heading, length, width))
-        return [(i, k, p) for i, k, p, h in zip(ids, kinds, parked, hit) if h]
+        hit = boxes_overlap(np.repeat(ego, len(maybe), 0), box_corners(pos[maybe], heading[maybe], length[maybe], width[maybe]))
+        return [(ids[m], kinds[m], parked[m]) for m, h in zip(maybe, hit) if h]
 
     def crash(self, actor_id: int) -> None:
         """A hit vehicle stops where it is; a hit pedestrian is knocked out of the scene (so the route can

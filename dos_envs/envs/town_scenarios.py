@@ -364,7 +364,9 @@ class OncomingBehindTruck(JunctionScenario):
     appear_time = 10.0  # [s] of the ego's predicted travel to the conflict, when the car comes on
 
     def fits(self, town: Town, node: Node, enter: str, turn: str) -> bool:
-        return turn == "left" and town.signalised[node] and town.lanes(node, enter) == AVENUE_LANES
+        # the hidden car comes along the whole block opposite, so that block must lead to another junction
+        return (turn == "left" and town.signalised[node] and town.lanes(node, enter) == AVENUE_LANES
+                and OPPOSITE[enter] in town.arms_inside(node))
 
     def place(self, world: World, town: Town, crossing: Crossing, rng: np.random.Generator) -> Instance:
         name, layout, enter = junction_name(crossing.node), world.layout, crossing.enter
