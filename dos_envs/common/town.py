@@ -18,7 +18,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import Callable
 
 import numpy as np
 
@@ -66,6 +65,10 @@ class Drive:
     first_arm: str
     turns: tuple[str, ...]
     end_fraction: float = 0.6
+
+    def blocks(self) -> list[tuple[Node, str]]:
+        """(junction, arm left by) for each block the drive runs along, the first one included."""
+        return [(self.start, self.first_arm)] + [(node, leave) for node, _, leave in self.junctions()]
 
     def junctions(self) -> list[tuple[Node, str, str]]:
         """(junction, arm entered by, arm left by) for each junction the drive turns at."""
@@ -130,14 +133,6 @@ class BlockLanes:
     @property
     def leave(self) -> int:
         return self.changes[-1][2] if self.changes else self.arrive
-
-    def lane_at(self, x: float) -> int:
-        """The lane the drive is in at x (the one it changes into, from a change's start)."""
-        lane = self.arrive
-        for start, _end, after in self.changes:
-            if x >= start:
-                lane = after
-        return lane
 
     def y(self, x: np.ndarray) -> np.ndarray:
         y = np.full_like(x, Curb.lane_y(self.arrive))
@@ -247,27 +242,24 @@ class Town:
         return x1 - x0
 
     # -- drives ----------------------------------------------------------------------------------------
-    def _turn_lanes(self, node: Node, enter: str, turn: str) -> tuple[int, int, int]:
-        """At `node`, entered by `enter` and turning `turn`: the inbound lane to be in (-1: any, kept), the
-        connector's index among the lanes from that approach to the exit, and the outbound lane it ends in
-        (-1: the inbound lane's, kept). Mirrors `Junction.add_lanes`."""
-        leave = leave_arm(enter, turn)
+    def _turn_lanes(self, node: Node, enter: str, turn: str) -> tuple[int, int]:
+        """At `node`, entered by `enter` and turning `turn`: the inbound lane to be in and the outbound lane
+        the turn ends in (-1 for both straight on: the drive keeps its lane). Mirrors `Junction.add_lanes`."""
         if turn == "left":
-            return 0, 0, 0
+            return 0, 0
         if turn == "right":
-            return self.lanes(node, enter) - 1, 0, self.lanes(node, leave) - 1
-        return -1, -1, -1
+            return self.lanes(node, enter) - 1, self.lanes(node, leave_arm(enter, turn)) - 1
+        return -1, -1
 
     def block_lanes(self, drive: Drive, detours: dict[tuple[Node, str], Detour] | None = None) -> list[BlockLanes]:
         """The drive's lanes on each of its blocks, the first one included (see the module docstring)."""
         detours = detours or {}
-        blocks = [(drive.start, drive.first_arm)] + [(node, leave) for node, _, leave in drive.junctions()]
         turns = list(drive.turns) + [None]
         out, arrive = [], None
-        for (node, arm), turn in zip(blocks, turns):
+        for (node, arm), turn in zip(drive.blocks(), turns):
             lanes = self.lanes(node, arm)
             ahead = neighbour(node, arm)
-            want, _, after = self._turn_lanes(ahead, OPPOSITE[arm], turn) if turn else (-1, -1, -1)
+            want, after = self._turn_lanes(ahead, OPPOSITE[arm], turn) if turn else (-1, -1)
             if arrive is None:  # the drive starts in the lane its first turn needs
                 arrive = want if want >= 0 else 0
             arrive = min(arrive, lanes - 1)
@@ -302,7 +294,7 @@ class Town:
         path s of its stop line and the turn."""
         pieces, stops, s = [], [], 0.0
         blocks = self.block_lanes(drive, detours)
-        turns = list(drive.turns)
+        junctions = drive.junctions()
         for k, block in enumerate(blocks):
             x = np.linspace(block.x0, block.x1, max(int(np.ceil((block.x1 - block.x0) / SAMPLE_STEP)), 1) + 1)
             frame = block.curb.frame
@@ -313,12 +305,13 @@ class Town:
                 points = points[x <= block.x0 + drive.end_fraction * (block.x1 - block.x0) + 1e-6]
             pieces.append(points)
             s += float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum())
-            if k < len(turns):
-                stops.append((s, turns[k]))
-                node, enter, leave = drive.junctions()[k]
-                _, index, _ = self._turn_lanes(node, enter, turns[k])
+            if k < len(junctions):
+                turn = drive.turns[k]
+                stops.append((s, turn))
+                node, enter, leave = junctions[k]
                 name = junction_name(node)
-                lane = self.layout.lane(f"{name}{enter}_in", f"{name}{leave}_out", index if index >= 0 else block.leave)
+                # a turn has one connector; straight on, lane i's is the i-th (`Junction.add_lanes`)
+                lane = self.layout.lane(f"{name}{enter}_in", f"{name}{leave}_out", block.leave if turn == "straight" else 0)
                 connector = Path.from_lanes([lane]).points
                 pieces.append(connector)
                 s += float(np.linalg.norm(np.diff(connector, axis=0), axis=1).sum())

@@ -135,8 +135,7 @@ class TownEnv(DOSEnv):
         their walk (they leave the world); a sidewalk is farther from the route than a pedestrian who makes
         a driver slow down stands (PEDESTRIAN_LATERAL)."""
         rng = np.random.default_rng(p["walker_seed"])
-        blocks = [(drive.start, drive.first_arm)] + [(node, leave) for node, _, leave in drive.junctions()]
-        for block in blocks:
+        for block in drive.blocks():
             curb = town.curb(*block)
             for _ in range(int(rng.integers(0, 4))):
                 y = curb.sidewalk_y if rng.random() < 0.5 else -curb.sidewalk_y

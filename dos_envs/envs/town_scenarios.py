@@ -227,7 +227,7 @@ class TrucksBrakeForPedestrians(BlockScenario):
         trucks = int(rng.integers(2, 4))
         ego_front = join_s + CAR_SIZE[0] / 2
         add_pacing_trucks(world, truck_lane, x_join - lanes.x0 + CAR_SIZE[0] / 2 + lead, trucks, speed, rng, ego_front=ego_front,
-                          appears_on=join)
+                          appears_on=join, leaves_at_end=True)
         doorway = -(curb.sidewalk_y + 1.0)  # a shop door, unseen until they come out
         to_truck_lane = abs(doorway - curb.lane_y(1) + LANE_WIDTH / 2)  # to the trucks' lane's outer edge
         ped_speed = float(rng.uniform(2.3, 3.0))

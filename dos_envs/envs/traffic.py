@@ -43,14 +43,15 @@ def add_lane_traffic(world: World, path: Path, count: int, speed: float, rng: np
 
 
 def add_pacing_trucks(world: World, lane: Path, first_s: float, count: int, speed: float,
-                      rng: np.random.Generator, ego_front: float | None = None, appears_on: Trigger | None = None) -> None:
+                      rng: np.random.Generator, ego_front: float | None = None, appears_on: Trigger | None = None,
+                      leaves_at_end: bool = False) -> None:
     """A close platoon of trucks in the lane beside the ego, at the ego's speed, the first one's rear at
     `first_s`. They stay between the ego and the hazard and brake for it through the ordinary yielding rule.
     Each truck paces the ego (`PaceEgo`), holding its place in the formation whatever the ego's speed, so
     neither slowing down nor speeding up takes the ego out of their shadow; the spacing starts at IDM's
     equilibrium gap for `speed`, and IDM keeps them apart if the ego's pace changes. `ego_front` is the
     ego front's route s the formation is set from (default: now); trucks that come into the world on
-    `appears_on` set it from where the ego will be then.
+    `appears_on` set it from where the ego will be then; `leaves_at_end` as `MovingActor`'s.
     """
     headway, min_gap = 0.5, 2.0
     gap = 1.5 * (min_gap + headway * speed)
@@ -62,5 +63,5 @@ def add_pacing_trucks(world: World, lane: Path, first_s: float, count: int, spee
         world.add_moving(kind=ActorKind.TRUCK, path=lane, s=s, speed=speed, size=TRUCK_SIZE, target_speed=speed,
                          max_decel=7.0, headway=headway, min_gap=min_gap, stop_points=world.stop_points_on(lane),
                          behaviour=PaceEgo(offset, shift, min_speed=0.5 * speed), appears_on=appears_on,
-                         leaves_at_end=appears_on is not None)
+                         leaves_at_end=leaves_at_end)
         s += TRUCK_SIZE[0] + gap + rng.uniform(0.0, 1.0)
