@@ -7,12 +7,12 @@ adding a class to `build_criteria`. Scoring the events is `dos_envs.common.metri
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import TypeVar
 
 import numpy as np
 
-from dos_envs.common.geometry import box_corners
 from dos_envs.common.metrics import Event
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, Ground, LightState
@@ -344,8 +344,11 @@ def _crossings(actor: MovingActor, route: Path, clearance: float = 0.5) -> list[
 def _on_building(world: World) -> bool:
     """The ego's front corners over a building lot (OFFROAD beyond the sidewalk)."""
     ego = world.ego
-    corners = box_corners(ego.position, ego.heading, ego.LENGTH, ego.WIDTH)[0]
-    return bool((world.layout.roadmap.lookup(corners[[0, 3]]) == Ground.OFFROAD).any())
+    c, s = math.cos(ego.heading), math.sin(ego.heading)
+    half_length, half_width = ego.LENGTH / 2, ego.WIDTH / 2
+    front = ego.position + np.array([c * half_length, s * half_length])  # box_corners' corners 0 and 3
+    left = np.array([-s * half_width, c * half_width])
+    return bool((world.layout.roadmap.lookup(np.stack([front + left, front - left])) == Ground.OFFROAD).any())
 
 
 @dataclass

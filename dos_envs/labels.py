@@ -44,6 +44,7 @@ MIN_OVERLAP = 0.1  # CenterPoint's Gaussian-radius parameter
 MIN_RADIUS = 0.5  # cells (CenterPoint's 2-cell minimum would erase the pedestrian scaling at 1 m cells)
 OCCUPANCY_SUBSAMPLES = 4  # samples per cell side for the coverage fraction
 OBJECT_KINDS = (ActorKind.CAR, ActorKind.TRUCK, ActorKind.PEDESTRIAN)
+_IS_OBJECT = np.isin(np.arange(len(ActorKind)), OBJECT_KINDS)  # by kind: a look-up costs less than np.isin
 
 
 def grid_index(points_ego: np.ndarray) -> np.ndarray:
@@ -61,7 +62,7 @@ def cell_centres(cells: np.ndarray) -> np.ndarray:
 
 def objects(actors: Actors) -> Actors:
     """The actors that are BEV objects (cars, trucks, pedestrians)."""
-    return actors.subset(np.isin(actors.kind, np.array(OBJECT_KINDS, dtype=actors.kind.dtype)))
+    return actors.subset(_IS_OBJECT[actors.kind])
 
 
 def heat_radius(length: np.ndarray, width: np.ndarray, kind: np.ndarray) -> np.ndarray:

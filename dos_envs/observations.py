@@ -134,15 +134,16 @@ class KinematicsObservation(ObservationType):
         near = near[np.argsort(dist[near], kind="stable")][: self.config["actors"]]
         c, s = np.cos(scene.ego_heading), np.sin(scene.ego_heading)
         vel = actors.velocity[near]
-        vel_ego = np.stack([c * vel[:, 0] + s * vel[:, 1], -s * vel[:, 0] + c * vel[:, 1]], axis=-1)
         dh = actors.heading[near] - scene.ego_heading
         kind = actors.kind[near]
-        rows = np.column_stack([
-            np.ones(len(near)), kind == ActorKind.CAR, kind == ActorKind.TRUCK, kind == ActorKind.PEDESTRIAN,
-            rel[near] / SCALES["position"], vel_ego / SCALES["speed"], np.cos(dh), np.sin(dh),
-            actors.length[near] / SCALES["size"], actors.width[near] / SCALES["size"],
-        ])
-        out[: len(near)] = np.clip(rows, -1.0, 1.0)
+        rows = out[: len(near)]  # the features in float64, clipped to [-1, 1], stored as float32
+        rows[:, 0] = 1.0
+        for column, k in ((1, ActorKind.CAR), (2, ActorKind.TRUCK), (3, ActorKind.PEDESTRIAN)):
+            rows[:, column] = kind == k
+        features = (rel[near, 0] / SCALES["position"], rel[near, 1] / SCALES["position"],
+                    (c * vel[:, 0] + s * vel[:, 1]) / SCALES["speed"], (-s * vel[:, 0] + c * vel[:, 1]) / SCALES["speed"],
+                    np.cos(dh), np.sin(dh), actors.length[near] / SCALES["size"], actors.width[near] / SCALES["size"])
+        rows[:, 4:] = np.clip(np.stack(features, axis=-1), -1.0, 1.0)
         return out
 
 

@@ -268,3 +268,25 @@ def test_broad_phase_cast_matches_brute_force_edge_intersections():
         got = hits.box[r][np.isfinite(hits.t_in[r])]
         assert sorted(got.tolist()) == sorted(expected.tolist()), r
         np.testing.assert_allclose(np.sort(hits.t_in[r][np.isfinite(hits.t_in[r])]), np.sort(t[r, expected]), atol=1e-6)
+
+
+@pytest.mark.parametrize("config", [None, {**{name: {"enabled": False} for name in ("front", "left", "right", "rear", "focus")},
+                                           "lidar": {"range": 20.0, "mount": [0.0, 0.0, 8.0]}},
+                                    {"lidar": {"enabled": False}, "front": {"mount": [0.5, 0.3, 2.4]}}],
+                         ids=["paper-rig", "high-short-lidar", "cameras-high-front"])
+def test_visibility_without_rendering_matches_the_rendered_pixels(config, roadmap):
+    """`visible` (the compiled pass of dos_envs.sensors.visibility) flags exactly the actors that some rendered
+    pixel or LiDAR return of `observe_with_visibility` lands on, over random crowded scenes."""
+    suite = SensorSuite(config)
+    rng = np.random.default_rng(7)
+    templates = [CAR, TRUCK, CHILD, ADULT, PARKED, dict(kind=ActorKind.STOP_SIGN, length=0.3, width=0.3, height=2.2)]
+    flagged = 0
+    for _ in range(150):
+        actors = [dict(templates[rng.integers(len(templates))], heading=rng.uniform(-np.pi, np.pi),
+                       position=tuple(rng.uniform([-60, -25], [110, 25]) * rng.choice([0.2, 1.0])))
+                  for _ in range(rng.integers(1, 30))]
+        scene = scene_with(*actors, ego_heading=rng.uniform(-0.3, 0.3))
+        _, rendered = suite.observe_with_visibility(scene, roadmap)
+        assert suite.visible(scene).tolist() == rendered.tolist()
+        flagged += int(rendered.sum())
+    assert flagged > 300  # the scenes hide and show many actors

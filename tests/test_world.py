@@ -58,3 +58,18 @@ def test_trigger_on_the_ego_fires_on_time_or_distance():
     assert runner.update(ego_s=96.0, ego_speed=10.0, ego_accel=0.0, now=0.5, light=LightState.GREEN)
     never = Trigger.never()
     assert not never.update(ego_s=1e9, ego_speed=0.0, ego_accel=0.0, now=1e9)
+
+
+def test_the_compiled_contact_test_is_the_separating_axis_test():
+    """`box_overlaps` (the ego's contacts, one box against few) decides as `boxes_overlap` of `box_corners`."""
+    from dos_envs.common.geometry import box_corners, box_overlaps, boxes_overlap
+
+    rng = np.random.default_rng(3)
+    n = 20000
+    pos, heading = rng.uniform(-5, 5, (n, 2)), rng.uniform(-4, 4, n)
+    length, width = rng.uniform(0.3, 10.0, n), rng.uniform(0.3, 3.0, n)
+    for ego_heading in (0.0, 0.7, -2.9):
+        ego = box_corners(np.zeros(2), ego_heading, 4.5, 1.9)
+        expected = boxes_overlap(np.repeat(ego, n, 0), box_corners(pos, heading, length, width))
+        assert 0.2 < expected.mean() < 0.8
+        np.testing.assert_array_equal(box_overlaps(np.zeros(2), ego_heading, 4.5, 1.9, pos, heading, length, width), expected)

@@ -3,6 +3,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
+import numba
 import numpy as np
 
 
@@ -46,6 +49,38 @@ def boxes_overlap(corners_a: np.ndarray, corners_b: np.ndarray) -> np.ndarray:
     return ~separated.any(-1)
 
 
+@numba.njit(cache=True)
+def _corners(x, y, heading, length, width):
+    """One box's corners (4, 2), as box_corners makes them."""
+    c, s = math.cos(heading), math.sin(heading)
+    fx, fy, lx, ly = c * (length / 2), s * (length / 2), -s * (width / 2), c * (width / 2)
+    return np.array([[x + fx + lx, y + fy + ly], [x - fx + lx, y - fy + ly],
+                     [x - fx - lx, y - fy - ly], [x + fx - lx, y + fy - ly]])
+
+
+@numba.njit(cache=True)
+def box_overlaps(position, heading, length, width, positions, headings, lengths, widths):
+    """(N,) bool: the box (position (2,), heading, length, width) overlaps box n of (N, 2), (N,)...: the test of
+    boxes_overlap(box_corners(...)) compiled for one box against few (a step's contact check)."""
+    a = _corners(position[0], position[1], heading, length, width)
+    out = np.zeros(positions.shape[0], np.bool_)
+    for n in range(positions.shape[0]):
+        b = _corners(positions[n, 0], positions[n, 1], headings[n], lengths[n], widths[n])
+        out[n] = not (_separated(a, b, a) or _separated(a, b, b))
+    return out
+
+
+@numba.njit(cache=True)
+def _separated(a, b, edges):
+    """Whether a normal of the first two edges of `edges` (one of the boxes) separates boxes a and b."""
+    for e in range(2):
+        nx, ny = -(edges[e + 1, 1] - edges[e, 1]), edges[e + 1, 0] - edges[e, 0]
+        pa, pb = a[:, 0] * nx + a[:, 1] * ny, b[:, 0] * nx + b[:, 1] * ny
+        if pa.max() < pb.min() or pb.max() < pa.min():
+            return True
+    return False
+
+
 def polygon_mask(polygon, x_min, y_min, resolution, shape):
     """Boolean mask of grid cells whose centres lie inside `polygon` (K, 2), cropped to its bounding box.
 
@@ -61,15 +96,26 @@ def polygon_mask(polygon, x_min, y_min, resolution, shape):
         return None, (0, 0)
     xs = x_min + (np.arange(j0, j1) + 0.5) * resolution
     ys = y_min + (np.arange(i0, i1) + 0.5) * resolution
-    px, py = np.meshgrid(xs, ys)  # (rows, cols)
-    inside = np.zeros(px.shape, dtype=bool)
-    x1, y1 = poly[:, 0], poly[:, 1]
-    x2, y2 = np.roll(x1, -1), np.roll(y1, -1)
-    for k in range(len(poly)):  # loop over polygon edges (few), vectorised over cells
-        crosses = (y1[k] > py) != (y2[k] > py)
-        x_at = x1[k] + (py - y1[k]) * (x2[k] - x1[k]) / (y2[k] - y1[k] + 1e-12)
-        inside ^= crosses & (px < x_at)
-    return inside, (i0, j0)
+    return _even_odd(poly[:, 0].copy(), poly[:, 1].copy(), xs, ys), (i0, j0)
+
+
+@numba.njit(cache=True)
+def _even_odd(x1, y1, xs, ys):
+    """(len(ys), len(xs)) bool: the cell centres (xs[j], ys[i]) inside the polygon (x1, y1), by the even-odd
+    rule over its edges (a layout paints hundreds of strips per reset)."""
+    inside = np.zeros((ys.size, xs.size), np.bool_)
+    n = x1.size
+    for k in range(n):
+        x2, y2 = x1[(k + 1) % n], y1[(k + 1) % n]
+        for i in range(ys.size):
+            py = ys[i]
+            if (y1[k] > py) == (y2 > py):
+                continue
+            x_at = x1[k] + (py - y1[k]) * (x2 - x1[k]) / (y2 - y1[k] + 1e-12)
+            for j in range(xs.size):
+                if xs[j] < x_at:
+                    inside[i, j] = not inside[i, j]
+    return inside
 
 
 def wrap_angle(a):

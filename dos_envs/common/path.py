@@ -4,6 +4,7 @@ from __future__ import annotations
 from bisect import bisect_right
 from typing import Sequence
 
+import numba
 import numpy as np
 from highway_env.road.lane import AbstractLane
 
@@ -101,21 +102,33 @@ class Path:
         (a window around a vehicle keeps the per-step cost independent of the path's length)."""
         i0 = 0 if s_from is None else self._segment(s_from)
         i1 = len(self.seg_len) if s_to is None else self._segment(s_to) + 1
-        seg_dir, seg_len = self.seg_dir[i0:i1], self.seg_len[i0:i1]
-        p = np.atleast_2d(points)[:, None, :] - self.points[None, i0:i1, :]  # (M, K, 2)
-        t = p[..., 0] * seg_dir[:, 0] + p[..., 1] * seg_dir[:, 1]
-        t_c = np.clip(t, 0.0, seg_len)
-        # before the path's first / after its last segment it extends straight, so do not clip there
-        if i0 == 0:
-            t_c[:, 0] = np.minimum(t[:, 0], seg_len[0])
-        if i1 == len(self.seg_len):
-            t_c[:, -1] = np.maximum(t[:, -1], 0.0)
-        dx = p[..., 0] - t_c * seg_dir[:, 0]
-        dy = p[..., 1] - t_c * seg_dir[:, 1]
-        k = np.argmin(dx * dx + dy * dy, axis=1)
-        rows = np.arange(len(k))
-        lateral = seg_dir[k, 0] * p[rows, k, 1] - seg_dir[k, 1] * p[rows, k, 0]
-        return self.s[i0 + k] + t_c[rows, k], lateral, self.seg_heading[i0 + k]
+        points = np.ascontiguousarray(np.atleast_2d(points), dtype=np.float64)
+        return _project(points, self.points, self.seg_dir, self.seg_len, self.s, self.seg_heading, i0, i1)
+
+
+@numba.njit(cache=True)
+def _project(points, path_points, seg_dir, seg_len, s, seg_heading, i0, i1):
+    """`Path.project_full` onto segments i0..i1-1: per point the nearest point of those segments (the first
+    of equal ones), where the path's first and last segments extend straight beyond its ends."""
+    n_seg = seg_len.size
+    out_s, out_lat, out_heading = np.empty(points.shape[0]), np.empty(points.shape[0]), np.empty(points.shape[0])
+    for m in range(points.shape[0]):
+        best, best_k, best_t, best_px, best_py = np.inf, i0, 0.0, 0.0, 0.0
+        for k in range(i0, i1):
+            px, py = points[m, 0] - path_points[k, 0], points[m, 1] - path_points[k, 1]
+            t = px * seg_dir[k, 0] + py * seg_dir[k, 1]
+            # before the first segment and after the last the path extends straight (the last's rule wins
+            # on a one-segment path, as it did)
+            lower = -np.inf if k == 0 and k < n_seg - 1 else 0.0
+            upper = np.inf if k == n_seg - 1 else seg_len[k]
+            t_c = min(max(t, lower), upper)
+            dx, dy = px - t_c * seg_dir[k, 0], py - t_c * seg_dir[k, 1]
+            if dx * dx + dy * dy < best:
+                best, best_k, best_t, best_px, best_py = dx * dx + dy * dy, k, t_c, px, py
+        out_lat[m] = seg_dir[best_k, 0] * best_py - seg_dir[best_k, 1] * best_px
+        out_s[m] = s[best_k] + best_t
+        out_heading[m] = seg_heading[best_k]
+    return out_s, out_lat, out_heading
 
 
 class PathBundle:

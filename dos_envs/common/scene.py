@@ -128,7 +128,10 @@ class Scene:
         """World points (..., 2) -> ego frame (x forward, y left)."""
         c, s = np.cos(self.ego_heading), np.sin(self.ego_heading)
         d = np.asarray(points, dtype=np.float64) - self.ego_position
-        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+        out = np.empty_like(d)  # filled column by column: np.stack costs more than the arithmetic here
+        out[..., 0] = c * d[..., 0] + s * d[..., 1]
+        out[..., 1] = -s * d[..., 0] + c * d[..., 1]
+        return out
 
 
 @dataclass

@@ -11,12 +11,15 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
+import math
+
+import numba
 import numpy as np
 from highway_env.road.road import Road
 from highway_env.vehicle.kinematics import Vehicle
 
 from dos_envs.common.behaviours import Behaviour, arrival_time
-from dos_envs.common.geometry import box_corners, boxes_overlap
+from dos_envs.common.geometry import box_overlaps
 from dos_envs.common.layout import Layout
 from dos_envs.common.path import Path, PathBundle
 from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
@@ -31,6 +34,7 @@ CHILD_SIZE = (0.4, 0.4, 1.2)
 LIGHT_POLE_SIZE = (0.5, 0.5, 4.5)
 STOP_SIGN_SIZE = (0.3, 0.3, 2.2)
 LOOKAHEAD = 50.0  # [m] how far ahead vehicles look for obstacles
+HORIZONS = np.array([0.0, 1.0, 2.0])  # [s] an obstacle now and predicted at constant velocity
 
 
 @dataclass
@@ -206,6 +210,7 @@ class World:
         self._static_actors: Actors | None = None  # the static actors' rows of the scene, built once
         self._lights: list[tuple[int, str]] = []  # their traffic lights: (row, approach)
         self._paths: tuple[dict[int, int], PathBundle] | None = None  # the moving actors' paths, bundled once
+        self._static_radius = np.zeros(0)  # the static actors' bounding-circle radii, built with their rows
         self._present: tuple = (None, [], np.zeros((0, 2)))  # (clock and actor count, present actors, positions)
         self._lights_at: tuple[float | None, dict] = (None, {})  # (clock, approach -> light state then)
         self.ego_s = ego_s
@@ -313,6 +318,7 @@ class World:
                 dict(id=a.id, kind=a.kind, position=a.position, heading=a.heading, length=a.size[0],
                      width=a.size[1], height=a.size[2], parked=a.parked) for a in self.static])
             self._lights = [(k, a.approach) for k, a in enumerate(self.static) if a.kind == ActorKind.TRAFFIC_LIGHT]
+            self._static_radius = np.hypot(self._static_actors.length, self._static_actors.width) / 2
         if not lights:
             return self._static_actors
         states = self._static_actors.light_state.copy()
@@ -339,50 +345,20 @@ class World:
         metre over the next LOOKAHEAD metres; `rows` are the drivers' rows in the arrays. Only (driver,
         obstacle) pairs that can meet are evaluated: an obstacle farther from the driver than the corridor's
         reach plus its own 2 s of travel cannot be in it, so the cull changes no result (and keeps a town's
-        traffic from costing drivers x obstacles)."""
+        traffic from costing drivers x obstacles). The pairs are one compiled loop (`_nearest_in_corridors`)."""
         offsets = np.arange(-2.0, LOOKAHEAD, 1.0)  # (K,)
         if self._paths is None:  # every vehicle's path, once (actors never join a world after it is built)
             self._paths = {id(a): k for k, a in enumerate(self.moving)}, PathBundle([a.path for a in self.moving])
         index, bundle = self._paths
         s = np.array([d.s for d in drivers])[:, None] + offsets[None]
         P, H = bundle.poses(np.array([index[id(d)] for d in drivers]), s)  # (D, K, 2) corridor centre line, (D, K)
-        horizons = np.array([0.0, 1.0, 2.0])
         rows = np.asarray(rows)
-        reach = LOOKAHEAD + 15.0 + sp * horizons[-1]  # (M,) corridor length, its width and 2 s of travel
-        apart = np.linalg.norm(pos[rows][:, None] - pos[None], axis=-1)  # (D, M)
+        reach = LOOKAHEAD + 15.0 + sp * HORIZONS[-1]  # (M,) corridor length, its width and 2 s of travel
         yields = np.array([d.yields and d.s >= d.blind_until_s for d in drivers])
-        di, mi = np.nonzero((apart < reach[None]) & (rows[:, None] != np.arange(len(pos))[None]) & yields[:, None])
+        own = np.array([(d.size[0], d.size[1] / 2, d.speed) for d in drivers]).reshape(-1, 3)  # length, half width, speed
         gaps, lead_speeds = np.full(len(drivers), np.inf), np.zeros(len(drivers))
-        if len(di) == 0:
-            return gaps, lead_speeds
-        # candidate points: each pair's obstacle now and at 1 and 2 s, horizon-major (3N,)
-        di, mi = np.tile(di, len(horizons)), np.tile(mi, len(horizons))
-        t_q = np.repeat(horizons, len(di) // len(horizons))
-        Q = pos[mi] + sp[mi, None] * np.stack([np.cos(hd[mi]), np.sin(hd[mi])], -1) * t_q[:, None]  # (3N, 2)
-        diff = Q[:, None, :] - P[di]  # (3N, K, 2)
-        k = np.argmin((diff**2).sum(-1), axis=1)  # (3N,) nearest corridor sample
-        dk = diff[np.arange(len(Q)), k]  # (3N, 2)
-        hk = H[di, k]
-        along = dk[:, 0] * np.cos(hk) + dk[:, 1] * np.sin(hk)
-        lat = -dk[:, 0] * np.sin(hk) + dk[:, 1] * np.cos(hk)
-        rel = hd[mi] - hk
-        L, W = size[mi, 0], size[mi, 1]
-        half_across = np.abs(L / 2 * np.sin(rel)) + np.abs(W / 2 * np.cos(rel))
-        half_along = np.abs(L / 2 * np.cos(rel)) + np.abs(W / 2 * np.sin(rel))
-        own_len = np.array([d.size[0] for d in drivers])[di]
-        own_half_w = np.array([d.size[1] / 2 for d in drivers])[di]
-        own_speed = np.array([d.speed for d in drivers])[di]
-        gap = offsets[k] + along - own_len / 2 - half_along
-        inside = (np.abs(lat) < own_half_w + half_across + 0.3) & (np.abs(along) <= 0.75)
-        # a predicted intrusion only matters if we would be there by then: compare with our own travel
-        ok = inside & (gap > -own_len / 2) & ((t_q == 0) | (gap < own_speed * t_q + 5.0))
-        gap = np.where(ok, gap, np.inf)
-        # per driver, the smallest gap (the first of equal ones, in horizon-major order)
-        order = np.lexsort((np.arange(len(gap)), gap, di))
-        first = order[np.r_[True, di[order][1:] != di[order][:-1]]]
-        best = first[np.isfinite(gap[first])]
-        gaps[di[best]] = gap[best]
-        lead_speeds[di[best]] = np.where(t_q[best] == 0, sp[mi[best]] * np.cos(rel[best]), 0.0)
+        _nearest_in_corridors(P, H, np.cos(H), np.sin(H), offsets, rows, yields, own, pos, hd, np.cos(hd), np.sin(hd),
+                              sp, size, reach, HORIZONS, gaps, lead_speeds)
         return np.maximum(gaps, 0.0), np.maximum(lead_speeds, 0.0)
 
     def _stop_gap(self, actor: MovingActor) -> float:
@@ -466,27 +442,25 @@ class World:
         self.time += dt
 
     def ego_contacts(self) -> list[tuple[int, ActorKind, bool]]:
-        """Actors whose box overlaps the ego's now: (id, kind, parked)."""
-        moving = self.present_near(12.0)
+        """Actors whose box overlaps the ego's now: (id, kind, parked), moving ones first. Boxes can touch only
+        where their bounding circles do, so the exact test runs on those alone (most steps: none)."""
+        present = self.present()
         static = self._static_scene(lights=False)
-        near = np.nonzero(np.hypot(*(static.position - self.ego.position).T) < 12.0)[0]
-        if not moving and not len(near):
+        ego_radius = np.hypot(*CAR_SIZE[:2]) / 2
+        radius = np.array([np.hypot(*a.size[:2]) / 2 for a in present])
+        near_moving = np.flatnonzero(np.hypot(*(self._present[2] - self.ego.position).T) <= radius + ego_radius)
+        near_static = np.flatnonzero(np.hypot(*(static.position - self.ego.position).T) <= self._static_radius + ego_radius)
+        if not len(near_moving) and not len(near_static):
             return []
-        ids = [a.id for a in moving] + static.id[near].tolist()
-        kinds = [a.kind for a in moving] + [ActorKind(k) for k in static.kind[near]]
-        parked = [False] * len(moving) + static.parked[near].tolist()
-        pos = np.concatenate([np.array([a.position for a in moving]).reshape(-1, 2), static.position[near]])
-        heading = np.r_[[a.heading for a in moving], static.heading[near]]
-        length = np.r_[[a.size[0] for a in moving], static.length[near]]
-        width = np.r_[[a.size[1] for a in moving], static.width[near]]
-        # boxes can touch only where their bounding circles do: the exact test for those alone
-        reach = np.hypot(length, width) / 2 + np.hypot(*CAR_SIZE[:2]) / 2
-        maybe = np.nonzero(np.hypot(*(pos - self.ego.position).T) <= reach)[0]
-        if not len(maybe):
-            return []
-        ego = box_corners(self.ego.position, self.ego.heading, CAR_SIZE[0], CAR_SIZE[1])
-        hit = boxes_overlap(np.repeat(ego, len(maybe), 0), box_corners(pos[maybe], heading[maybe], length[maybe], width[maybe]))
-        return [(ids[m], kinds[m], parked[m]) for m, h in zip(maybe, hit) if h]
+        moving = [present[k] for k in near_moving]
+        pos = np.concatenate([self._present[2][near_moving], static.position[near_static]])
+        heading = np.concatenate([np.array([a.heading for a in moving], float), static.heading[near_static]])
+        length = np.concatenate([np.array([a.size[0] for a in moving], float), static.length[near_static]])
+        width = np.concatenate([np.array([a.size[1] for a in moving], float), static.width[near_static]])
+        hit = box_overlaps(self.ego.position, float(self.ego.heading), CAR_SIZE[0], CAR_SIZE[1], pos, heading, length, width)
+        found = [(a.id, a.kind, False) for a in moving]
+        found += [(int(static.id[k]), ActorKind(static.kind[k]), bool(static.parked[k])) for k in near_static]
+        return [f for f, h in zip(found, hit) if h]
 
     def crash(self, actor_id: int) -> None:
         """A hit vehicle stops where it is; a hit pedestrian is knocked out of the scene (so the route can
@@ -497,3 +471,42 @@ class World:
                 if a.kind == ActorKind.PEDESTRIAN:
                     self.moving.remove(a)
                 return
+
+
+@numba.njit(cache=True)
+def _nearest_in_corridors(P, H, cos_h, sin_h, offsets, rows, yields, own, pos, hd, cos_hd, sin_hd, sp, size, reach,
+                          horizons, gaps, lead_speeds):
+    """`World._leader_gaps`'s pair loop: for each yielding driver d (row rows[d] of pos, hd, sp, size; corridor
+    P (D, K, 2), H (D, K) at path offsets (K,); own (D, 3): length, half width, speed), the smallest gap to an
+    obstacle m within reach[m] of it whose box, now or at a horizon, lies across the corridor sample nearest
+    to it; the first of equal gaps in (horizon, m) order. Writes gaps[d] and the obstacle's speed along the
+    corridor (now; 0 for a predicted one) into lead_speeds[d]."""
+    for d in range(rows.size):
+        if not yields[d]:
+            continue
+        r = rows[d]
+        length, half_width, speed = own[d, 0], own[d, 1], own[d, 2]
+        for h in range(horizons.size):
+            t = horizons[h]
+            for m in range(pos.shape[0]):
+                ax, ay = pos[r, 0] - pos[m, 0], pos[r, 1] - pos[m, 1]
+                if m == r or not math.sqrt(ax * ax + ay * ay) < reach[m]:
+                    continue
+                qx, qy = pos[m, 0] + sp[m] * cos_hd[m] * t, pos[m, 1] + sp[m] * sin_hd[m] * t
+                k, nearest = 0, np.inf
+                for j in range(offsets.size):
+                    dx, dy = qx - P[d, j, 0], qy - P[d, j, 1]
+                    if dx * dx + dy * dy < nearest:
+                        k, nearest = j, dx * dx + dy * dy
+                dx, dy = qx - P[d, k, 0], qy - P[d, k, 1]
+                along = dx * cos_h[d, k] + dy * sin_h[d, k]
+                lat = -dx * sin_h[d, k] + dy * cos_h[d, k]
+                rel = hd[m] - H[d, k]
+                half_across = abs(size[m, 0] / 2 * math.sin(rel)) + abs(size[m, 1] / 2 * math.cos(rel))
+                half_along = abs(size[m, 0] / 2 * math.cos(rel)) + abs(size[m, 1] / 2 * math.sin(rel))
+                gap = offsets[k] + along - length / 2 - half_along
+                inside = abs(lat) < half_width + half_across + 0.3 and abs(along) <= 0.75
+                # a predicted intrusion only matters if the driver would be there by then
+                if inside and gap > -length / 2 and (t == 0 or gap < speed * t + 5.0) and gap < gaps[d]:
+                    gaps[d] = gap
+                    lead_speeds[d] = sp[m] * math.cos(rel) if t == 0 else 0.0

@@ -17,6 +17,7 @@ from dos_envs.sensors.config import CAMERA_NAMES, LIDAR_NAME, resolve_config
 from dos_envs.sensors.lidar import Lidar
 from dos_envs.sensors.palette import actor_looks
 from dos_envs.sensors.raycast import HorizontalRays, PixelHits, boxes_in_ego_frame
+from dos_envs.sensors.visibility import RayVisibility
 
 Sensor = Union[Camera, Lidar]
 
@@ -77,6 +78,7 @@ class SensorSuite:
         self._bundle = _RayBundle(_build_sensors(self.config, only_enabled=True)) if self._any_enabled() else None
         # With every sensor disabled, privileged info still needs a visible flag: use the default rig.
         self._visibility_bundle = self._bundle or _RayBundle(_build_sensors(self.config, only_enabled=False))
+        self._visibility = RayVisibility(self._visibility_bundle.sensors)
         self.observation_space = spaces.Dict(self._spaces())
 
     def _any_enabled(self) -> bool:
@@ -118,6 +120,9 @@ class SensorSuite:
         return self.observe_with_visibility(scene, roadmap)[0]
 
     def visible(self, scene: Scene) -> np.ndarray:
-        """(N,) bool: actor i is hit by some ray of an enabled sensor (the default rig if none is enabled)."""
-        boxes, hits = self._visibility_bundle.cast(scene)
-        return self._visibility_bundle.visible(scene, boxes, hits)
+        """(N,) bool: actor i is hit by some ray of an enabled sensor (the default rig if none is enabled).
+        The same flags as `observe_with_visibility`'s, without rendering (`dos_envs.sensors.visibility`)."""
+        boxes = boxes_in_ego_frame(scene, self._visibility_bundle.reach)
+        flags = np.zeros(len(scene.actors), dtype=bool)
+        flags[boxes.index[self._visibility(boxes)]] = True
+        return flags
