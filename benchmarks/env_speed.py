@@ -237,6 +237,7 @@ def main(argv=None) -> None:
     ids = {name: dos_envs.SCENARIOS[name][0] for name in opt.scenarios}
     print(f"DOS env speed, one core (OMP_NUM_THREADS=1); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print(f"options: {opt}")
+    warm_up(ids)
 
     dos_step_ms = sensors_off(opt, ids) if 1 in opt.sections else None
     if 2 in opt.sections:
@@ -245,6 +246,18 @@ def main(argv=None) -> None:
         observation_types(opt, ids)
     if 4 in opt.sections:
         town(opt, dos_step_ms)
+
+
+def warm_up(ids: dict[str, str]) -> None:
+    """A few steps of every env type before any clock runs: the compiled kernels (design §4) load from their
+    cache, or compile on a fresh install (several seconds), outside the figures."""
+    for env_id in (*ids.values(), "dos/Town-v0"):
+        for obs_type in ("sensors", "kinematics", "bev"):
+            env = gym.make(env_id, config={"observation": {"type": obs_type}})
+            env.reset(options={env.unwrapped.case_option: 5})
+            for _ in range(3):
+                env.step(np.zeros(2))
+            env.close()
 
 
 def sensors_off(opt: Options, ids: dict[str, str]) -> float:
