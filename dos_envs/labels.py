@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import numba
 import numpy as np
 
 from dos_envs.common.geometry import box_corners, polygon_mask
@@ -124,11 +125,23 @@ def occupancy(actors: Actors, frame: Scene) -> np.ndarray:
         mask, (i0, j0) = polygon_mask(poly[:, ::-1], Y_RANGE[0], X_RANGE[0], RES / OCCUPANCY_SUBSAMPLES, fine.shape)
         if mask is not None:
             fine[i0 : i0 + mask.shape[0], j0 : j0 + mask.shape[1]] |= mask
-    coarse = fine.reshape(BEV_SIZE, OCCUPANCY_SUBSAMPLES, BEV_SIZE, OCCUPANCY_SUBSAMPLES).mean(axis=(1, 3))
+    coarse = _coverage(fine, OCCUPANCY_SUBSAMPLES)
     cells = grid_index(frame.to_ego_frame(obj.position))
     cells = cells[np.all((cells >= 0) & (cells < BEV_SIZE), axis=1)]
     coarse[cells[:, 0], cells[:, 1]] = 1.0
     return coarse.astype(np.float32)
+
+
+@numba.njit(cache=True)
+def _coverage(fine, k):
+    """The share of each k x k block of `fine` that is True (numpy's multi-axis mean of the same blocks costs
+    about 0.8 ms; this, a few microseconds)."""
+    out = np.zeros((fine.shape[0] // k, fine.shape[1] // k))
+    for i in range(fine.shape[0]):
+        for j in range(fine.shape[1]):
+            if fine[i, j]:
+                out[i // k, j // k] += 1.0
+    return out / (k * k)
 
 
 def future_frames(num_frames: int, t: int, frame_rate: float) -> tuple[np.ndarray, np.ndarray]:

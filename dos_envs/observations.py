@@ -54,6 +54,7 @@ STOP_SIGN_VALUE = 255
 ROAD_GROUNDS = (Ground.ROAD, Ground.LANE_MARK, Ground.STOP_LINE, Ground.CROSSWALK, Ground.PARKING)
 WALK_GROUNDS = (Ground.SIDEWALK, Ground.CROSSWALK)
 ROUTE_HALF_WIDTH = 1.5  # [m] the route channel's painted half width (about a lane)
+_IS_ROAD, _IS_WALK = (np.isin(np.arange(256), grounds) for grounds in (ROAD_GROUNDS, WALK_GROUNDS))  # by ground class
 
 
 class ObservationType:
@@ -177,8 +178,8 @@ class BEVObservation(ObservationType):
         x, y = self._cells[:, 0], self._cells[:, 1]
         world = scene.ego_position + np.stack([c * x - s * y, s * x + c * y], -1)
         ground = roadmap.lookup(world).reshape(BEV_SIZE, BEV_SIZE)
-        out[0][np.isin(ground, ROAD_GROUNDS)] = 255
-        out[1][np.isin(ground, WALK_GROUNDS)] = 255
+        out[0][_IS_ROAD[ground]] = 255
+        out[1][_IS_WALK[ground]] = 255
         self._paint_route(out[2], view)
         actors = objects(scene.actors)
         for channel, is_kind in ((3, actors.kind != ActorKind.PEDESTRIAN), (4, actors.kind == ActorKind.PEDESTRIAN)):

@@ -87,35 +87,34 @@ def polygon_mask(polygon, x_min, y_min, resolution, shape):
     Returns (mask, (i0, j0)) with mask[i, j] <-> cell (i0 + i, j0 + j), or (None, (0, 0)) if off-grid.
     Even-odd rule, so concave polygons work.
     """
-    poly = np.asarray(polygon, dtype=np.float64)
-    j0 = max(int(np.floor((poly[:, 0].min() - x_min) / resolution)), 0)
-    j1 = min(int(np.ceil((poly[:, 0].max() - x_min) / resolution)), shape[1])
-    i0 = max(int(np.floor((poly[:, 1].min() - y_min) / resolution)), 0)
-    i1 = min(int(np.ceil((poly[:, 1].max() - y_min) / resolution)), shape[0])
-    if j1 <= j0 or i1 <= i0:
-        return None, (0, 0)
-    xs = x_min + (np.arange(j0, j1) + 0.5) * resolution
-    ys = y_min + (np.arange(i0, i1) + 0.5) * resolution
-    return _even_odd(poly[:, 0].copy(), poly[:, 1].copy(), xs, ys), (i0, j0)
+    mask, i0, j0 = _polygon_mask(np.ascontiguousarray(polygon, dtype=np.float64), float(x_min), float(y_min),
+                                 float(resolution), int(shape[0]), int(shape[1]))
+    return (mask, (i0, j0)) if mask.size else (None, (0, 0))
 
 
 @numba.njit(cache=True)
-def _even_odd(x1, y1, xs, ys):
-    """(len(ys), len(xs)) bool: the cell centres (xs[j], ys[i]) inside the polygon (x1, y1), by the even-odd
-    rule over its edges (a layout paints hundreds of strips per reset)."""
-    inside = np.zeros((ys.size, xs.size), np.bool_)
-    n = x1.size
+def _polygon_mask(poly, x_min, y_min, resolution, rows, cols):
+    """`polygon_mask` compiled (a layout paints hundreds of strips per reset, a BEV raster a polygon per
+    object): the cells of the polygon's bounding box, then the even-odd rule over its edges."""
+    j0 = max(math.floor((poly[:, 0].min() - x_min) / resolution), 0)
+    j1 = min(math.ceil((poly[:, 0].max() - x_min) / resolution), cols)
+    i0 = max(math.floor((poly[:, 1].min() - y_min) / resolution), 0)
+    i1 = min(math.ceil((poly[:, 1].max() - y_min) / resolution), rows)
+    if j1 <= j0 or i1 <= i0:
+        return np.zeros((0, 0), np.bool_), 0, 0
+    inside = np.zeros((i1 - i0, j1 - j0), np.bool_)
+    n = poly.shape[0]
     for k in range(n):
-        x2, y2 = x1[(k + 1) % n], y1[(k + 1) % n]
-        for i in range(ys.size):
-            py = ys[i]
-            if (y1[k] > py) == (y2 > py):
+        x1, y1, x2, y2 = poly[k, 0], poly[k, 1], poly[(k + 1) % n, 0], poly[(k + 1) % n, 1]
+        for i in range(i1 - i0):
+            py = y_min + (i0 + i + 0.5) * resolution
+            if (y1 > py) == (y2 > py):
                 continue
-            x_at = x1[k] + (py - y1[k]) * (x2 - x1[k]) / (y2 - y1[k] + 1e-12)
-            for j in range(xs.size):
-                if xs[j] < x_at:
+            x_at = x1 + (py - y1) * (x2 - x1) / (y2 - y1 + 1e-12)
+            for j in range(j1 - j0):
+                if x_min + (j0 + j + 0.5) * resolution < x_at:
                     inside[i, j] = not inside[i, j]
-    return inside
+    return inside, i0, j0
 
 
 def wrap_angle(a):

@@ -8,10 +8,9 @@ Scripted actors start on a `Trigger`, as DOS's scenario_runner scenarios do.
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-
-import math
 
 import numba
 import numpy as np
