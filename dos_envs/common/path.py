@@ -25,6 +25,9 @@ class Path:
         self.length = float(self.s[-1])
         self.seg_heading = np.arctan2(self.seg_dir[:, 1], self.seg_dir[:, 0])
         self._s_list = self.s.tolist()  # scalar look-ups via bisect are much cheaper than numpy calls
+        # per segment (start x, y, direction x, y, start s) and heading as Python floats, for `position`
+        self._rows = np.column_stack([self.points[:-1], self.seg_dir, self.s[:-1]]).tolist()
+        self._headings = self.seg_heading.tolist()
         self._occupied: dict[float, np.ndarray] = {}  # maybe_near's grid cells, per radius
 
     def __eq__(self, other) -> bool:
@@ -55,11 +58,11 @@ class Path:
 
     def position(self, s: float) -> np.ndarray:
         """Point at arc length s; beyond the ends the path extends straight."""
-        i = self._segment(s)
-        return self.points[i] + self.seg_dir[i] * (s - self.s[i])
+        x, y, dx, dy, s0 = self._rows[self._segment(s)]
+        return np.array((x + dx * (s - s0), y + dy * (s - s0)))  # the numbers of numpy's row arithmetic
 
     def heading_at(self, s: float) -> float:
-        return float(self.seg_heading[self._segment(s)])
+        return self._headings[self._segment(s)]
 
     def poses(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Vectorised `position` and `heading_at` for an array of arc lengths: ((..., 2), (...))."""

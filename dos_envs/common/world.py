@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -134,6 +135,11 @@ class MovingActor:
     def heading(self) -> float:
         return self._pose()[2]
 
+    @cached_property
+    def radius(self) -> float:
+        """The radius of the box's bounding circle [m]."""
+        return float(np.hypot(*self.size[:2]) / 2)
+
 
 class EgoVehicle(Vehicle):
     """highway-env's kinematic bicycle; the lane lookup over the whole network is skipped (the env tracks
@@ -210,7 +216,8 @@ class World:
         self._lights: list[tuple[int, str]] = []  # their traffic lights: (row, approach)
         self._paths: tuple[dict[int, int], PathBundle] | None = None  # the moving actors' paths, bundled once
         self._static_radius = np.zeros(0)  # the static actors' bounding-circle radii, built with their rows
-        self._present: tuple = (None, [], np.zeros((0, 2)))  # (clock and actor count, present actors, positions)
+        # (clock and actor count, present actors, their positions, their bounding-circle radii)
+        self._present: tuple = (None, [], np.zeros((0, 2)), np.zeros(0))
         self._lights_at: tuple[float | None, dict] = (None, {})  # (clock, approach -> light state then)
         self.ego_s = ego_s
         self.ego_accel = 0.0  # [m/s^2] over the last step, smoothed (a launching ego arrives early)
@@ -282,7 +289,8 @@ class World:
         key = (self.time, len(self.moving))
         if self._present[0] != key:
             present = [a for a in self.moving if not a.absent]
-            self._present = key, present, np.array([a.position for a in present]).reshape(-1, 2)
+            self._present = (key, present, np.array([a.position for a in present]).reshape(-1, 2),
+                             np.array([a.radius for a in present]))
         return self._present[1]
 
     def present_near(self, radius: float) -> list[MovingActor]:
@@ -382,9 +390,9 @@ class World:
     def _idm(self, actor: MovingActor, gap: float, leader_speed: float) -> float:
         v, v0 = actor.speed, actor.target_speed
         acc = actor.max_accel * (1 - (v / max(v0, 0.1)) ** 4)
-        if np.isfinite(gap):
+        if math.isfinite(gap):
             dv = v - leader_speed
-            s_star = actor.min_gap + v * actor.headway + v * dv / (2 * np.sqrt(actor.max_accel * actor.comfort_decel))
+            s_star = actor.min_gap + v * actor.headway + v * dv / (2 * math.sqrt(actor.max_accel * actor.comfort_decel))
             acc -= actor.max_accel * (max(s_star, actor.min_gap) / max(gap, 0.1)) ** 2
         return float(max(acc, -actor.max_decel))
 
@@ -446,8 +454,7 @@ class World:
         present = self.present()
         static = self._static_scene(lights=False)
         ego_radius = np.hypot(*CAR_SIZE[:2]) / 2
-        radius = np.array([np.hypot(*a.size[:2]) / 2 for a in present])
-        near_moving = np.flatnonzero(np.hypot(*(self._present[2] - self.ego.position).T) <= radius + ego_radius)
+        near_moving = np.flatnonzero(np.hypot(*(self._present[2] - self.ego.position).T) <= self._present[3] + ego_radius)
         near_static = np.flatnonzero(np.hypot(*(static.position - self.ego.position).T) <= self._static_radius + ego_radius)
         if not len(near_moving) and not len(near_static):
             return []
