@@ -135,10 +135,10 @@ def _project(points, path_points, seg_dir, seg_len, s, seg_heading, i0, i1):
 
 
 class PathBundle:
-    """Many paths' `poses` in one vectorised look-up: the world samples every vehicle's corridor each step,
-    and one numpy call per vehicle costs more than the arithmetic. The segments of all paths are laid end to
-    end on one arc-length axis (each path shifted past the one before); a look-up is clipped to its own
-    path's segments, so it extends straight beyond the ends as `Path.poses` does, with the same numbers."""
+    """Many paths' segments in one set of arrays, for compiled look-ups of many poses at once (the world samples
+    every vehicle's corridor each step). The segments of all paths are laid end to end on one arc-length axis
+    (each path shifted past the one before); a look-up (`bundle_pose`) is clipped to its own path's segments,
+    so it extends straight beyond the ends as `Path.poses` does, with the same numbers."""
 
     def __init__(self, paths: Sequence[Path]):
         seg_counts = np.array([len(p.seg_len) for p in paths])
@@ -152,9 +152,14 @@ class PathBundle:
         self.dir = np.concatenate([p.seg_dir for p in paths])
         self.heading = np.concatenate([p.seg_heading for p in paths])
 
-    def poses(self, which: np.ndarray, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Positions (N, K, 2) and headings (N, K) at arc lengths s (N, K) along paths `which` (N,)."""
-        s = np.asarray(s, dtype=np.float64)
-        i = np.searchsorted(self.axis, s + self.shift[which][:, None], side="right") - 1
-        i = np.clip(i, self.first[which][:, None], self.last[which][:, None])
-        return self.starts[i] + self.dir[i] * (s - self.s0[i])[..., None], self.heading[i]
+    def arrays(self) -> tuple:
+        """What `bundle_pose` takes after the path index and arc length."""
+        return self.first, self.last, self.shift, self.starts, self.s0, self.axis, self.dir, self.heading
+
+
+@numba.njit(cache=True)
+def bundle_pose(w, s, first, last, shift, starts, s0, axis, direction, heading):
+    """(x, y, heading) at arc length s along path w of a `PathBundle` (its `arrays()`)."""
+    i = min(max(np.searchsorted(axis, s + shift[w], side="right") - 1, first[w]), last[w])
+    t = s - s0[i]
+    return starts[i, 0] + direction[i, 0] * t, starts[i, 1] + direction[i, 1] * t, heading[i]

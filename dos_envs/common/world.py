@@ -21,7 +21,7 @@ from highway_env.vehicle.kinematics import Vehicle
 from dos_envs.common.behaviours import Behaviour, arrival_time
 from dos_envs.common.geometry import box_overlaps
 from dos_envs.common.layout import Layout
-from dos_envs.common.path import Path, PathBundle
+from dos_envs.common.path import Path, PathBundle, bundle_pose
 from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
 from dos_envs.contract import EGO_SIZE
 
@@ -35,6 +35,7 @@ LIGHT_POLE_SIZE = (0.5, 0.5, 4.5)
 STOP_SIGN_SIZE = (0.3, 0.3, 2.2)
 LOOKAHEAD = 50.0  # [m] how far ahead vehicles look for obstacles
 HORIZONS = np.array([0.0, 1.0, 2.0])  # [s] an obstacle now and predicted at constant velocity
+CORRIDOR_OFFSETS = np.arange(-2.0, LOOKAHEAD, 1.0)  # [m] a driver's corridor samples, along its path from it
 
 
 @dataclass
@@ -353,19 +354,17 @@ class World:
         obstacle) pairs that can meet are evaluated: an obstacle farther from the driver than the corridor's
         reach plus its own 2 s of travel cannot be in it, so the cull changes no result (and keeps a town's
         traffic from costing drivers x obstacles). The pairs are one compiled loop (`_nearest_in_corridors`)."""
-        offsets = np.arange(-2.0, LOOKAHEAD, 1.0)  # (K,)
         if self._paths is None:  # every vehicle's path, once (actors never join a world after it is built)
             self._paths = {id(a): k for k, a in enumerate(self.moving)}, PathBundle([a.path for a in self.moving])
         index, bundle = self._paths
-        s = np.array([d.s for d in drivers])[:, None] + offsets[None]
-        P, H = bundle.poses(np.array([index[id(d)] for d in drivers]), s)  # (D, K, 2) corridor centre line, (D, K)
+        path = np.array([index[id(d)] for d in drivers])
         rows = np.asarray(rows)
         reach = LOOKAHEAD + 15.0 + sp * HORIZONS[-1]  # (M,) corridor length, its width and 2 s of travel
         yields = np.array([d.yields and d.s >= d.blind_until_s for d in drivers])
-        own = np.array([(d.size[0], d.size[1] / 2, d.speed) for d in drivers]).reshape(-1, 3)  # length, half width, speed
+        own = np.array([(d.s, d.size[0], d.size[1] / 2, d.speed) for d in drivers]).reshape(-1, 4)  # s, length, half width, speed
         gaps, lead_speeds = np.full(len(drivers), np.inf), np.zeros(len(drivers))
-        _nearest_in_corridors(P, H, np.cos(H), np.sin(H), offsets, rows, yields, own, pos, hd, np.cos(hd), np.sin(hd),
-                              sp, size, reach, HORIZONS, gaps, lead_speeds)
+        _nearest_in_corridors(path, *bundle.arrays(), CORRIDOR_OFFSETS, rows, yields, own, pos, hd, np.cos(hd),
+                              np.sin(hd), sp, size, reach, HORIZONS, gaps, lead_speeds)
         return np.maximum(gaps, 0.0), np.maximum(lead_speeds, 0.0)
 
     def _stop_gap(self, actor: MovingActor) -> float:
@@ -480,18 +479,24 @@ class World:
 
 
 @numba.njit(cache=True)
-def _nearest_in_corridors(P, H, cos_h, sin_h, offsets, rows, yields, own, pos, hd, cos_hd, sin_hd, sp, size, reach,
-                          horizons, gaps, lead_speeds):
-    """`World._leader_gaps`'s pair loop: for each yielding driver d (row rows[d] of pos, hd, sp, size; corridor
-    P (D, K, 2), H (D, K) at path offsets (K,); own (D, 3): length, half width, speed), the smallest gap to an
-    obstacle m within reach[m] of it whose box, now or at a horizon, lies across the corridor sample nearest
-    to it; the first of equal gaps in (horizon, m) order. Writes gaps[d] and the obstacle's speed along the
-    corridor (now; 0 for a predicted one) into lead_speeds[d]."""
+def _nearest_in_corridors(path, first, last, shift, starts, s0, axis, direction, heading, offsets, rows, yields, own,
+                          pos, hd, cos_hd, sin_hd, sp, size, reach, horizons, gaps, lead_speeds):
+    """`World._leader_gaps`'s pair loop: for each yielding driver d (row rows[d] of pos, hd, sp, size; path
+    path[d] of the PathBundle whose arrays follow; own (D, 4): path s, length, half width, speed), its corridor
+    sampled at `offsets` along its path, then the smallest gap to an obstacle m within reach[m] of it whose box,
+    now or at a horizon, lies across the corridor sample nearest to it; the first of equal gaps in
+    (horizon, m) order. Writes gaps[d] and the obstacle's speed along the corridor (now; 0 for a predicted
+    one) into lead_speeds[d]."""
+    n_off = offsets.size
+    px, py, ph = np.empty(n_off), np.empty(n_off), np.empty(n_off)
     for d in range(rows.size):
         if not yields[d]:
             continue
         r = rows[d]
-        length, half_width, speed = own[d, 0], own[d, 1], own[d, 2]
+        s, length, half_width, speed = own[d, 0], own[d, 1], own[d, 2], own[d, 3]
+        for j in range(n_off):
+            px[j], py[j], ph[j] = bundle_pose(path[d], s + offsets[j], first, last, shift, starts, s0, axis,
+                                              direction, heading)
         for h in range(horizons.size):
             t = horizons[h]
             for m in range(pos.shape[0]):
@@ -500,14 +505,15 @@ def _nearest_in_corridors(P, H, cos_h, sin_h, offsets, rows, yields, own, pos, h
                     continue
                 qx, qy = pos[m, 0] + sp[m] * cos_hd[m] * t, pos[m, 1] + sp[m] * sin_hd[m] * t
                 k, nearest = 0, np.inf
-                for j in range(offsets.size):
-                    dx, dy = qx - P[d, j, 0], qy - P[d, j, 1]
+                for j in range(n_off):
+                    dx, dy = qx - px[j], qy - py[j]
                     if dx * dx + dy * dy < nearest:
                         k, nearest = j, dx * dx + dy * dy
-                dx, dy = qx - P[d, k, 0], qy - P[d, k, 1]
-                along = dx * cos_h[d, k] + dy * sin_h[d, k]
-                lat = -dx * sin_h[d, k] + dy * cos_h[d, k]
-                rel = hd[m] - H[d, k]
+                dx, dy = qx - px[k], qy - py[k]
+                c, sn = math.cos(ph[k]), math.sin(ph[k])
+                along = dx * c + dy * sn
+                lat = -dx * sn + dy * c
+                rel = hd[m] - ph[k]
                 half_across = abs(size[m, 0] / 2 * math.sin(rel)) + abs(size[m, 1] / 2 * math.cos(rel))
                 half_along = abs(size[m, 0] / 2 * math.cos(rel)) + abs(size[m, 1] / 2 * math.sin(rel))
                 gap = offsets[k] + along - length / 2 - half_along
