@@ -306,8 +306,9 @@ class World:
         n = len(present)
         heading = np.array([a.heading for a in present], np.float64)
         size = np.array([a.size for a in present], np.float64).reshape(n, 3)
-        # each velocity as the scalar maths always made it (numpy's vector cos may differ in the last bit)
-        velocity = np.array([a.speed * np.array([np.cos(h), np.sin(h)]) for a, h in zip(present, heading)]).reshape(n, 2)
+        # each velocity by the scalar maths, as it always was (numpy's vector cos may differ in the last bit)
+        velocity = np.array([(a.speed * math.cos(h), a.speed * math.sin(h))
+                             for a, h in zip(present, heading.tolist())], np.float64).reshape(n, 2)
         moving = Actors(id=np.array([a.id for a in present], np.int64), kind=np.array([a.kind for a in present], np.int8),
                         position=self._present[2].copy(), heading=heading, velocity=velocity, length=size[:, 0],
                         width=size[:, 1], height=size[:, 2], light_state=np.zeros(n, np.int8),
