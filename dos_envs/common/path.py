@@ -58,11 +58,16 @@ class Path:
 
     def position(self, s: float) -> np.ndarray:
         """Point at arc length s; beyond the ends the path extends straight."""
-        x, y, dx, dy, s0 = self._rows[self._segment(s)]
-        return np.array((x + dx * (s - s0), y + dy * (s - s0)))  # the numbers of numpy's row arithmetic
+        return self.pose(s)[0]
 
     def heading_at(self, s: float) -> float:
         return self._headings[self._segment(s)]
+
+    def pose(self, s: float) -> tuple[np.ndarray, float]:
+        """`position(s)` and `heading_at(s)` with one segment look-up."""
+        i = self._segment(s)
+        x, y, dx, dy, s0 = self._rows[i]
+        return np.array((x + dx * (s - s0), y + dy * (s - s0))), self._headings[i]
 
     def poses(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Vectorised `position` and `heading_at` for an array of arc lengths: ((..., 2), (...))."""

@@ -120,7 +120,7 @@ class MovingActor:
 
     def _pose(self) -> tuple:
         if self._pose_at[0] != self.s:  # many readers per step: the path lookup once per move
-            self._pose_at = (self.s, self.path.position(self.s), self.path.heading_at(self.s))
+            self._pose_at = (self.s, *self.path.pose(self.s))
         return self._pose_at
 
     @property
@@ -160,6 +160,7 @@ class TrafficSignal:
     plans: dict[str, list[tuple[LightState, float]]]
     offset: float = 0.0
     offsets: dict[str, float] = field(default_factory=dict)  # per approach, where it differs from `offset`
+    _cycles: dict[str, float] = field(default_factory=dict, repr=False, compare=False)  # plan lengths, as asked
 
     @classmethod
     def north_south_first(cls, green: float = 60.0, yellow: float = 3.0, all_red: float = 1.0,
@@ -190,7 +191,9 @@ class TrafficSignal:
         plan = self.plans.get(approach)
         if not plan:
             return LightState.NONE
-        cycle = sum(d for _, d in plan)
+        cycle = self._cycles.get(approach)
+        if cycle is None:  # every driver asks each step: the plan's length once
+            cycle = self._cycles[approach] = sum(d for _, d in plan)
         tau = (t + self.offsets.get(approach, self.offset)) % cycle
         for state, d in plan:
             if tau < d:
