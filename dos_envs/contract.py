@@ -19,6 +19,10 @@ NUM_LIGHT_STATES = 4  # dos_envs.common.scene.LightState: none / red / yellow / 
 EGO_SIZE: tuple[float, float, float] = (4.6, 1.9, 1.5)  # length, width, height (m); a sedan
 EGO_LENGTH, EGO_WIDTH = EGO_SIZE[0], EGO_SIZE[1]
 
+# The traffic-sign labels' reach: the next stop line's light state within LIGHT_LABEL_RANGE of the ego's front,
+# its stop sign within STOP_SIGN_LABEL_RANGE (m); so a model's "stop sign ahead" means a line at most that far
+LIGHT_LABEL_RANGE, STOP_SIGN_LABEL_RANGE = 60.0, 30.0
+
 CAMERA_NAMES: tuple[str, ...] = ("front", "left", "right", "rear", "focus")
 LIDAR_NAME = "lidar"
 MEASUREMENT_KEYS: tuple[str, ...] = ("speed", "command", "target_point")

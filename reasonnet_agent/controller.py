@@ -4,12 +4,17 @@ Two PID controllers: lateral on the heading to an aim point `aim_distance` metre
 waypoints, longitudinal on the speed between the first two waypoints (their distance per 0.5 s, as InterFuser:
 from rest, a launch's first waypoint is a few centimetres ahead, the second already shows the speed). When that
 speed is below the ego's, it brakes at the deceleration the waypoints imply (InterFuser brakes fully there).
-Rules on top, each a brake request with a reason:
+Rules on top, each a brake request with a reason (the strongest one brakes):
 - a predicted red or yellow light: a comfortable stop (`stop_deceleration`);
-- a predicted stop sign: brake to a full stop, hold `stop_hold_s`, then ignore stop signs for `stop_ignore_s`;
+- a predicted stop sign (a departure in when): a full stop held `stop_hold_s`, planned `stop_sign_distance`
+  ahead of where the sign was first predicted (the sign label's range is `STOP_SIGN_LABEL_RANGE`, 30 m, and the
+  stop-sign criterion wants the stop within 8 m of the line), or begun at once when the waypoints have slowed
+  the ego below `stop_sign_speed`; the sign is then served until no sign has been predicted for `stop_rearm_s`.
+  Braking at first sight, the paper's rule, stopped the ego 20 m short of the line, outside the zone;
 - emergency stop (`max_deceleration`): the ego's current box meets occupancy above `occupancy_threshold` at the
   first horizon, or the ego's footprint at a future waypoint meets a BEV object above `bev_threshold`; with
-  `occupancy_horizons` > 0 (a departure), also its box at waypoint k the occupancy predicted for that time;
+  `occupancy_horizons` > 0 (a departure), also its box at waypoint k, grown by `occupancy_margin`, against the
+  occupancy predicted for that time;
 - creep (a departure, after TransFuser's unblocking): at rest for `creep_after_s` with only the waypoints
   asking to stay, drive at `creep_speed` for `creep_s`; the rules above still brake it.
 The output maps (acceleration, wheel angle) to the action with `dos_envs.contract.controls_to_action`.
@@ -25,7 +30,8 @@ import numpy as np
 import torch
 
 from dos_envs.common.scene import LightState
-from dos_envs.contract import EGO_LENGTH, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, controls_to_action
+from dos_envs.contract import (EGO_LENGTH, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, STOP_SIGN_LABEL_RANGE,
+                               controls_to_action)
 from dos_envs.labels import FUTURE_DT
 
 from .bev_grid import ego_to_sample_grid
@@ -50,8 +56,12 @@ class ControllerConfig:
     stop_deceleration: float = 4.0  # m/s^2 for lights, stop signs and slowing down
     light_threshold: float = 0.5  # probability of red + yellow that means "stop for the light"
     stop_sign_threshold: float = 0.5
+    # m from where a sign is first predicted to the planned full stop: inside the criterion's zone (the last 8 m
+    # before the line) when the sign is first predicted at the label's range
+    stop_sign_distance: float = STOP_SIGN_LABEL_RANGE - 4.0
+    stop_sign_speed: float = 2.0  # m/s: slower than this with a sign predicted, the stop for it is made now
     stop_hold_s: float = 1.0
-    stop_ignore_s: float = 4.0
+    stop_rearm_s: float = 1.0  # a served sign stays served until no sign has been predicted for this long
     occupancy_threshold: float = 0.5
     creep_after_s: float = 3.0  # at rest this long with only the waypoints asking to stay: creep (inf: never)
     creep_speed: float = 2.0  # m/s
@@ -59,6 +69,7 @@ class ControllerConfig:
     # horizons at which the ego's box at waypoint k is checked against the occupancy predicted for that time
     # (0: only the paper's check of the current box at the first horizon)
     occupancy_horizons: int = 0
+    occupancy_margin: float = 0.0  # m the ego's box grows on every side in those future-horizon checks
     bev_threshold: float = 0.5
     frame_rate: float = 10.0
 
@@ -112,8 +123,10 @@ class Controller:
     def reset(self) -> None:
         self.turn.reset()
         self.speed.reset()
-        self.stopped_s = 0.0  # time spent at rest while a stop sign is predicted
-        self.ignore_stop_s = 0.0  # remaining time stop signs are ignored after a completed stop
+        self.stopped_s = 0.0  # time spent at rest for the stop sign
+        self.sign_travel = None  # m driven since the unserved sign was first predicted (None: no such sign)
+        self.sign_served = False  # the stop for the predicted sign was made
+        self.sign_clear_s = 0.0  # time since a stop sign was last predicted
         self.held_s = 0.0  # time at rest with only the waypoints asking to stay
         self.creep_left_s = 0.0  # remaining time of a creep
         self.last: dict[str, Any] = {}
@@ -131,10 +144,12 @@ class Controller:
             grid = ego_to_sample_grid(here, mc.bev_back, h, w).view(1, 1, -1, 2)
             if float(torch.nn.functional.grid_sample(occupancy[:, :1], grid, align_corners=False).max()) > cfg.occupancy_threshold:
                 return "occupancy under the ego"
+            grown = footprint_points(wp, mc, cfg.occupancy_margin)  # (1, T_f, S, 2)
+            ahead = grown[..., 0] >= EGO_LENGTH / 2
             for k in range(min(cfg.occupancy_horizons, occupancy.shape[1])):
-                grid = ego_to_sample_grid(path[:, k], mc.bev_back, h, w).view(1, 1, -1, 2)
+                grid = ego_to_sample_grid(grown[:, k], mc.bev_back, h, w).view(1, 1, -1, 2)
                 occ = torch.nn.functional.grid_sample(occupancy[:, k:k + 1], grid, align_corners=False).view(-1)
-                if float((occ * in_front[0, k]).max()) > cfg.occupancy_threshold:
+                if float((occ * ahead[0, k]).max()) > cfg.occupancy_threshold:
                     return f"occupancy on the path at +{FUTURE_DT * (k + 1):.1f} s"
         in_front = in_front.view(-1)
         grid = ego_to_sample_grid(path, mc.bev_back, h, w).view(1, 1, -1, 2)
@@ -142,6 +157,27 @@ class Controller:
         if float((heat * in_front).max()) > cfg.bev_threshold:
             return "object on the planned path"
         return None
+
+    def stop_sign_rule(self, predicted: bool, speed: float) -> float | None:
+        """The deceleration the predicted stop sign asks for (None: none): a constant deceleration to rest
+        `stop_sign_distance` past where the sign was first predicted (or to rest now, below
+        `stop_sign_speed`), `stop_hold_s` at rest, then nothing until no sign has been predicted for
+        `stop_rearm_s`."""
+        cfg, dt = self.cfg, 1.0 / self.cfg.frame_rate
+        self.sign_clear_s = 0.0 if predicted else self.sign_clear_s + dt
+        if self.sign_clear_s >= cfg.stop_rearm_s:
+            self.sign_served, self.sign_travel, self.stopped_s = False, None, 0.0
+        if not predicted or self.sign_served:
+            return None
+        self.sign_travel = 0.0 if self.sign_travel is None else self.sign_travel + speed * dt
+        self.stopped_s = self.stopped_s + dt if speed < 0.1 else 0.0
+        if self.stopped_s >= cfg.stop_hold_s:
+            self.sign_served = True
+            return None
+        left = cfg.stop_sign_distance - self.sign_travel
+        if speed < cfg.stop_sign_speed or left < 0.5:
+            return cfg.stop_deceleration
+        return min(speed**2 / (2.0 * left), MAX_DECELERATION)
 
     def step(self, out: dict[str, torch.Tensor], speed: float) -> np.ndarray:
         """out: the model's outputs of one frame (leading batch dim 1); speed: the ego's speed (m/s)."""
@@ -158,39 +194,38 @@ class Controller:
         stop_sign = float(torch.sigmoid(out["stop_logit"].float().reshape(-1)[0]))
         if self.creep_left_s > 0.0:  # look where the creep goes: straight ahead at creep_speed
             steps = np.arange(1, len(waypoints) + 1)[:, None]
-            reason = self.emergency(out, steps * np.array([cfg.creep_speed * FUTURE_DT, 0.0]))
+            emergency = self.emergency(out, steps * np.array([cfg.creep_speed * FUTURE_DT, 0.0]))
         else:
-            reason = self.emergency(out, waypoints)
-        decel = MAX_DECELERATION if reason else 0.0
-        if reason is None and float(light[LightState.RED] + light[LightState.YELLOW]) > cfg.light_threshold:
-            reason, decel = "light", cfg.stop_deceleration
-        self.ignore_stop_s = max(self.ignore_stop_s - dt, 0.0)
-        if reason is None and stop_sign > cfg.stop_sign_threshold and self.ignore_stop_s == 0.0:
-            self.stopped_s = self.stopped_s + dt if speed < 0.1 else 0.0
-            if self.stopped_s >= cfg.stop_hold_s:
-                self.ignore_stop_s, self.stopped_s = cfg.stop_ignore_s, 0.0
-            else:
-                reason, decel = "stop sign", cfg.stop_deceleration
+            emergency = self.emergency(out, waypoints)
+        requests: dict[str, float] = {}  # reason -> deceleration (m/s^2)
+        if emergency:
+            requests[emergency] = MAX_DECELERATION
+        if float(light[LightState.RED] + light[LightState.YELLOW]) > cfg.light_threshold:
+            requests["light"] = cfg.stop_deceleration
+        sign = self.stop_sign_rule(stop_sign > cfg.stop_sign_threshold, speed)
+        if sign is not None:
+            requests["stop sign"] = sign
         # Creep: after `creep_after_s` at rest with nothing but the waypoints asking to stay, drive at
         # `creep_speed` for `creep_s` (imitation's inertia: at rest the model keeps predicting rest)
-        held = reason is None and speed < 0.1 and desired < cfg.brake_speed
+        held = not requests and speed < 0.1 and desired < cfg.brake_speed
         self.held_s = self.held_s + dt if held else 0.0
         if self.held_s >= cfg.creep_after_s:
             self.creep_left_s, self.held_s = cfg.creep_s, 0.0
-        self.creep_left_s = max(self.creep_left_s - dt, 0.0) if reason is None else 0.0
+        self.creep_left_s = max(self.creep_left_s - dt, 0.0) if not requests else 0.0
         if self.creep_left_s > 0.0:
             desired = max(desired, cfg.creep_speed)
-        if reason is None and (desired < cfg.brake_speed or speed > cfg.brake_ratio * desired):
+        if desired < cfg.brake_speed or speed > cfg.brake_ratio * desired:
             # brake at the deceleration the waypoints imply (a fixed gentle rate let the ego run into hazards
             # they had already slowed for), at least `stop_deceleration` when they ask for a stop
             implied = (speed - desired) / (1.5 * FUTURE_DT)
             floor = cfg.stop_deceleration if desired < cfg.brake_speed else 0.0
-            reason, decel = "slowing down", min(max(implied, floor), MAX_DECELERATION)
+            requests["slowing down"] = min(max(implied, floor), MAX_DECELERATION)
+        reason = max(requests, key=requests.__getitem__) if requests else None
         if reason is None:
             accel = float(np.clip(self.speed.step(desired - speed), 0.0, MAX_ACCELERATION))
         else:
             self.speed.reset()
-            accel = -decel if speed > 0.05 else 0.0
+            accel = -requests[reason] if speed > 0.05 else 0.0
         self.last = {"desired_speed": desired, "aim": aim, "steer": steer, "accel": accel, "brake": reason,
                      "stop_sign": stop_sign, "light": light.tolist()}
         return controls_to_action(accel, steer)

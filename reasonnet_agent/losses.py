@@ -84,16 +84,18 @@ def sign_loss(light_logits: torch.Tensor, stop_logit: torch.Tensor, light: torch
     return ce + nn.functional.binary_cross_entropy_with_logits(stop_logit.reshape(-1), stop.reshape(-1).float())
 
 
-def footprint_points(waypoints: torch.Tensor, cfg: ReasonNetConfig) -> torch.Tensor:
-    """Sample points covering the ego box at each waypoint, heading along the trajectory.
+def footprint_points(waypoints: torch.Tensor, cfg: ReasonNetConfig, margin: float = 0.0) -> torch.Tensor:
+    """Sample points covering the ego box, grown by `margin` metres on every side, at each waypoint, heading
+    along the trajectory.
 
     waypoints: (N, T_f, 2) -> (N, T_f, S, 2) with S = footprint_samples^2. The heading is taken from
     the detached segment direction: it only decides where to look, and atan2 of a zero-length
     segment has no gradient.
     """
     n = cfg.footprint_samples
-    along = torch.linspace(-EGO_LENGTH / 2, EGO_LENGTH / 2, n, device=waypoints.device)
-    across = torch.linspace(-EGO_WIDTH / 2, EGO_WIDTH / 2, n, device=waypoints.device)
+    half_length, half_width = EGO_LENGTH / 2 + margin, EGO_WIDTH / 2 + margin
+    along = torch.linspace(-half_length, half_length, n, device=waypoints.device)
+    across = torch.linspace(-half_width, half_width, n, device=waypoints.device)
     offsets = torch.stack(torch.meshgrid(along, across, indexing="ij"), dim=-1).view(-1, 2)  # (S, 2)
     previous = torch.cat([torch.zeros_like(waypoints[:, :1]), waypoints[:, :-1]], dim=1)
     segment = (waypoints - previous).detach()

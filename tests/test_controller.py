@@ -111,10 +111,25 @@ def test_a_red_light_stops_the_ego_before_the_line():
 
 
 def test_a_stop_sign_gives_a_full_stop_then_it_goes():
-    speeds, _ = drive(Controller(CFG), lambda i, d: prediction(8.0, stop=True), speed=6.0, steps=80)
+    # waypoints slowing toward the line (1.5 m/s asked) with a sign predicted all along
+    speeds, _ = drive(Controller(CFG), lambda i, d: prediction(1.5, stop=True), speed=6.0, steps=80)
     stopped = np.flatnonzero(speeds == 0.0)
-    assert len(stopped) >= 10  # held at rest (stop_hold_s = 1 s)
-    assert speeds[-1] > 2.0 and stopped[-1] < len(speeds) - 1  # then moves off
+    assert len(stopped) >= 10  # a full stop, held (stop_hold_s = 1 s), although the waypoints asked 1.5 m/s
+    assert speeds[-1] > 1.0 and stopped[-1] < len(speeds) - 20  # then it goes, the sign still predicted
+
+
+def test_a_stop_sign_seen_from_afar_stops_the_ego_inside_the_zone_and_rearms_once_passed():
+    # the sign first predicted at the label's range, 30 m before its line, at cruise: a gentle stop 22-30 m on
+    # (inside the criterion's 8 m zone), not at once
+    speeds, distance = drive(Controller(CFG), lambda i, d: prediction(8.0, stop=True), speed=8.0, steps=60)
+    rest = int(np.flatnonzero(speeds == 0.0)[0])
+    travelled = np.cumsum(speeds) * 0.1
+    assert 22.0 < travelled[rest] < 30.0 and np.diff(speeds).min() > -0.41  # at most stop_deceleration
+    # served, the sign behind (no sign for stop_rearm_s), then the next one: another full stop
+    sign = lambda i, d: prediction(1.5, stop=not 40 <= i < 55)
+    speeds, _ = drive(Controller(CFG), sign, speed=6.0, steps=110)
+    at_rest = np.flatnonzero(speeds == 0.0)
+    assert at_rest.min() < 40 and at_rest.max() > 55  # stopped for both signs
 
 
 def test_a_left_bend_steers_left_and_a_right_bend_right():

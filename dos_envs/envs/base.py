@@ -19,8 +19,8 @@ from dos_envs.common.render import render_top_down
 from dos_envs.common.scene import LightState
 from dos_envs.common.schema import Flag, Integer, Number, Positive, Section
 from dos_envs.common.world import World
-from dos_envs.contract import (COMMANDS, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, NUM_CASES,
-                               action_to_controls)
+from dos_envs.contract import (COMMANDS, LIGHT_LABEL_RANGE, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING,
+                               NUM_CASES, STOP_SIGN_LABEL_RANGE, action_to_controls)
 from dos_envs.criteria import MinimumSpeed, StopSign, Tick, build_criteria
 from dos_envs.observations import OBSERVATION_SCHEMA, make_observation
 from dos_envs.rewards import REWARD_SCHEMA, Reward, RewardStep
@@ -314,9 +314,9 @@ class DOSEnv(gym.Env):
             command=command,
             junction_distance=to_junction,
             stop_line_distance=stop_d,
-            light_state=int(light) if stop_d < 60.0 else int(LightState.NONE),
+            light_state=int(light) if stop_d < LIGHT_LABEL_RANGE else int(LightState.NONE),
             light_id=world.light_id(approach) if approach is not None else None,
-            stop_sign=bool(stop_sign and stop_d < 30.0),
+            stop_sign=bool(stop_sign and stop_d < STOP_SIGN_LABEL_RANGE),
             free_speed=self.episode.free_speed,
             # the sensors' flags when they rendered, else a ray cast of the default rig on first access
             visibility=(lambda: visible) if visible is not None else (lambda: self.sensors.visible(scene)),
