@@ -89,6 +89,11 @@ def test_occupancy_on_a_future_waypoint_brakes_only_when_those_horizons_are_chec
     c = Controller(CFG, ControllerConfig(occupancy_horizons=2))
     assert action_to_controls(c.step(out, 8.0))[0] == pytest.approx(-MAX_DECELERATION)
     assert c.last["brake"] == "occupancy on the path at +1.0 s"
+    beside = prediction(8.0)  # 1-3 m right of the path at +1 s, beside the box: only a box grown by 1 m meets it
+    beside["occupancy"][0, 1, int(CFG.bev_back) + 7 : int(CFG.bev_back) + 10, W // 2 - 3 : W // 2 - 1] = 0.9
+    assert action_to_controls(Controller(CFG, ControllerConfig(occupancy_horizons=2)).step(beside, 8.0))[0] >= 0
+    c = Controller(CFG, ControllerConfig(occupancy_horizons=2, occupancy_margin=1.0))
+    assert action_to_controls(c.step(beside, 8.0))[0] == pytest.approx(-MAX_DECELERATION)
 
 
 def test_at_rest_under_waypoints_that_stay_it_creeps_after_a_while_unless_something_is_ahead():
