@@ -144,9 +144,10 @@ class Controller:
             grid = ego_to_sample_grid(here, mc.bev_back, h, w).view(1, 1, -1, 2)
             if float(torch.nn.functional.grid_sample(occupancy[:, :1], grid, align_corners=False).max()) > cfg.occupancy_threshold:
                 return "occupancy under the ego"
-            grown = footprint_points(wp, mc, cfg.occupancy_margin)  # (1, T_f, S, 2)
+            horizons = min(cfg.occupancy_horizons, occupancy.shape[1])
+            grown = footprint_points(wp, mc, cfg.occupancy_margin) if horizons else path  # (1, T_f, S, 2)
             ahead = grown[..., 0] >= EGO_LENGTH / 2
-            for k in range(min(cfg.occupancy_horizons, occupancy.shape[1])):
+            for k in range(horizons):
                 grid = ego_to_sample_grid(grown[:, k], mc.bev_back, h, w).view(1, 1, -1, 2)
                 occ = torch.nn.functional.grid_sample(occupancy[:, k:k + 1], grid, align_corners=False).view(-1)
                 if float((occ * ahead[0, k]).max()) > cfg.occupancy_threshold:
