@@ -1,7 +1,7 @@
 """From ReasonNet's predictions to the env's action (paper §3.3's controller, after InterFuser and LBC).
 
 Two PID controllers: lateral on the heading to an aim point `aim_distance` metres along the predicted
-waypoints, longitudinal on the speed between the first two waypoints (their distance per 0.5 s, as InterFuser:
+waypoints (proportional and derivative only by default: `turn_ki`), longitudinal on the speed between the first two waypoints (their distance per 0.5 s, as InterFuser:
 from rest, a launch's first waypoint is a few centimetres ahead, the second already shows the speed). When that
 speed is below the ego's, it brakes at the deceleration the waypoints imply (InterFuser brakes fully there).
 Rules on top, each a brake request with a reason (the strongest one brakes):
@@ -44,7 +44,12 @@ from .losses import footprint_points
 class ControllerConfig:
     aim_distance: float = 4.0  # m along the waypoints (from the ego's front) for the lateral aim point
     turn_kp: float = 1.25
-    turn_ki: float = 0.3
+    # No integral on the heading (a departure from InterFuser's PID): its windowed mean kept the wheels turned
+    # for up to 2 s after the aim point had swung back, and raised the gain of a sustained error by a quarter;
+    # in #3's stop-sign starts, a crawl aiming a few degrees into the turn and then a launch with the aim 20 deg
+    # left, the ego cut its left turn by more than 3 m (off-route on every stop-sign variant tried, 1.3-2.4 m;
+    # none without it)
+    turn_ki: float = 0.0
     turn_kd: float = 0.2
     speed_kp: float = 1.5  # m/s^2 per m/s of speed error
     speed_ki: float = 0.2

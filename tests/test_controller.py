@@ -143,6 +143,15 @@ def test_a_left_bend_steers_left_and_a_right_bend_right():
     assert left > 0.02 and right < -0.02
 
 
+def test_the_steering_comes_back_when_the_waypoints_straighten():
+    """1 s of waypoints bending left, then straight ones: the wheels are straight again within 0.3 s, not
+    held into the turn by the memory of the bend (the ego cut #3's left turn that way)."""
+    controller = Controller(CFG)
+    turning = [action_to_controls(controller.step(prediction(3.0, curve=0.1), 3.0))[1] for _ in range(10)]
+    after = [action_to_controls(controller.step(prediction(3.0), 3.0))[1] for _ in range(3)]
+    assert turning[-1] > 0.05 and abs(after[-1]) < 0.05 * turning[-1]
+
+
 def test_the_agent_drives_an_episode_from_the_observation_alone(tmp_path):
     """An untrained tiny model in a checkpoint: one episode end to end, valid actions, bounded memory."""
     import gymnasium as gym
