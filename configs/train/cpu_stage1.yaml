@@ -8,9 +8,7 @@ sensors:
   left: {width: 64, height: 64}
   right: {width: 64, height: 64}
   rear: {width: 64, height: 64}
-  # 40 deg, not the paper's ~22 deg crop: at DOS's stop lines the ego's light stands 16.3 deg off its heading
-  # (the far right corner of the box, 22-23 m ahead), outside a 30 deg view
-  focus: {width: 64, height: 64, fov: 40}
+  focus: {width: 64, height: 64}
   lidar: {points: 4096, channels: 16, azimuth_steps: 360}
 data: data
 out: runs/cpu_stage1
