@@ -39,8 +39,8 @@ from dos_envs.sensors.config import resolve_config
 
 from .checkpoint import CheckpointError, load_model, model_state, read_checkpoint, save_checkpoint
 from .config import config_from_dict, get_config
-from .data import (DatasetError, EpisodeBlockSampler, FeatureClips, augment_images, batch_features, build_feature_cache,
-                   cache_key, clip_dataset, dataset_identity, is_validation, to_model)
+from .data import (DatasetError, EpisodeBlockSampler, FeatureClips, augment_images, balance_lights_at_rest, batch_features,
+                   build_feature_cache, cache_key, clip_dataset, dataset_identity, is_validation, to_model)
 from .losses import reasonnet_loss
 from .metrics import Evaluation, metrics_table
 from .model.reasonnet import ReasonNet
@@ -68,6 +68,7 @@ class TrainConfig:
     loss_frames: int = 8  # stage 2: supervised frames per clip after the burn-in
     frame_stride: int = 1  # stage 1: train on every frame_stride-th frame (neighbours at 10 Hz are near-copies)
     augment: bool = True  # stage 1: random scale 0.9-1.1 and colour jitter of the camera images
+    balance_lights_at_rest: bool = False  # stage 1: as many green as red frames at rest (data.balance_lights_at_rest)
     cache_features: bool = True  # stage 2: compute the frozen perception once per frame
     val_every: int = 8  # every val_every-th procedural episode (by number) is validation
     val_interval: int = 1  # epochs between validations
@@ -177,6 +178,8 @@ class Run:
         self.train_set, self.val_set = self.sets.get("train"), self.sets.get("val")
         if self.train_set is None:
             return  # evaluation only
+        if tc.stage == 1 and tc.balance_lights_at_rest:
+            balance_lights_at_rest(self.train_set, tc.frame_stride)
         self.sampler = EpisodeBlockSampler(clip_table(self.train_set)[:, 0], tc.batch_size, tc.seed, dist.rank, dist.world)
         self.steps_per_epoch = self.sampler.batches_per_epoch()
         if self.steps_per_epoch == 0:

@@ -22,7 +22,7 @@ from experts.dataset.collect import Args, collect
 from experts.dataset.index import read_index
 from reasonnet_agent import ReasonNet, get_config
 from reasonnet_agent.checkpoint import CheckpointError, check_sensors, load_model
-from reasonnet_agent.data import clip_dataset, to_model
+from reasonnet_agent.data import balance_lights_at_rest, clip_dataset, to_model
 from reasonnet_agent.losses import reasonnet_loss
 from reasonnet_agent.train import Run, load_train_config, main
 
@@ -246,3 +246,33 @@ def test_bad_inputs_stop_with_one_clear_message(root, tmp_path, capsys):
     assert "stage 2 starts from a stage-1 checkpoint" in error_of(["--config", config, "stage=2"], capsys)
     assert "no checkpoint at" in error_of(["--config", config, "stage=2", f"init={tmp_path / 'none.pt'}"], capsys)
     assert "unknown sensor config key 'front.pixels'" in error_of(["--config", config, "sensors.front.pixels=3"], capsys)
+
+
+def test_balancing_the_lights_at_rest_gives_as_many_green_frames_at_rest_as_red_ones():
+    """An expert's episode in miniature: 60 frames at rest under red, 6 at rest under green, 30 moving under
+    green. Stage 1 takes every 3rd frame (20 red at rest, 2 green); the balance adds the other 4 green frames
+    at rest and repeats them up to 20, and leaves every other clip as it was."""
+    import numpy as np
+
+    from dos_envs.common.scene import LightState
+
+    class Shard:
+        arrays = {"light_state": np.array([LightState.RED] * 60 + [LightState.GREEN] * 36),
+                  "speed": np.array([0.0] * 66 + [3.0] * 30)}
+
+    class Clips:
+        entries = [{}]
+        clips = np.array([(0, t) for t in range(0, 96, 3)])
+
+        def shard(self, episode):
+            return Shard()
+
+    ds = Clips()
+    before = ds.clips.copy()
+    balance_lights_at_rest(ds, stride=3)
+    assert (ds.clips[: len(before)] == before).all()
+    added = ds.clips[len(before):, 1]
+    assert ((added >= 60) & (added < 66)).all()  # only green frames at rest were added
+    green_at_rest = int(((ds.clips[:, 1] >= 60) & (ds.clips[:, 1] < 66)).sum())
+    assert green_at_rest == 20 == int((ds.clips[:, 1] < 60).sum())
+    assert set(added.tolist()) == set(range(60, 66))  # every green frame at rest, not only the strided two

@@ -8,7 +8,9 @@ sensors:
   left: {width: 64, height: 64}
   right: {width: 64, height: 64}
   rear: {width: 64, height: 64}
-  focus: {width: 64, height: 64}
+  # 40 deg, not the paper's ~22 deg crop: at DOS's stop lines the ego's light stands 16.3 deg off its heading
+  # (the far right corner of the box, 22-23 m ahead), outside a 30 deg view
+  focus: {width: 64, height: 64, fov: 40}
   lidar: {points: 4096, channels: 16, azimuth_steps: 360}
 data: data
 out: runs/cpu_stage1
@@ -25,6 +27,9 @@ weight_decay: 0.07
 grad_clip: 10.0
 frame_stride: 3
 augment: true
+# at rest the expert's data say "red" 9 times in 10 (it leaves as soon as the light is green): as many green
+# frames at rest as red ones, so that the light head must read the lamp, not the speed
+balance_lights_at_rest: true
 val_every: 8
 checkpoint_every: 200
 log_every: 20
