@@ -1,9 +1,10 @@
 """From ReasonNet's predictions to the env's action (paper §3.3's controller, after InterFuser and LBC).
 
 Two PID controllers: lateral on the heading to an aim point `aim_distance` metres along the predicted
-waypoints (proportional and derivative only by default: `turn_ki`), longitudinal on the speed between the first two waypoints (their distance per 0.5 s, as InterFuser:
-from rest, a launch's first waypoint is a few centimetres ahead, the second already shows the speed). When that
-speed is below the ego's, it brakes at the deceleration the waypoints imply (InterFuser brakes fully there).
+waypoints (proportional and derivative only by default: `turn_ki`), longitudinal on the speed between the
+first two waypoints (their distance per 0.5 s, as InterFuser: from rest, a launch's first waypoint is a few
+centimetres ahead, the second already shows the speed). When that speed is below the ego's, it brakes at the
+deceleration the waypoints imply (InterFuser brakes fully there).
 Rules on top, each a brake request with a reason (the strongest one brakes):
 - a predicted red or yellow light: a comfortable stop (`stop_deceleration`);
 - a predicted stop sign (a departure in when): a full stop held `stop_hold_s`, planned `stop_sign_distance`

@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from dos_envs.common.scene import LightState
 from dos_envs.contract import CAMERA_NAMES
 from experts.dataset.index import INDEX_NAME, read_index
 from experts.dataset.shard import file_sha256
@@ -90,34 +91,30 @@ def clip_dataset(root: str | os.PathLike, split: str, val_every: int, clip_len: 
 REST_SPEED = 0.5  # [m/s] slower than this, a frame counts as "at rest" for `balance_lights_at_rest`
 
 
-def balance_lights_at_rest(ds: ClipDataset, stride: int, max_repeat: int = 4) -> None:
+def balance_lights_at_rest(ds: ClipDataset, max_repeat: int = 4) -> None:
     """Re-weight stage 1's single-frame clips so that at rest the ego's own speed does not tell the light.
 
     The expert stands at a red line for seconds and leaves within half a second of the green: in the CPU
     dataset, 1,933 frames at rest under red and 234 under green, and none moving under red. A light head that
     reads the speed token learns "at rest: red" and never sees a green at the line. Here the at-rest frames of
-    every light state but the commonest are taken at every frame (the others stay every `stride`-th) and
-    repeated, at most `max_repeat` times, until they are as many as the commonest state's at-rest clips.
+    every light state but the commonest are all taken (not only those `ds` already holds) and repeated, at
+    most `max_repeat` times, until they are as many as the commonest state's at-rest clips in `ds`.
     Changes `ds.clips` in place (the repeats sit in their own episodes, so the episode-blocked sampler still
     decodes each shard once per block)."""
-    from dos_envs.common.scene import LightState
-
+    held = set(map(tuple, ds.clips.tolist()))
     rest_lights: dict[int, list[tuple[int, int]]] = {}
     for episode in range(len(ds.entries)):
         arrays = ds.shard(episode).arrays
         for t in np.flatnonzero((arrays["speed"] < REST_SPEED) & (arrays["light_state"] != LightState.NONE)):
             rest_lights.setdefault(int(arrays["light_state"][t]), []).append((episode, int(t)))
-    if len(rest_lights) < 2:
-        return
-    strided = {state: [c for c in clips if c[1] % stride == 0] for state, clips in rest_lights.items()}
-    target = max(len(c) for c in strided.values())
+    in_ds = {state: sum(c in held for c in clips) for state, clips in rest_lights.items()}
+    target = max(in_ds.values(), default=0)
     extra = []
     for state, clips in rest_lights.items():
-        if len(strided[state]) == target:
-            continue
-        repeat = min(max_repeat, math.ceil(target / len(clips)))
-        new = [c for c in clips if c[1] % stride] + clips * (repeat - 1)  # repeats round by round
-        extra.extend(new[: max(target - len(strided[state]), 0)])
+        if in_ds[state] < target:
+            repeat = min(max_repeat, math.ceil(target / len(clips)))
+            new = [c for c in clips if c not in held] + clips * (repeat - 1)  # repeats round by round
+            extra.extend(new[: target - in_ds[state]])
     if extra:
         ds.clips = np.concatenate([ds.clips, np.array(extra, dtype=np.int64).reshape(-1, 2)])
 

@@ -179,7 +179,7 @@ class Run:
         if self.train_set is None:
             return  # evaluation only
         if tc.stage == 1 and tc.balance_lights_at_rest:
-            balance_lights_at_rest(self.train_set, tc.frame_stride)
+            balance_lights_at_rest(self.train_set)
         self.sampler = EpisodeBlockSampler(clip_table(self.train_set)[:, 0], tc.batch_size, tc.seed, dist.rank, dist.world)
         self.steps_per_epoch = self.sampler.batches_per_epoch()
         if self.steps_per_epoch == 0:

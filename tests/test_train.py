@@ -269,7 +269,7 @@ def test_balancing_the_lights_at_rest_gives_as_many_green_frames_at_rest_as_red_
 
     ds = Clips()
     before = ds.clips.copy()
-    balance_lights_at_rest(ds, stride=3)
+    balance_lights_at_rest(ds)
     assert (ds.clips[: len(before)] == before).all()
     added = ds.clips[len(before):, 1]
     assert ((added >= 60) & (added < 66)).all()  # only green frames at rest were added
