@@ -212,3 +212,34 @@ def test_out_that_is_a_file_or_held_by_another_collector_is_refused(reference, t
 def test_scenarios_by_env_id_or_its_name():
     specs = episode_specs(Args(scenarios="ParkedCars,dos/RedLightRunner-v0", episodes=1))
     assert [s.scenario for s in specs] == ["parked_cars", "red_light_runner"]
+
+
+def test_a_non_privileged_demonstrator_brakes_only_after_a_cue_its_sensors_saw(tmp_path):
+    """The CPU recipe's demonstrator (`tracking+social`, README "Training ReasonNet") is collected like the
+    expert. In #4 its first brake comes no earlier than the first hard braking of a truck the sensors see, so
+    the label has a cause in the observation history; the privileged expert, which knows the hidden runner,
+    starts slowing 1.8 s before that in this case."""
+    import numpy as np
+
+    from dos_envs.common.scene import ActorKind
+
+    index = collect(Args(out=str(tmp_path), scenarios="red_light_runner", episodes=0, cases="0",
+                         noise_rate=0.0, expert="experts.baselines:TrackingSocialAgent"))
+    assert json.loads((tmp_path / "dataset.json").read_text())["expert"] == "experts.baselines:TrackingSocialAgent"
+    (entry,) = index.values()
+    z = np.load(tmp_path / entry["path"])
+    offsets, dt = z["actor_offsets"], float(np.diff(z["time"][:2])[0])
+    seen_speed: dict[int, float] = {}
+    first_cue = None
+    for t in range(len(z["speed"])):
+        rows = slice(offsets[t], offsets[t + 1])
+        for k, kind, v, visible in zip(z["actor_id"][rows], z["actor_kind"][rows], z["actor_velocity"][rows],
+                                       z["actor_visible"][rows]):
+            speed = float(np.hypot(*v))
+            if kind == ActorKind.TRUCK and visible:
+                if first_cue is None and (seen_speed.get(int(k), speed) - speed) / dt > 2.5:
+                    first_cue = t
+                seen_speed[int(k)] = speed
+    brakes = np.flatnonzero(z["expert_action"][:, 0] < -0.05)
+    assert first_cue is not None and len(brakes) > 0
+    assert brakes[0] >= first_cue

@@ -1,6 +1,8 @@
 # Stage 1 (perception) of the `cpu` model on a 2-core CPU, with small camera images and a lighter LiDAR.
-# dos-collect --scenarios all --episodes 40 --workers 2 --out data/
-# dos-collect --scenarios all --episodes 0 --cases train --case-repeats 3 --workers 2 --out data/
+# dos-collect --scenarios all --episodes 40 --workers 2 --out data/ --expert experts.baselines:TrackingSocialAgent
+# dos-collect --scenarios all --episodes 0 --cases train --case-repeats 3 --workers 2 --out data/ --expert experts.baselines:TrackingSocialAgent
+# (the demonstrator is `tracking+social`, not the privileged expert: every one of its decisions has a cause in
+# what the sensors saw; the expert slows for #4's hidden runner 1.0-2.3 s before any truck brakes)
 # dos-train --config configs/train/cpu_stage1.yaml
 model: cpu
 sensors:

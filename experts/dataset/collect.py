@@ -1,9 +1,15 @@
-"""dos-collect: drive the privileged expert through DOS scenarios and write the training dataset (design §6).
+"""dos-collect: drive a demonstrator (the privileged expert by default) through DOS scenarios and write the
+training dataset (design §6).
 
     dos-collect --scenarios all --episodes 100 --workers 8 --out data/        # procedural variants
     dos-collect --scenarios all --episodes 0 --cases train --case-repeats 20 --out data/   # train cases 0-4
     dos-collect --backend ray --workers 32 ...                                # same dataset, on Ray
     dos-collect stats --out data/                                             # dataset statistics
+    dos-collect --expert experts.baselines:TrackingSocialAgent ...            # another demonstrator
+
+The demonstrator is any `module:Class` Agent; it is handed what its `privileged` declaration entitles it to,
+while the labels are always the ground truth. ReasonNet's CPU recipe uses `tracking+social`, whose every
+decision follows from what the sensors saw (README "Training ReasonNet").
 
 Episodes are defined by their seeds: episode `number` of `scenario` gets its environment and noise seeds
 from (--seed, scenario, source, number, repeat) alone, so the dataset does not depend on the number of
@@ -53,7 +59,7 @@ SOURCES = ("procedural", "case")
 
 @dataclass
 class Args:
-    """Collect the privileged expert's driving (with recovery noise) into per-episode shards."""
+    """Collect a demonstrator's driving (with recovery noise) into per-episode shards."""
 
     out: str = field(default="data", metadata={"help": "dataset root (shards/, index.jsonl, dataset.json)"})
     scenarios: str = field(default="all", metadata={
@@ -76,7 +82,8 @@ class Args:
     env_config: str = field(default="{}", metadata={"help": "JSON merged into every environment config"})
     env_factory: str = field(default="experts.dataset.collect:make_dos_env",
                              metadata={"help": "module:function(scenario, config) -> env"})
-    expert: str = field(default="experts.expert:PrivilegedExpert", metadata={"help": "module:class of the expert"})
+    expert: str = field(default="experts.expert:PrivilegedExpert", metadata={
+        "help": "module:Class of the demonstrator (an Agent; the privileged expert by default)"})
 
 
 # The settings that change what an episode contains; a dataset root holds one setting (dataset.json).
