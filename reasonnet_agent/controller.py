@@ -3,8 +3,9 @@
 Two PID controllers: lateral on the heading to an aim point `aim_distance` metres along the predicted
 waypoints (proportional and derivative only by default: `turn_ki`), longitudinal on the speed between the
 first two waypoints (their distance per 0.5 s, as InterFuser: from rest, a launch's first waypoint is a few
-centimetres ahead, the second already shows the speed). When that speed is below the ego's, it brakes at the
-deceleration the waypoints imply (InterFuser brakes fully there).
+centimetres ahead, the second already shows the speed). When that speed, or the next segment's
+(`brake_segments`), is below the ego's, it brakes at the deceleration the waypoints imply (InterFuser brakes
+fully there).
 Rules on top, each a brake request with a reason (the strongest one brakes):
 - a predicted red or yellow light: a comfortable stop (`stop_deceleration`);
 - a predicted stop sign (a departure in when): a full stop held `stop_hold_s`, planned `stop_sign_distance`
@@ -59,6 +60,10 @@ class ControllerConfig:
     max_speed: float = 14.0  # m/s, cap on the speed the waypoints ask for (the fastest free speed is 13.5)
     brake_speed: float = 0.4  # m/s: asked speeds below this are a stop
     brake_ratio: float = 1.1  # brake when the ego is this much faster than asked
+    # segments of the plan whose speed the brake reads (1: InterFuser's first two waypoints; k: the strongest
+    # deceleration the first k + 1 waypoints imply); 2 was chosen on the train split (SR 75 -> 90, #2 0 -> 80;
+    # 3: 85), since the model puts a slow-down it has just inferred late in its plan
+    brake_segments: int = 2
     stop_deceleration: float = 4.0  # m/s^2 for lights, stop signs and slowing down
     light_threshold: float = 0.5  # probability of red + yellow that means "stop for the light"
     stop_sign_threshold: float = 0.5
@@ -221,11 +226,16 @@ class Controller:
         self.creep_left_s = max(self.creep_left_s - dt, 0.0) if not requests else 0.0
         if self.creep_left_s > 0.0:
             desired = max(desired, cfg.creep_speed)
-        if desired < cfg.brake_speed or speed > cfg.brake_ratio * desired:
+        # the mean speeds of the plan's segments (waypoint k -> k + 1 is driven (k + 1.5) FUTURE_DT from now);
+        # the first is `desired`, and a creep looks at no other
+        segments = np.hypot(*np.diff(waypoints, axis=0).T)[: 1 if self.creep_left_s > 0.0 else cfg.brake_segments] / FUTURE_DT
+        segments[0] = desired
+        slow = (segments < cfg.brake_speed) | (speed > cfg.brake_ratio * segments)
+        if slow.any():
             # brake at the deceleration the waypoints imply (a fixed gentle rate let the ego run into hazards
             # they had already slowed for), at least `stop_deceleration` when they ask for a stop
-            implied = (speed - desired) / (1.5 * FUTURE_DT)
-            floor = cfg.stop_deceleration if desired < cfg.brake_speed else 0.0
+            implied = float(np.max(((speed - segments) / ((np.arange(len(segments)) + 1.5) * FUTURE_DT))[slow]))
+            floor = cfg.stop_deceleration if (segments[slow] < cfg.brake_speed).any() else 0.0
             requests["slowing down"] = min(max(implied, floor), MAX_DECELERATION)
         reason = max(requests, key=requests.__getitem__) if requests else None
         if reason is None:

@@ -94,8 +94,8 @@ REST_SPEED = 0.5  # [m/s] slower than this, a frame counts as "at rest" for `bal
 def balance_lights_at_rest(ds: ClipDataset, max_repeat: int = 4) -> None:
     """Re-weight stage 1's single-frame clips so that at rest the ego's own speed does not tell the light.
 
-    The expert stands at a red line for seconds and leaves within half a second of the green: in the CPU
-    dataset, 1,933 frames at rest under red and 234 under green, and none moving under red. A light head that
+    The demonstrator stands at a red line for seconds and leaves within half a second of the green: in the
+    CPU dataset, 1,933 frames at rest under red and 243 under green, and none moving under red. A light head that
     reads the speed token learns "at rest: red" and never sees a green at the line. Here the at-rest frames of
     every light state but the commonest are all taken (not only those `ds` already holds) and repeated, at
     most `max_repeat` times, until they are as many as the commonest state's at-rest clips in `ds`.

@@ -71,6 +71,20 @@ def test_waypoints_that_slow_down_brake_at_the_deceleration_they_imply():
     assert c.last["brake"] == "slowing down" and accel == pytest.approx(-6.0, abs=0.2)
 
 
+def test_a_plan_that_slows_after_its_first_second_brakes_now():
+    """Trained by L1 on braking it did not see coming, the model puts the slow-down late in its plan (in #2
+    beside a braking truck: 12.3, 11.4, 8.3 m/s per segment); the brake reads the second segment too."""
+    from reasonnet_agent.controller import ControllerConfig
+
+    out = prediction()
+    out["waypoints"] = torch.tensor([[6.0, 0.0], [12.0, 0.0], [15.0, 0.0], [18.0, 0.0]])[None]  # 12, 12, 6, 6 m/s
+    first_only = Controller(CFG, ControllerConfig(brake_segments=1))
+    assert action_to_controls(first_only.step(out, speed=12.0))[0] >= 0.0
+    c = Controller(CFG)
+    accel, _ = action_to_controls(c.step(out, speed=12.0))
+    assert c.last["brake"] == "slowing down" and accel == pytest.approx(-(12.0 - 6.0) / 1.25, abs=0.05)
+
+
 def test_a_launch_from_rest_goes_although_its_first_waypoint_is_centimetres_ahead():
     t = 0.5 * np.arange(1, 5)
     out = prediction()
