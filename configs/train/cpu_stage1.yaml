@@ -29,7 +29,7 @@ weight_decay: 0.07
 grad_clip: 10.0
 frame_stride: 3
 augment: true
-# at rest the expert's data say "red" 9 times in 10 (it leaves as soon as the light is green): as many green
+# at rest the demonstrator's data say "red" 9 times in 10 (it leaves as soon as the light is green): as many green
 # frames at rest as red ones, so that the light head must read the lamp, not the speed
 balance_lights_at_rest: true
 val_every: 8
