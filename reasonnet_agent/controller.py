@@ -226,10 +226,10 @@ class Controller:
         self.creep_left_s = max(self.creep_left_s - dt, 0.0) if not requests else 0.0
         if self.creep_left_s > 0.0:
             desired = max(desired, cfg.creep_speed)
-        # the mean speeds of the plan's segments (waypoint k -> k + 1 is driven (k + 1.5) FUTURE_DT from now);
-        # the first is `desired`, and a creep looks at no other
-        segments = np.hypot(*np.diff(waypoints, axis=0).T)[: 1 if self.creep_left_s > 0.0 else cfg.brake_segments] / FUTURE_DT
-        segments[0] = desired
+        # the mean speeds of the plan's segments (waypoint k -> k + 1 is driven (k + 1.5) FUTURE_DT from now):
+        # `desired`, then the later ones, which a creep does not look at
+        later = np.hypot(*np.diff(waypoints[1:], axis=0).T) / FUTURE_DT
+        segments = np.concatenate([[desired], later[: 0 if self.creep_left_s > 0.0 else cfg.brake_segments - 1]])
         slow = (segments < cfg.brake_speed) | (speed > cfg.brake_ratio * segments)
         if slow.any():
             # brake at the deceleration the waypoints imply (a fixed gentle rate let the ego run into hazards
