@@ -40,6 +40,9 @@ Y_RANGE = (-25.0, 25.0)
 BEV_CHANNELS = 8
 FUTURE_STEPS = 4  # T_f
 FUTURE_DT = 0.5  # seconds between future steps
+# m: a BEV label centre whose box length (channel 3) is below this is a pedestrian's (0.5 m; cars are 4 m+);
+# the heat map is class-agnostic, and losses and metrics that treat pedestrians apart read the class this way
+PEDESTRIAN_MAX_LENGTH = 1.5
 PEDESTRIAN_SCALE = 2.0  # paper appendix: box scale factor for pedestrians (and bicycles) in the heat map
 MIN_OVERLAP = 0.1  # CenterPoint's Gaussian-radius parameter
 MIN_RADIUS = 0.5  # cells (CenterPoint's 2-cell minimum would erase the pedestrian scaling at 1 m cells)

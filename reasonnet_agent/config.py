@@ -71,6 +71,8 @@ class ReasonNetConfig:
     weight_sign: float = 0.2
     weight_waypoints: float = 0.4
     weight_bev: float = 0.4
+    # a pedestrian centre's weight in the BEV focal loss, against a vehicle's 1 (1: the paper's single map)
+    bev_pedestrian_weight: float = 1.0
     weight_occupancy: float = 0.2
     weight_consistency: float = 0.05
     use_consistency_loss: bool = True

@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from dos_envs.contract import EGO_LENGTH, EGO_WIDTH
+from dos_envs.labels import PEDESTRIAN_MAX_LENGTH
 
 from .bev_grid import ego_to_sample_grid
 from .config import ReasonNetConfig
@@ -41,26 +42,36 @@ PEAK = 0.99  # heat-map cells at least this hot are object centres (CenterPoint'
 
 
 def focal_loss(prob: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, beta: float = 4.0, positive: float = PEAK,
-               valid: torch.Tensor | None = None) -> torch.Tensor:
+               valid: torch.Tensor | None = None, positive_weight: torch.Tensor | None = None) -> torch.Tensor:
     """Penalty-reduced focal loss of CenterNet/CenterPoint on (..., H, W) maps, each map normalised by its
     own number of positives, averaged over maps (maps where `valid` (...) is False count as zero).
 
     Cells with target >= `positive` are positives; negatives are down-weighted by (1 - target)^beta
-    near a Gaussian peak. beta = 0 with a binary target is the plain binary focal loss.
+    near a Gaussian peak. beta = 0 with a binary target is the plain binary focal loss. `positive_weight`
+    (..., H, W) scales each positive's term (the normaliser stays the count of positives).
     """
     p = prob.clamp(EPS, 1 - EPS)
     pos = target >= positive
     pos_term = (1 - p).pow(alpha) * p.log() * pos
+    if positive_weight is not None:
+        pos_term = pos_term * positive_weight
     neg_term = (1 - target).pow(beta) * p.pow(alpha) * (1 - p).log() * ~pos
     per_map = -(pos_term + neg_term).sum((-2, -1)) / pos.sum((-2, -1)).clamp(min=1)
     return (per_map if valid is None else per_map * valid).mean()
 
 
-def bev_map_loss(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+def bev_map_loss(pred: torch.Tensor, target: torch.Tensor, pedestrian_weight: float = 1.0) -> torch.Tensor:
     """pred, target: (..., 8, H, W). Focal loss on the heat map + L1 on the 7 box channels at centres
-    (offset, extent, heading sin/cos, speed): the mean error per channel at each frame's centres."""
-    heat = focal_loss(pred[..., 0, :, :], target[..., 0, :, :])
+    (offset, extent, heading sin/cos, speed): the mean error per channel at each frame's centres.
+    A pedestrian's centre (its label's box length below PEDESTRIAN_MAX_LENGTH) weighs `pedestrian_weight`
+    times a vehicle's in the focal loss: the map is class-agnostic, where CenterPoint gives each class group
+    its own head and normaliser."""
     centres = target[..., :1, :, :] >= PEAK
+    weight = None
+    if pedestrian_weight != 1.0:
+        pedestrian = centres[..., 0, :, :] & (target[..., 3, :, :] < PEDESTRIAN_MAX_LENGTH)
+        weight = 1.0 + (pedestrian_weight - 1.0) * pedestrian.float()
+    heat = focal_loss(pred[..., 0, :, :], target[..., 0, :, :], positive_weight=weight)
     box_error = ((pred[..., 1:, :, :] - target[..., 1:, :, :]).abs() * centres).sum((-3, -2, -1))
     return heat + (box_error / (centres.sum((-3, -2, -1)) * (target.shape[-3] - 1)).clamp(min=1)).mean()
 
@@ -149,7 +160,7 @@ def reasonnet_loss(outputs: dict[str, torch.Tensor], targets: Targets, cfg: Reas
     valid = targets.future_valid.float()
     terms = {
         "waypoints": waypoint_loss(outputs["waypoints"], targets.waypoints, targets.waypoint_valid.float()),
-        "bev": bev_map_loss(outputs["bev_map"], targets.bev_map),
+        "bev": bev_map_loss(outputs["bev_map"], targets.bev_map, cfg.bev_pedestrian_weight),
         "sign": sign_loss(outputs["light_logits"], outputs["stop_logit"], targets.light_state, targets.stop_sign),
     }
     weights = {"waypoints": cfg.weight_waypoints, "bev": cfg.weight_bev, "sign": cfg.weight_sign}

@@ -8,17 +8,25 @@
   AP is computed from 1000-bin score histograms, so memory does not grow with the data;
 - BEV detection AP: predicted heat-map peaks (3 x 3 max-pool, score >= 0.05), matched in score order to
   the nearest unmatched true object centre within MATCH_RADIUS cells;
+- BEV detection recall of pedestrians and of vehicles: the share of true centres (hidden actors included: the
+  label has every object) with a predicted peak of score >= RECALL_SCORE (the controller's default
+  `bev_threshold`) within MATCH_RADIUS cells. The heat map is class-agnostic, so the AP above is dominated by
+  the far more numerous vehicles; a true centre is a pedestrian when its label's box length is below
+  PEDESTRIAN_MAX_LENGTH (pedestrians are 0.5 m, cars 4 m+);
 - light-state accuracy (4 classes) and stop-sign accuracy.
 """
 from __future__ import annotations
 
 import torch
 
+from dos_envs.labels import PEDESTRIAN_MAX_LENGTH
+
 from .losses import PEAK, Targets
 
 BINS = 1000
 MATCH_RADIUS = 2.0  # cells (= metres on the 1 m grid)
 PEAK_SCORE = 0.05
+RECALL_SCORE = 0.5
 GROUPS = ("all", "visible", "occluded")
 
 
@@ -60,6 +68,7 @@ class Evaluation:
         self.det_scores: list[torch.Tensor] = []
         self.det_tp: list[torch.Tensor] = []
         self.det_positives = 0
+        self.recall = {kind: [0, 0] for kind in ("pedestrian", "vehicle")}  # [found, total] true centres
 
     @torch.no_grad()
     def update(self, outputs: dict[str, torch.Tensor], targets: Targets) -> None:
@@ -74,7 +83,7 @@ class Evaluation:
         self.sums["light_ok"] += int((flat(outputs["light_logits"]).argmax(-1) == flat(targets.light_state)).sum())
         self.sums["stop_ok"] += int(((flat(outputs["stop_logit"]) > 0).long() == flat(targets.stop_sign)).sum())
         self.sums["frames"] += int(targets.light_state.numel())
-        self._detection(flat(outputs["bev_map"])[:, 0], flat(targets.bev_map)[:, 0])
+        self._detection(flat(outputs["bev_map"])[:, 0], flat(targets.bev_map))
         if "occupancy" in outputs:
             self._occupancy(flat(outputs["occupancy"]), flat(targets.occupancy), flat(targets.future_valid),
                             None if targets.occupancy_hidden is None else flat(targets.occupancy_hidden))
@@ -95,22 +104,30 @@ class Evaluation:
                 a = above[:, k]
                 self.iou[g][k] += torch.stack([(a & p).sum(), (a & n).sum(), (~a & p).sum()])
 
-    def _detection(self, heat: torch.Tensor, target_heat: torch.Tensor) -> None:
+    def _detection(self, heat: torch.Tensor, target: torch.Tensor) -> None:
+        """heat (N, H, W) predicted probability; target (N, 8, H, W) the BEV label."""
         peaks = heat_peaks(heat)
         for i in range(heat.shape[0]):
             pred = peaks[i].nonzero().float()
-            truth = (target_heat[i] >= PEAK).nonzero().float()
+            centres = target[i, 0] >= PEAK
+            truth = centres.nonzero().float()
+            pedestrian = target[i, 3][centres] < PEDESTRIAN_MAX_LENGTH  # (len(truth),)
             scores = heat[i][peaks[i]]
             self.det_positives += len(truth)
             tp = torch.zeros(len(pred), dtype=torch.bool)
+            found = torch.zeros(len(truth), dtype=torch.bool)
             if len(truth) and len(pred):
-                dist = torch.cdist(pred, truth)
+                dist = torch.cdist(pred, truth)  # (peaks, truths)
+                found = ((dist <= MATCH_RADIUS) & (scores[:, None] >= RECALL_SCORE)).any(0)
                 taken = torch.zeros(len(truth), dtype=torch.bool)
                 for j in scores.argsort(descending=True).tolist():
                     d = dist[j].masked_fill(taken, float("inf"))
                     best = int(d.argmin())
                     if d[best] <= MATCH_RADIUS:
                         taken[best] = tp[j] = True
+            for kind, mask in (("pedestrian", pedestrian), ("vehicle", ~pedestrian)):
+                self.recall[kind][0] += int(found[mask].sum())
+                self.recall[kind][1] += int(mask.sum())
             self.det_scores.append(scores)
             self.det_tp.append(tp)
 
@@ -124,6 +141,9 @@ class Evaluation:
         out["bev_detection_ap"] = ranked_ap(torch.cat(self.det_scores) if self.det_scores else torch.zeros(0),
                                             torch.cat(self.det_tp) if self.det_tp else torch.zeros(0, dtype=torch.bool),
                                             self.det_positives)
+        for kind, (found, total) in self.recall.items():
+            if total:
+                out[f"bev_recall_{kind}"] = found / total
         for g in GROUPS:
             if not self.occ[g].any():
                 continue

@@ -442,8 +442,8 @@ def plot(run_dir: str) -> Path:
     series = lambda key: [(int(r["step"]), float(r[key])) for r in rows if r.get(key) not in (None, "")]  # noqa: E731
     losses = [k for k in rows[0] if k.startswith("loss")] if rows else []
     keys = list(dict.fromkeys(k for r in rows for k in r))
-    panels = [("validation: signs, BEV, occupancy AP (visible actors)",
-               lambda k: k in ("val_light_accuracy", "val_bev_detection_ap") or k.startswith("val_occupancy_ap_visible")),
+    panels = [("validation: signs, BEV AP and recall, occupancy AP (visible actors)",
+               lambda k: k in ("val_light_accuracy", "val_bev_detection_ap") or k.startswith(("val_bev_recall", "val_occupancy_ap_visible"))),
               ("validation: occupancy AP (occluded actors)", lambda k: k.startswith("val_occupancy_ap_occluded")),
               ("validation: waypoint ADE / FDE (m)", lambda k: k in ("val_waypoint_ade_m", "val_waypoint_fde_m"))]
     fig, axes = plt.subplots(1, 4, figsize=(20, 4.5))

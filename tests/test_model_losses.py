@@ -65,6 +65,19 @@ def test_bev_regression_counts_only_object_centres():
     assert (bev_map_loss(pred, target) - base).item() == pytest.approx(2.0)
 
 
+def test_a_pedestrian_centre_weighs_pedestrian_weight_times_a_vehicle_centre_in_the_bev_loss():
+    target = torch.zeros(1, 8, 6, 6)
+    target[0, 0, 1, 1] = target[0, 0, 4, 4] = 1.0
+    target[0, 3, 1, 1], target[0, 3, 4, 4] = 4.5, 0.5  # box lengths: a car at (1, 1), a pedestrian at (4, 4)
+    pred = torch.full((1, 8, 6, 6), 1e-3)
+    pred[0, 1:] = target[0, 1:]  # exact boxes: only the heat term differs
+    missed_car, missed_pedestrian = pred.clone(), pred.clone()
+    missed_car[0, 0, 4, 4] = missed_pedestrian[0, 0, 1, 1] = 1 - 1e-3  # the other centre found
+    for weight in (1.0, 10.0):
+        car, pedestrian = bev_map_loss(missed_car, target, weight), bev_map_loss(missed_pedestrian, target, weight)
+        assert pedestrian.item() == pytest.approx(weight * car.item(), rel=1e-3)
+
+
 def test_total_loss_weights_and_switches():
     torch.manual_seed(0)
     lead = (2, 3)

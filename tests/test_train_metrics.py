@@ -49,3 +49,17 @@ def test_a_peak_three_cells_off_is_a_miss_and_masked_waypoints_do_not_count():
     ev.update(outputs_from(targets, heat=heat, waypoints=wrong)[0], targets)
     m = ev.summary()
     assert m["bev_detection_ap"] == 0 and m["waypoint_ade_m"] == 0  # no frame with a clean horizon
+
+
+def test_recall_is_split_into_pedestrians_and_vehicles_by_the_labelled_box_length():
+    targets = synthetic_labels(CFG, (1, 1), objects=2)
+    centres = (targets.bev_map[0, 0, 0] >= 0.99).nonzero()
+    assert len(centres) == 2
+    (pr, pc), (vr, vc) = centres.tolist()
+    targets.bev_map[0, 0, 3, pr, pc], targets.bev_map[0, 0, 3, vr, vc] = 0.5, 4.5  # a pedestrian, a car
+    heat = targets.bev_map[..., 0, :, :].clone()
+    heat[0, 0, max(pr - 3, 0):pr + 4, max(pc - 3, 0):pc + 4] *= 0.4  # the pedestrian's blob below RECALL_SCORE
+    ev = Evaluation(CFG.future_steps)
+    ev.update(outputs_from(targets, heat=heat)[0], targets)
+    m = ev.summary()
+    assert m["bev_recall_pedestrian"] == 0 and m["bev_recall_vehicle"] == 1

@@ -38,7 +38,7 @@ MEASUREMENTS = ("target_point",)  # what a forward from cached perception featur
 
 class ReasonNet(nn.Module):
     """The full model. Outputs per frame:
-    waypoints (B, T_f, 2); bev_map (B, 7, H, W), channel 0 a probability; light_logits (B, 4);
+    waypoints (B, T_f, 2); bev_map (B, 8, H, W), channel 0 a probability; light_logits (B, 4);
     stop_logit (B,); occupancy (B, T_f, H, W) in [0, 1] (stage 2 with global reasoning only).
     """
 
