@@ -24,7 +24,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 
 from dos_envs.sensors.config import resolve_config  # noqa: E402
 from reasonnet_agent import ReasonNet, get_config, reasonnet_loss  # noqa: E402
-from reasonnet_agent.model.perception import PerceptionFeatures  # noqa: E402
 from reasonnet_agent.synthetic import synthetic_labels, synthetic_observation  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -67,7 +66,7 @@ def stage2_fps(name: str, batch: int, loss_frames: int, iters: int, cached: bool
         with torch.no_grad():
             flat = {k: v.flatten(0, 1) for k, v in model.prepare(obs, leading_dims=2).items()}
             feats = model.perception(flat)
-        feats = PerceptionFeatures(**{k: v.clone() for k, v in vars(feats).items()})
+        feats = feats.map(torch.clone)
         run = lambda: model(obs, burn_in=cfg.burn_in, features=feats)  # noqa: E731
     else:
         run = lambda: model(obs, burn_in=cfg.burn_in)  # noqa: E731

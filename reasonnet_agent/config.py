@@ -46,6 +46,10 @@ class ReasonNetConfig:
     # --- perception: 3D backbone (PointPillars) ---
     pillar_size: float = 0.25  # metres
     pillar_channels: int = 64
+    # Channels of a LiDAR map on the BEV grid itself (H x W cells) that the BEV-map heads read beside the
+    # feature grid (0: none, the paper, whose feature grid is the BEV grid). A departure for feature_stride > 1:
+    # a 0.5 m pedestrian is then one sub-cell of a 5 m feature cell, and the cpu model found 2.7 % of them.
+    lidar_detail_channels: int = 0
     # --- perception: BEV decoder and heads ---
     bev_decoder_layers: int = 3  # K_bev
     future_steps: int = 4  # T_f (0.5 s apart)

@@ -12,6 +12,7 @@ episode-blocked sampler, image augmentation and the stage-2 perception-feature c
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -34,7 +35,7 @@ from .losses import Targets
 from .model.perception import PerceptionFeatures
 
 SENSOR_KEYS = (*CAMERA_NAMES, "lidar", "lidar_mask")
-FEATURE_FIELDS = ("lidar", "bev", "sign", "waypoints")  # PerceptionFeatures
+FEATURE_FIELDS = tuple(f.name for f in dataclasses.fields(PerceptionFeatures))  # a cache holds those the model has
 
 
 class DatasetError(ValueError):
@@ -243,7 +244,8 @@ def build_feature_cache(model: torch.nn.Module, root: str | os.PathLike, sensors
             flat = {k: v.flatten(0, 1) for k, v in model.prepare(obs, leading_dims=2).items()}
             feats = model.perception(flat)
             for j, episode in enumerate(batch["episode"].tolist()):
-                pending.setdefault(episode, []).append({f: getattr(feats, f)[j].numpy() for f in FEATURE_FIELDS})
+                pending.setdefault(episode, []).append({f: getattr(feats, f)[j].numpy() for f in FEATURE_FIELDS
+                                                        if getattr(feats, f) is not None})
                 if len(pending[episode]) == ds.entries[episode]["frames"]:
                     _write_episode(cache_dir / ds.entries[episode]["name"], pending.pop(episode))
             bar.update(len(batch["episode"]))
@@ -252,7 +254,7 @@ def build_feature_cache(model: torch.nn.Module, root: str | os.PathLike, sensors
 def _write_episode(folder: Path, frames: list[dict[str, np.ndarray]]) -> None:
     tmp = folder.with_name(folder.name + f".{os.getpid()}.tmp")
     tmp.mkdir(parents=True, exist_ok=True)
-    for f in FEATURE_FIELDS:
+    for f in frames[0]:
         np.save(tmp / f"{f}.npy", np.stack([fr[f] for fr in frames]))
     os.replace(tmp, folder)
 
@@ -274,7 +276,8 @@ class FeatureClips(Dataset):
     def features(self, episode: int) -> dict[str, np.ndarray]:
         if episode not in self._arrays:
             folder = self.cache_dir / self.clips.entries[episode]["name"]
-            self._arrays[episode] = {f: np.load(folder / f"{f}.npy", mmap_mode="r") for f in FEATURE_FIELDS}
+            self._arrays[episode] = {f: np.load(folder / f"{f}.npy", mmap_mode="r") for f in FEATURE_FIELDS
+                                     if (folder / f"{f}.npy").is_file()}
         return self._arrays[episode]
 
     def __getitem__(self, i: int) -> dict[str, Any]:
@@ -292,4 +295,4 @@ def batch_features(batch: Mapping[str, Any]) -> PerceptionFeatures | None:
     """The cached features of a FeatureClips batch, leading (B, T) flattened to B*T as the model wants."""
     if "features_bev" not in batch:
         return None
-    return PerceptionFeatures(**{f: batch[f"features_{f}"].flatten(0, 1) for f in FEATURE_FIELDS})
+    return PerceptionFeatures(**{f: batch[f"features_{f}"].flatten(0, 1) for f in FEATURE_FIELDS if f"features_{f}" in batch})

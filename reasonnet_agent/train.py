@@ -280,7 +280,7 @@ class Run:
             obs = augment_images(obs, torch.Generator().manual_seed(self.tc.seed * 1_000_003 + self.step))
         feats = batch_features(batch)
         if feats is not None:
-            feats = type(feats)(**{f.name: getattr(feats, f.name).to(self.device) for f in dataclasses.fields(feats)})
+            feats = feats.map(lambda x: x.to(self.device))
         return net(obs, burn_in=self.burn_in, features=feats), targets.to(self.device)
 
     def train_step(self, batch: dict[str, Any]) -> dict[str, float]:

@@ -1,5 +1,6 @@
 """ReasonNet output shapes for every config, config registry behaviour, input handling."""
 
+import numpy as np
 import pytest
 import torch
 
@@ -88,22 +89,46 @@ def test_paper_config_matches_the_appendix():
 
 
 def test_lidar_points_land_in_the_documented_cell():
-    """A single point lights exactly the pillar the bev_grid convention names (row = x, col = y)."""
-    cfg = get_config("tiny")
+    """A single point lights exactly the pillar the bev_grid convention names (row = x, col = y), and, with a
+    detail map, exactly the BEV-grid cell the labels name for it (dos_envs.labels.grid_index)."""
+    from dos_envs.labels import grid_index
+
+    cfg = get_config("tiny", lidar_detail_channels=4)
     pillars = ReasonNet(cfg).perception.lidar_backbone.eval()
-    seen = []
     pillars.downsample = torch.nn.Identity()  # look at the raw pillar canvas
+    pillars.detail = torch.nn.Identity()  # and at the raw 1 m canvas
     with torch.no_grad():  # every point feature becomes 1 after FC + BN + ReLU
         pillars.pointnet[0].weight.zero_()
         pillars.pointnet[1].bias.fill_(1.0)
-    for x, y in [(-19.9, -24.9), (29.9, 24.9), (0.1, 0.1)]:
+    points = [(-19.9, -24.9), (29.9, 24.9), (0.1, 0.1), (7.6, -3.2)]
+    seen, detail_seen = [], []
+    for x, y in points:
         pts = torch.tensor([[[x, y, 0.5, 1.0]]])
         with torch.no_grad():
-            canvas = pillars(pts, torch.ones(1, 1))
-        nonzero = canvas.abs().sum(1)[0].nonzero().tolist()
-        seen.append(nonzero)
+            canvas, detail = pillars(pts, torch.ones(1, 1))
+        seen.append(canvas.abs().sum(1)[0].nonzero().tolist())
+        detail_seen.append(detail.abs().sum(1)[0].nonzero().tolist())
     g = round(50 / cfg.pillar_size)
-    assert seen == [[[0, 0]], [[g - 1, g - 1]], [[16, 20]]]  # (0.1 + 20) / 1.25 = 16, (0.1 + 25) / 1.25 = 20
+    # (0.1 + 20) / 1.25 = 16, (0.1 + 25) / 1.25 = 20; (7.6 + 20) / 1.25 = 22, (-3.2 + 25) / 1.25 = 17
+    assert seen == [[[0, 0]], [[g - 1, g - 1]], [[16, 20]], [[22, 17]]]
+    assert detail_seen == [[grid_index(np.array(p)).tolist()] for p in points]
+    assert detail.shape == (1, cfg.pillar_channels, cfg.bev_h, cfg.bev_w)
+
+
+def test_the_lidar_detail_map_reaches_the_bev_map_only_near_its_points():
+    """The detail map's convolutions are local: one point moves the head's BEV map, for the same feature-grid
+    input, only within their reach of its cell (two 3 x 3 convolutions in the backbone, one in the head)."""
+    cfg = get_config("tiny", lidar_detail_channels=4)
+    model = ReasonNet(cfg, stage=1).eval()
+    pillars, head = model.perception.lidar_backbone, model.stage1_bev_head
+    point = torch.tensor([[[7.6, -3.2, 0.5, 1.0]]])
+    with torch.no_grad():
+        grids = [pillars(point, torch.full((1, 1), m)) for m in (0.0, 1.0)]  # no point (masked out), the point
+        coarse = torch.zeros(1, cfg.dim, cfg.grid_h, cfg.grid_w)  # the same feature-grid input for both
+        maps = [head(coarse, detail) for _, detail in grids]
+    changed = (maps[1] - maps[0]).abs().sum(1)[0].nonzero()
+    row, col = 27, 21  # floor(7.6 + 20), floor(-3.2 + 25)
+    assert len(changed) and (changed - torch.tensor([row, col])).abs().max() <= 3
 
 
 def test_a_shape_the_model_does_not_expect_is_an_error_naming_key_and_shapes():

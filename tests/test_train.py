@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 import yaml
@@ -140,6 +141,23 @@ def test_stage2_checkpoint_rebuilds_the_model_and_names_a_sensor_mismatch(root, 
     assert columns["run/model.pt"]["waypoint_ade_m"] == pytest.approx(val["waypoint_ade_m"])
     main(["plot", "--run", str(tmp_path / "run")])
     assert (tmp_path / "run" / "curves.png").stat().st_size > 10_000
+
+
+def test_a_lidar_detail_map_is_cached_for_stage_2_and_gives_the_losses_of_an_uncached_run(root, tmp_path):
+    for run in ("s1", "cached_True", "cached_False"):
+        (tmp_path / run).mkdir()
+    main(["--config", str(config_file(tmp_path / "s1", root, max_steps=0, epochs=1)), "model_overrides.lidar_detail_channels=3"])
+    init = str(tmp_path / "s1" / "run" / "model.pt")
+    runs = {}
+    for cached in (True, False):
+        tmp = tmp_path / f"cached_{cached}"
+        main(["--config", str(config_file(tmp, root, stage=2, init=init, epochs=1, cache_features=cached))])
+        runs[cached] = losses(tmp / "run")
+    assert runs[True] and runs[True] == pytest.approx(runs[False], rel=1e-4)
+    model, _ = load_model(tmp_path / "cached_True" / "run" / "model.pt")
+    assert model.cfg.lidar_detail_channels == 3  # stage 2 keeps stage 1's perception config
+    details = [np.load(f) for f in (root / "feature_cache").glob("*/*/detail.npy")]
+    assert details and all(d.shape[1:] == (3, model.cfg.bev_h, model.cfg.bev_w) for d in details)
 
 
 def test_resume_after_sigkill_gives_the_same_losses(root, stage1, tmp_path):

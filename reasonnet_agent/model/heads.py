@@ -36,13 +36,18 @@ class GridHead(nn.Module):
 
 
 class BEVMapHead(GridHead):
-    """One-stage CenterPoint head: (B, C, h, w) -> (B, 8, H, W) with channel 0 an object probability."""
+    """One-stage CenterPoint head: (B, C, h, w) -> (B, 8, H, W) with channel 0 an object probability. With a
+    LiDAR detail map (B, C_d, H, W) its convolution is added to the pixel-shuffled maps (before the sigmoid)."""
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__(cfg.dim, BEV_CHANNELS, cfg.feature_stride, prior_channels=1)
+        c_d = cfg.lidar_detail_channels
+        self.detail = nn.Sequential(nn.Conv2d(c_d, c_d, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(c_d, BEV_CHANNELS, 1)) if c_d else None
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
+    def forward(self, x: torch.Tensor, detail: torch.Tensor | None = None) -> torch.Tensor:
         raw = super().forward(x)
+        if self.detail is not None:
+            raw = raw + self.detail(detail)
         return torch.cat([torch.sigmoid(raw[:, :1]), raw[:, 1:]], dim=1)
 
 

@@ -7,7 +7,8 @@ Takes the raw observation dict of design §4 (batched) and returns BEV features 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, fields
 
 import torch
 from torch import nn
@@ -75,6 +76,8 @@ class PointPillars(nn.Module):
 
     Points in x in [-H_b, H - H_b), y in [-W/2, W/2) are binned into pillar_size pillars, the pillar
     features are scattered to a BEV canvas and downsampled by stride-2 convs to dim x grid_h x grid_w.
+    With `lidar_detail_channels` the same point features are also max-pooled into the BEV grid's own cells
+    and convolved to a (lidar_detail_channels, H, W) detail map.
     """
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
@@ -93,9 +96,13 @@ class PointPillars(nn.Module):
             c = cfg.dim
         layers.append(conv_bn_relu(c, cfg.dim))
         self.downsample = nn.Sequential(*layers)
+        self.bev_h, self.bev_w, self.cell = cfg.bev_h, cfg.bev_w, cfg.bev_resolution
+        c_d = cfg.lidar_detail_channels
+        self.detail = nn.Sequential(conv_bn_relu(cfg.pillar_channels, c_d), conv_bn_relu(c_d, c_d)) if c_d else None
 
-    def forward(self, points: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        """points: (B, P, 4) ego-frame (x, y, z, intensity); mask: (B, P) -> (B, dim, grid_h, grid_w)."""
+    def forward(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """points: (B, P, 4) ego-frame (x, y, z, intensity); mask: (B, P) -> features (B, dim, grid_h, grid_w) and
+        the detail map (B, lidar_detail_channels, H, W), None without one."""
         b, p, _ = points.shape
         row, col = ego_to_cell(points[..., 0], points[..., 1], self.back, self.width_m, self.pillar)
         keep = (mask > 0) & (row >= 0) & (row < self.gx) & (col >= 0) & (col < self.gy)
@@ -109,11 +116,21 @@ class PointPillars(nn.Module):
         cx, cy = cell_centre(row, col, self.back, self.width_m, self.pillar)
         feats = torch.cat([pts, pts[:, :3] - mean[pillar], (pts[:, 0] - cx)[:, None], (pts[:, 1] - cy)[:, None]], dim=1)
         feats = self.pointnet(feats)  # (N, C_p), >= 0 after the ReLU, so a zero canvas is a valid max identity
+        grid = self.downsample(_max_canvas(feats, pillar, b, self.gx, self.gy))
+        if self.detail is None:
+            return grid, None
+        # the kept points all lie inside the BEV extent, which the BEV grid's cells tile too
+        r, c = ego_to_cell(pts[:, 0], pts[:, 1], self.back, self.width_m, self.cell)
+        r, c = r.clamp(0, self.bev_h - 1), c.clamp(0, self.bev_w - 1)
+        cells = (batch_idx[keep] * self.bev_h + r) * self.bev_w + c
+        return grid, self.detail(_max_canvas(feats, cells, b, self.bev_h, self.bev_w))
 
-        canvas = feats.new_zeros(n_pillars, feats.shape[1])
-        canvas = canvas.scatter_reduce(0, pillar[:, None].expand_as(feats), feats, "amax")
-        canvas = canvas.view(b, self.gx, self.gy, -1).permute(0, 3, 1, 2)
-        return self.downsample(canvas)
+
+def _max_canvas(feats: torch.Tensor, index: torch.Tensor, b: int, rows: int, cols: int) -> torch.Tensor:
+    """Point features (N, C) max-pooled into the cells `index` (N,) of b (rows, cols) canvases -> (b, C, rows, cols)."""
+    canvas = feats.new_zeros(b * rows * cols, feats.shape[1])
+    canvas = canvas.scatter_reduce(0, index[:, None].expand_as(feats), feats, "amax")
+    return canvas.view(b, rows, cols, -1).permute(0, 3, 1, 2)
 
 
 @dataclass
@@ -122,6 +139,12 @@ class PerceptionFeatures:
     bev: torch.Tensor  # (B, C, h, w) BEV decoder output (the current-frame value of the temporal module)
     sign: torch.Tensor  # (B, C) traffic-sign query output
     waypoints: torch.Tensor  # (B, T_f, C) waypoint query outputs
+    detail: torch.Tensor | None = None  # (B, C_d, H, W) LiDAR detail map (cfg.lidar_detail_channels > 0 only)
+
+    def map(self, fn: Callable[[torch.Tensor], torch.Tensor]) -> "PerceptionFeatures":
+        """The same features with `fn` applied to every tensor (a missing detail map stays missing)."""
+        return PerceptionFeatures(**{f.name: None if getattr(self, f.name) is None else fn(getattr(self, f.name))
+                                     for f in fields(self)})
 
 
 def images_to_tensor(image: torch.Tensor, mean: torch.Tensor, std: torch.Tensor) -> torch.Tensor:
@@ -172,7 +195,7 @@ class Perception(nn.Module):
         measurement = self.measurement_embed(torch.cat([obs["speed"].view(-1, 1).float(), command], dim=1))
         memory = self.encoder(torch.cat([self.image_tokens(obs), measurement[:, None]], dim=1))
 
-        lidar = self.lidar_backbone(obs["lidar"].float(), obs["lidar_mask"])  # (B, C, h, w)
+        lidar, detail = self.lidar_backbone(obs["lidar"].float(), obs["lidar_mask"])  # (B, C, h, w), (B, C_d, H, W)
         b, c, h, w = lidar.shape
         bev_queries = lidar.flatten(2).transpose(1, 2) + grid_encoding(h, w, c, lidar.device)
         queries = torch.cat(
@@ -185,4 +208,5 @@ class Perception(nn.Module):
             bev=out[:, :n].transpose(1, 2).reshape(b, c, h, w),
             sign=out[:, n],
             waypoints=out[:, n + 1 :],
+            detail=detail,
         )

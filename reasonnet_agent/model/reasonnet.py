@@ -11,7 +11,6 @@ of stage 2 have parameters to act on).
 
 from __future__ import annotations
 
-from dataclasses import fields
 from typing import Any
 
 import torch
@@ -100,7 +99,7 @@ class ReasonNet(nn.Module):
         light, stop = self.stage1_sign_head(feats.sign)
         return {
             "waypoints": self.waypoint_decoder(feats.waypoints, target_point),
-            "bev_map": self.stage1_bev_head(feats.bev),
+            "bev_map": self.stage1_bev_head(feats.bev, feats.detail),
             "light_logits": light,
             "stop_logit": stop,
         }
@@ -199,4 +198,4 @@ def _is_embedding(name: str) -> bool:
 
 def _frame(feats: PerceptionFeatures, b: int, t: int) -> PerceptionFeatures:
     """Frame t of clip features flattened as (B*T, ...)."""
-    return PerceptionFeatures(**{f.name: getattr(feats, f.name).unflatten(0, (b, -1))[:, t] for f in fields(feats)})
+    return feats.map(lambda x: x.unflatten(0, (b, -1))[:, t])

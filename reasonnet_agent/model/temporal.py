@@ -191,7 +191,7 @@ class TemporalReasoning(nn.Module):
         seq = torch.cat(steps, dim=1)  # (B, F + 1, N, C), oldest first, current frame last
         _, hidden = self.fuse(seq.permute(0, 2, 1, 3).reshape(b * h * w, -1, c))
         m_fused = hidden[-1].view(b, h, w, c).permute(0, 3, 1, 2)
-        m_p = self.bev_head(m_fused)
+        m_p = self.bev_head(m_fused, feats.detail)
         if write and self.remembers:
             s = self.cfg.feature_stride
             objectness = cell_objectness(m_p, s)
