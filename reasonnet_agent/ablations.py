@@ -21,10 +21,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import torch
+
 import dos_envs
 from dos_envs.benchmark.runner import RunSpec, run_benchmark
 from dos_envs.benchmark.summary import Summary
 from dos_envs.common.cli import option, parse_args
+
+from .checkpoint import read_checkpoint
+from .train import load_train_config
 
 
 @dataclass(frozen=True)
@@ -86,12 +91,23 @@ def train_command(args: Args, variant: Variant, run_dir: Path) -> list[str]:
     return [*launcher, "--config", args.config, f"out={run_dir}", *overrides, *resume]
 
 
+def check_perception(model: Path, init: str) -> None:
+    """A trained variant must stand on the config's stage-1 perception, which stage 2 freezes: one trained on
+    another stage 1 (an earlier recipe's) would enter the table as if it were comparable."""
+    trained, stage1 = (read_checkpoint(path)["model"] for path in (model, init))
+    differ = [k for k, v in stage1.items() if k.startswith("perception.") and not torch.equal(trained[k], v)]
+    if differ:
+        raise ValueError(f"{model} was trained on another stage-1 perception than init={init} ({differ[0]} differs): "
+                         f"move {model.parents[1]} aside or choose another --out")
+
+
 def run_variant(args: Args, variant: Variant, index: int, total: int) -> tuple[Summary, dict[str, float]]:
     """Train (unless `model.pt` exists) and benchmark one variant; its summary and validation metrics."""
     root = Path(args.out) / variant.name
     run_dir, model = root / "train", root / "train" / "model.pt"
     tag = f"[{index}/{total}] {variant.name}"
     if model.exists():
+        check_perception(model, load_train_config(args.config, []).init)
         print(f"{tag}: trained ({model})", flush=True)
     else:
         command = train_command(args, variant, run_dir)
@@ -137,8 +153,12 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     names = args.variant_names
     results = {}
-    for i, name in enumerate(names, 1):
-        results[name] = run_variant(args, BY_NAME[name], i, len(names))
+    try:
+        for i, name in enumerate(names, 1):
+            results[name] = run_variant(args, BY_NAME[name], i, len(names))
+    except ValueError as err:
+        print(f"dos-train ablations: error: {err}", file=sys.stderr)
+        return 2
     table = ablation_table(results)
     out = Path(args.out) / "ablations.md"
     out.write_text(table + "\n")

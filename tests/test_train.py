@@ -231,6 +231,15 @@ def test_ablations_train_each_variant_drive_it_and_resume_without_redoing_anythi
     assert "[1/2] full: trained" in again and "training" not in again
     assert (out / "full" / "train" / "model.pt").stat().st_mtime_ns == stamp
     assert (out / "ablations.md").read_text().splitlines() == table
+    # a new stage 1 (here: one perception weight changed) does not meet the variants trained on the old one
+    state = torch.load(stage1, weights_only=False)
+    state["model"]["perception.sign_query"] = state["model"]["perception.sign_query"] + 1.0
+    torch.save(state, tmp_path / "other_stage1.pt")
+    other = config_file(tmp_path, root, stage=2, init=str(tmp_path / "other_stage1.pt"), epochs=1)
+    with pytest.raises(SystemExit) as e:
+        main(["ablations", "--config", str(other), *argv[3:]])
+    assert e.value.code == 2
+    assert "trained on another stage-1 perception" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         main(["ablations", "--config", str(config), "--variants", "full,no-memory"])
     assert e.value.code == 2 and "unknown variant(s) ['no-memory']" in capsys.readouterr().err
