@@ -95,7 +95,8 @@ def check_perception(model: Path, init: str) -> None:
     """A trained variant must stand on the config's stage-1 perception, which stage 2 freezes: one trained on
     another stage 1 (an earlier recipe's) would enter the table as if it were comparable."""
     trained, stage1 = (read_checkpoint(path)["model"] for path in (model, init))
-    differ = [k for k, v in stage1.items() if k.startswith("perception.") and not torch.equal(trained[k], v)]
+    keys = sorted({k for k in (*trained, *stage1) if k.startswith("perception.")})  # another architecture: other keys
+    differ = [k for k in keys if k not in trained or k not in stage1 or not torch.equal(trained[k], stage1[k])]
     if differ:
         raise ValueError(f"{model} was trained on another stage-1 perception than init={init} ({differ[0]} differs): "
                          f"move {model.parents[1]} aside or choose another --out")
