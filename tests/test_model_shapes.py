@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from dos_envs.contract import NUM_LIGHT_STATES
-from dos_envs.labels import BEV_CHANNELS
+from dos_envs.labels import BEV_CHANNELS, grid_index
 from reasonnet_agent import ReasonNet, config_names, get_config
 from reasonnet_agent.synthetic import synthetic_observation
 
@@ -91,8 +91,6 @@ def test_paper_config_matches_the_appendix():
 def test_lidar_points_land_in_the_documented_cell():
     """A single point lights exactly the pillar the bev_grid convention names (row = x, col = y), and, with a
     detail map, exactly the BEV-grid cell the labels name for it (dos_envs.labels.grid_index)."""
-    from dos_envs.labels import grid_index
-
     cfg = get_config("tiny", lidar_detail_channels=4)
     pillars = ReasonNet(cfg).perception.lidar_backbone.eval()
     pillars.downsample = torch.nn.Identity()  # look at the raw pillar canvas
@@ -127,8 +125,8 @@ def test_the_lidar_detail_map_reaches_the_bev_map_only_near_its_points():
         coarse = torch.zeros(1, cfg.dim, cfg.grid_h, cfg.grid_w)  # the same feature-grid input for both
         maps = [head(coarse, detail) for _, detail in grids]
     changed = (maps[1] - maps[0]).abs().sum(1)[0].nonzero()
-    row, col = 27, 21  # floor(7.6 + 20), floor(-3.2 + 25)
-    assert len(changed) and (changed - torch.tensor([row, col])).abs().max() <= 3
+    cell = torch.as_tensor(grid_index(point[0, 0, :2].numpy()))  # (27, 21)
+    assert len(changed) and (changed - cell).abs().max() <= 3
 
 
 def test_a_shape_the_model_does_not_expect_is_an_error_naming_key_and_shapes():
