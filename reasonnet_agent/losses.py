@@ -60,17 +60,21 @@ def focal_loss(prob: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, bet
     return (per_map if valid is None else per_map * valid).mean()
 
 
+def object_centres(target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """target: (..., 8, H, W) BEV label -> (centres, pedestrians), both (..., H, W) bool: the object centres,
+    and those whose label's box length is below PEDESTRIAN_MAX_LENGTH (the map itself is class-agnostic)."""
+    centres = target[..., 0, :, :] >= PEAK
+    return centres, centres & (target[..., 3, :, :] < PEDESTRIAN_MAX_LENGTH)
+
+
 def bev_map_loss(pred: torch.Tensor, target: torch.Tensor, pedestrian_weight: float = 1.0) -> torch.Tensor:
     """pred, target: (..., 8, H, W). Focal loss on the heat map + L1 on the 7 box channels at centres
     (offset, extent, heading sin/cos, speed): the mean error per channel at each frame's centres.
-    A pedestrian's centre (its label's box length below PEDESTRIAN_MAX_LENGTH) weighs `pedestrian_weight`
-    times a vehicle's in the focal loss: the map is class-agnostic, where CenterPoint gives each class group
-    its own head and normaliser."""
-    centres = target[..., :1, :, :] >= PEAK
-    weight = None
-    if pedestrian_weight != 1.0:
-        pedestrian = centres[..., 0, :, :] & (target[..., 3, :, :] < PEDESTRIAN_MAX_LENGTH)
-        weight = 1.0 + (pedestrian_weight - 1.0) * pedestrian.float()
+    A pedestrian's centre (`object_centres`) weighs `pedestrian_weight` times a vehicle's in the focal loss:
+    the map is class-agnostic, where CenterPoint gives each class group its own head and normaliser."""
+    centres, pedestrian = object_centres(target)
+    weight = None if pedestrian_weight == 1.0 else 1.0 + (pedestrian_weight - 1.0) * pedestrian.float()
+    centres = centres[..., None, :, :]  # (..., 1, H, W), broadcast over the box channels
     heat = focal_loss(pred[..., 0, :, :], target[..., 0, :, :], positive_weight=weight)
     box_error = ((pred[..., 1:, :, :] - target[..., 1:, :, :]).abs() * centres).sum((-3, -2, -1))
     return heat + (box_error / (centres.sum((-3, -2, -1)) * (target.shape[-3] - 1)).clamp(min=1)).mean()

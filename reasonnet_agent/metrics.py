@@ -12,16 +12,14 @@
   label has every object) with a predicted peak of score >= RECALL_SCORE (the controller's default
   `bev_threshold`) within MATCH_RADIUS cells. The heat map is class-agnostic, so the AP above is dominated by
   the far more numerous vehicles; a true centre is a pedestrian when its label's box length is below
-  PEDESTRIAN_MAX_LENGTH (pedestrians are 0.5 m, cars 4 m+);
+  PEDESTRIAN_MAX_LENGTH (pedestrians are 0.5 m, cars 4 m+; `losses.object_centres`);
 - light-state accuracy (4 classes) and stop-sign accuracy.
 """
 from __future__ import annotations
 
 import torch
 
-from dos_envs.labels import PEDESTRIAN_MAX_LENGTH
-
-from .losses import PEAK, Targets
+from .losses import Targets, object_centres
 
 BINS = 1000
 MATCH_RADIUS = 2.0  # cells (= metres on the 1 m grid)
@@ -109,9 +107,9 @@ class Evaluation:
         peaks = heat_peaks(heat)
         for i in range(heat.shape[0]):
             pred = peaks[i].nonzero().float()
-            centres = target[i, 0] >= PEAK
+            centres, pedestrians = object_centres(target[i])
             truth = centres.nonzero().float()
-            pedestrian = target[i, 3][centres] < PEDESTRIAN_MAX_LENGTH  # (len(truth),)
+            pedestrian = pedestrians[centres]  # (len(truth),)
             scores = heat[i][peaks[i]]
             self.det_positives += len(truth)
             tp = torch.zeros(len(pred), dtype=torch.bool)
