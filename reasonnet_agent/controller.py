@@ -41,7 +41,6 @@ from .config import ReasonNetConfig
 from .losses import footprint_points
 
 
-
 @dataclass(frozen=True)
 class ControllerConfig:
     aim_distance: float = 4.0  # m along the waypoints (from the ego's front) for the lateral aim point
