@@ -65,6 +65,9 @@ class ReasonNetConfig:
     # --- global reasoning ---
     use_global_reasoning: bool = True
     use_global_sign_feature: bool = True
+    # the plan's waypoint features also read M_fused and the occupancy features in stage 2 (a departure; False:
+    # the paper, whose waypoints come from the perception's single frame; model/heads.py PlanReadout)
+    plan_reads_reasoning: bool = False
     max_objects: int = 64  # object nodes kept (the most probable cells above object_threshold)
     env_pool: int = 5  # environment nodes = M_fused average-pooled by this factor
     gat_layers: int = 2

@@ -13,17 +13,21 @@ def module_of(name):
 
 
 @pytest.mark.parametrize(
-    "stage, trained",
+    "stage, plan_reads_reasoning, trained",
     [
-        (1, {"perception", "stage1_bev_head", "stage1_sign_head", "waypoint_decoder"}),
-        (2, {"temporal", "global_reasoning", "sign_head", "waypoint_decoder"}),
+        (1, False, {"perception", "stage1_bev_head", "stage1_sign_head", "waypoint_decoder"}),
+        (2, False, {"temporal", "global_reasoning", "sign_head", "waypoint_decoder"}),
+        (1, True, {"perception", "stage1_bev_head", "stage1_sign_head", "waypoint_decoder"}),
+        (2, True, {"temporal", "global_reasoning", "plan_readout", "sign_head", "waypoint_decoder"}),
     ],
 )
-def test_gradients_reach_exactly_the_stage_parameters(stage, trained):
+def test_gradients_reach_exactly_the_stage_parameters(stage, plan_reads_reasoning, trained):
     torch.manual_seed(0)
     # object_threshold 0 makes every object node valid so the object-node path is exercised too.
-    cfg = get_config("tiny", object_threshold=0.0)
+    cfg = get_config("tiny", object_threshold=0.0, plan_reads_reasoning=plan_reads_reasoning)
     model = ReasonNet(cfg, stage=stage).train()
+    if model.plan_readout is not None:  # as after some training (at zero its input layers get zero gradients)
+        torch.nn.init.normal_(model.plan_readout.out.weight, std=0.1)
     obs = synthetic_observation((2, 3), front=64, side=32, points=2048)
     loss, _ = reasonnet_loss(model.forward_clip(obs), synthetic_labels(cfg, (2, 3)), cfg)
     loss.backward()
@@ -62,15 +66,45 @@ def test_stage1_backward_at_contract_image_sizes():
     assert model.perception.image_backbone.stem[0].weight.grad.abs().sum() > 0
 
 
+@pytest.mark.parametrize("plan_reads_reasoning", [False, True])
 @pytest.mark.parametrize("variant", list(BY_NAME))
-def test_every_ablation_variant_gives_every_trainable_parameter_a_gradient(variant):
+def test_every_ablation_variant_gives_every_trainable_parameter_a_gradient(variant, plan_reads_reasoning):
     """Data-parallel training (DDP) refuses parameters that get no gradient: each variant of `dos-train ablations`
     must build only what it uses."""
     torch.manual_seed(0)
-    cfg = get_config("tiny", object_threshold=0.0, **BY_NAME[variant].overrides)
+    cfg = get_config("tiny", object_threshold=0.0, plan_reads_reasoning=plan_reads_reasoning, **BY_NAME[variant].overrides)
     model = ReasonNet(cfg, stage=2).train()
     obs = synthetic_observation((2, 4), front=64, side=32, points=2048)
     loss, _ = reasonnet_loss(model.forward_clip(obs), synthetic_labels(cfg, (2, 4)), cfg)
     loss.backward()
     missing = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
     assert missing == []
+
+
+def waypoint_only_loss(model, cfg, obs):
+    out = model.forward_clip(obs, burn_in=cfg.burn_in)
+    target = synthetic_labels(cfg, out["waypoints"].shape[:2])
+    return (out["waypoints"] - target.waypoints).abs().mean(), out
+
+
+def test_the_plan_reads_the_reasoning_only_with_plan_reads_reasoning():
+    """Without the option (the paper) the stage-2 plan is a function of the current frame's perception, so the waypoint
+    loss cannot reach the memory; with it, it reaches the temporal and global reasoning, and at initialisation the
+    plan is stage 1's (the readout's output starts at zero)."""
+    obs = synthetic_observation((2, 6), front=64, side=32, points=2048)
+    for flag in (False, True):
+        torch.manual_seed(0)
+        cfg = get_config("tiny", object_threshold=0.0, plan_reads_reasoning=flag)
+        model = ReasonNet(cfg, stage=1).eval()
+        with torch.no_grad():
+            stage1 = model.forward_clip(obs)["waypoints"][:, cfg.burn_in:]
+        model.set_stage(2)
+        model.train()
+        loss, out = waypoint_only_loss(model, cfg, obs)
+        torch.testing.assert_close(out["waypoints"], stage1)
+        if flag:
+            torch.nn.init.normal_(model.plan_readout.out.weight, std=0.1)
+            loss, _ = waypoint_only_loss(model, cfg, obs)
+        loss.backward()
+        reached = {module_of(n) for n, p in model.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+        assert ({"temporal", "global_reasoning"} <= reached) == flag, reached

@@ -7,12 +7,15 @@ from reasonnet_agent import ReasonNet, get_config
 from reasonnet_agent.synthetic import synthetic_observation
 
 
-@pytest.mark.parametrize("overrides", [{}, {"long_term_selection": "usage", "memory_every": 2}, {"use_global_reasoning": False}])
+@pytest.mark.parametrize("overrides", [{}, {"long_term_selection": "usage", "memory_every": 2}, {"use_global_reasoning": False},
+                                       {"plan_reads_reasoning": True}])
 def test_clip_forward_equals_streaming(overrides):
     torch.manual_seed(0)
     # object_threshold 0.3 keeps some (not all) cells as objects, so selection and object nodes matter.
     cfg = get_config("tiny", object_threshold=0.3, **overrides)
     model = ReasonNet(cfg).eval()
+    if model.plan_readout is not None:  # as after training: its zero-initialised output would hide the readout
+        torch.nn.init.normal_(model.plan_readout.out.weight, std=0.5)
     clip_len = 7  # long enough to fill the short-term buffer and move frames to the long-term one
     obs = synthetic_observation((2, clip_len), front=64, side=32, points=2048, seed=3)
     with torch.no_grad():
@@ -28,3 +31,5 @@ def test_clip_forward_equals_streaming(overrides):
     first = model.step({k: v[:, 0] for k, v in obs.items()})
     again = model.step({k: v[:, 0] for k, v in obs.items()})
     assert not torch.allclose(first["bev_map"], again["bev_map"])
+    if cfg.plan_reads_reasoning:  # and then the plan too
+        assert not torch.allclose(first["waypoints"], again["waypoints"])

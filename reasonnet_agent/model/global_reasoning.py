@@ -44,7 +44,8 @@ class GATLayer(nn.Module):
 class GlobalReasoning(nn.Module):
     """Graph of object nodes (M_fused at likely-object cells) and environment nodes (pooled M_fused),
     GAT interaction modelling, then an occupancy decoder whose learnable positional queries attend to
-    the GAT outputs -> occupancy O (B, T_f, H, W) in [0, 1] and a traffic-sign feature (B, C)."""
+    the GAT outputs -> occupancy O (B, T_f, H, W) in [0, 1], a traffic-sign feature (B, C) and the decoder's
+    occupancy feature of every cell (B, h*w, C), which the plan reads with `plan_reads_reasoning`."""
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__()
@@ -78,7 +79,7 @@ class GlobalReasoning(nn.Module):
         valid = torch.cat([prob > cfg.object_threshold, torch.ones(env.shape[:2], dtype=torch.bool, device=env.device)], dim=1)
         return torch.cat([objects, env], dim=1), valid
 
-    def forward(self, m_fused: torch.Tensor, objectness: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, m_fused: torch.Tensor, objectness: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         b, c, h, w = m_fused.shape
         x, valid = self.graph_nodes(m_fused, objectness)
         # Fully connected graph over the valid nodes (object-object, object-environment, environment-
@@ -89,5 +90,6 @@ class GlobalReasoning(nn.Module):
             x = x + nn.functional.elu(layer(x, adjacency))  # residual, so stacked layers stay trainable
         x = self.norm(x)
         out = self.decoder(self.queries.expand(b, -1, -1), x, memory_key_padding_mask=~valid)
-        occupancy_feat = out[:, :-1].transpose(1, 2).reshape(b, c, h, w)
-        return torch.sigmoid(self.occupancy_head(occupancy_feat)), out[:, -1]
+        cells = out[:, :-1]  # (B, h*w, C)
+        occupancy = torch.sigmoid(self.occupancy_head(cells.transpose(1, 2).reshape(b, c, h, w)))
+        return occupancy, out[:, -1], cells

@@ -11,7 +11,7 @@ from dos_envs.contract import NUM_LIGHT_STATES
 from dos_envs.labels import BEV_CHANNELS  # heat, offset x/y, length, width, heading sin/cos, speed
 
 from ..config import ReasonNetConfig
-from .common import mlp
+from .common import grid_encoding, mlp, transformer_decoder
 
 
 class GridHead(nn.Module):
@@ -92,3 +92,31 @@ class WaypointGRU(nn.Module):
             wp = wp + self.delta(h)
             out.append(wp)
         return torch.stack(out, dim=1)
+
+
+class PlanReadout(nn.Module):
+    """Stage 2's waypoint-query features read the reasoning modules' cells before the GRU (`plan_reads_reasoning`,
+    a departure). In the paper the waypoints come from the perception's BEV decoder, one frame's view, so
+    neither the memory nor the graph could change the plan, only the controller's emergency stops; and a
+    frozen perception leaves stage 2's waypoint and consistency losses little to act on. Here the T_f
+    waypoint features (queries) attend to M_fused (the memory's fusion) and, with global reasoning, to the
+    occupancy decoder's cell features, in one transformer-decoder layer; its output projection starts at
+    zero, so stage 2 starts from stage 1's plan."""
+
+    def __init__(self, cfg: ReasonNetConfig) -> None:
+        super().__init__()
+        self.cfg = cfg
+        self.token_type = nn.Parameter(torch.randn(2, cfg.dim) * 0.02)  # 0: M_fused cell, 1: occupancy cell
+        self.decoder = transformer_decoder(cfg, 1)
+        self.out = nn.Linear(cfg.dim, cfg.dim)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def forward(self, queries: torch.Tensor, m_fused: torch.Tensor, occupancy_cells: torch.Tensor | None) -> torch.Tensor:
+        """queries: (B, T_f, C); m_fused: (B, C, h, w); occupancy_cells: (B, h*w, C) or None -> (B, T_f, C)."""
+        _, c, h, w = m_fused.shape
+        position = grid_encoding(h, w, c, m_fused.device)  # (h*w, C)
+        tokens = [m_fused.flatten(2).transpose(1, 2) + position + self.token_type[0]]
+        if occupancy_cells is not None:
+            tokens.append(occupancy_cells + position + self.token_type[1])
+        return queries + self.out(self.decoder(queries, torch.cat(tokens, dim=1)))

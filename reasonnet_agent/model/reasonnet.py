@@ -20,7 +20,7 @@ from dos_envs.contract import CAMERA_NAMES
 
 from ..config import ReasonNetConfig
 from .global_reasoning import GlobalReasoning
-from .heads import BEVMapHead, SignHead, WaypointGRU, cell_objectness
+from .heads import BEVMapHead, PlanReadout, SignHead, WaypointGRU, cell_objectness
 from .perception import Perception, PerceptionFeatures
 from .temporal import MemoryBank, TemporalReasoning
 
@@ -50,6 +50,7 @@ class ReasonNet(nn.Module):
         self.waypoint_decoder = WaypointGRU(cfg)
         self.temporal = TemporalReasoning(cfg)
         self.global_reasoning = GlobalReasoning(cfg) if cfg.use_global_reasoning else None
+        self.plan_readout = PlanReadout(cfg) if cfg.plan_reads_reasoning else None
         fuse_sign = cfg.use_global_reasoning and cfg.use_global_sign_feature
         self.sign_head = SignHead(cfg, cfg.dim * (2 if fuse_sign else 1))
         self.memory: MemoryBank | None = None
@@ -62,7 +63,8 @@ class ReasonNet(nn.Module):
         if stage == 1:
             return [self.perception, self.stage1_bev_head, self.stage1_sign_head, self.waypoint_decoder]
         if stage == 2:
-            return [m for m in (self.temporal, self.global_reasoning, self.sign_head, self.waypoint_decoder) if m is not None]
+            modules = (self.temporal, self.global_reasoning, self.plan_readout, self.sign_head, self.waypoint_decoder)
+            return [m for m in modules if m is not None]
         raise ValueError(f"stage must be 1 or 2, got {stage}")
 
     def set_stage(self, stage: int) -> None:
@@ -107,12 +109,14 @@ class ReasonNet(nn.Module):
     def _reason(self, feats: PerceptionFeatures, target_point: torch.Tensor, memory: MemoryBank, frame: int) -> Outputs:
         """Stage-2 outputs of one frame; reads and (every tau frames) writes `memory`."""
         m_fused, m_p = self.temporal(feats, memory, write=frame % self.cfg.memory_every == 0)
-        out = {"waypoints": self.waypoint_decoder(feats.waypoints, target_point), "bev_map": m_p}
-        sign_feat = feats.sign
+        out = {"bev_map": m_p}
+        sign_feat, occupancy_cells = feats.sign, None
         if self.global_reasoning is not None:
-            out["occupancy"], global_sign = self.global_reasoning(m_fused, cell_objectness(m_p, self.cfg.feature_stride))
+            out["occupancy"], global_sign, occupancy_cells = self.global_reasoning(m_fused, cell_objectness(m_p, self.cfg.feature_stride))
             if self.cfg.use_global_sign_feature:
                 sign_feat = torch.cat([sign_feat, global_sign], dim=1)
+        plan = feats.waypoints if self.plan_readout is None else self.plan_readout(feats.waypoints, m_fused, occupancy_cells)
+        out["waypoints"] = self.waypoint_decoder(plan, target_point)
         out["light_logits"], out["stop_logit"] = self.sign_head(sign_feat)
         return out
 
@@ -193,7 +197,7 @@ class ReasonNet(nn.Module):
 
 def _is_embedding(name: str) -> bool:
     """Learned embeddings and queries (2-D parameters that are not weights of a layer)."""
-    return name.rsplit(".", 1)[-1] in ("sensor_embed", "sign_query", "waypoint_queries", "node_type", "queries")
+    return name.rsplit(".", 1)[-1] in ("sensor_embed", "sign_query", "waypoint_queries", "node_type", "queries", "token_type")
 
 
 def _frame(feats: PerceptionFeatures, b: int, t: int) -> PerceptionFeatures:
