@@ -4,7 +4,9 @@
 
 Every variant is a stage-2 run of `--config` (the same data, stage-1 perception, schedule and seed) with its
 `model_overrides` on top, trained by `dos-train` in a subprocess (`torchrun` with `--nproc` > 1), then driven
-by the `reasonnet` agent through `dos-bench` on the eval split. Each step leaves its result on disk: a
+by the `reasonnet` agent through `dos-bench` on the eval split. With `--seeds 0,1,2` every variant is trained
+once per training seed (`<out>/<variant>/seed<k>/`) and each cell of the table is the mean ± std over them: two
+runs of one recipe differ by up to 20 SR points in a scenario on the `cpu` config, more than most variants. Each step leaves its result on disk: a
 finished variant is not trained again, an interrupted training continues from its `checkpoints/last.pt`, and
 the benchmark keeps its episode records, so rerunning the command after a crash picks up where it stopped.
 It prints one line per step ("[3/8] no-global: training") and, at the end, a Markdown table of closed-loop
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import statistics
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -58,8 +61,10 @@ class Args:
     """Train and benchmark every ablation of the paper's Tables 2-4 from one stage-2 train config."""
 
     config: str = option("configs/train/cpu_stage2.yaml", "the stage-2 train config every variant starts from")
-    out: str = option("runs/ablations", "one folder per variant under this (train/, bench/)")
+    out: str = option("runs/ablations", "one folder per variant and seed under this (<variant>/seed<k>/train, bench)")
     variants: str = option(",".join(BY_NAME), "comma-separated variants to run")
+    seeds: str | None = option(None, "comma-separated training seeds (default: the config's); with several, a cell is "
+                                     "the mean ± std over them")
     nproc: int = option(2, "data-parallel training processes (torchrun) per variant")
     workers: int = option(2, "dos-bench worker processes")
     split: str = option("eval", "dos-bench case split")
@@ -75,20 +80,31 @@ class Args:
             raise ValueError(f"--nproc must be >= 1, got {self.nproc}")
         if not Path(self.config).is_file():
             raise ValueError(f"no train config at {self.config} (see configs/train/)")
+        if self.seeds is None:
+            self.seeds = str(load_train_config(self.config, []).seed)
+        if not self.seed_values or len(set(self.seed_values)) != len(self.seed_values):
+            raise ValueError(f"--seeds must be distinct integers, got {self.seeds!r}")
 
     @property
     def variant_names(self) -> list[str]:
         return [v for v in self.variants.split(",") if v]
 
+    @property
+    def seed_values(self) -> list[int]:
+        try:
+            return [int(k) for k in self.seeds.split(",") if k]
+        except ValueError:
+            raise ValueError(f"--seeds must be comma-separated integers, got {self.seeds!r}") from None
 
-def train_command(args: Args, variant: Variant, run_dir: Path) -> list[str]:
+
+def train_command(args: Args, variant: Variant, seed: int, run_dir: Path) -> list[str]:
     """The dos-train command line of one variant (resuming where its last checkpoint is)."""
     launcher = [sys.executable, "-m", "reasonnet_agent.train"] if args.nproc == 1 else \
         [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(args.nproc),
          "-m", "reasonnet_agent.train"]
     overrides = [f"model_overrides.{k}={json.dumps(v)}" for k, v in variant.overrides.items()]
     resume = ["--resume"] if (run_dir / "checkpoints" / "last.pt").exists() else []
-    return [*launcher, "--config", args.config, f"out={run_dir}", *overrides, *resume]
+    return [*launcher, "--config", args.config, f"out={run_dir}", f"seed={seed}", *overrides, *resume]
 
 
 def check_perception(model: Path, init: str) -> None:
@@ -102,16 +118,17 @@ def check_perception(model: Path, init: str) -> None:
                          f"move {model.parents[1]} aside or choose another --out")
 
 
-def run_variant(args: Args, variant: Variant, index: int, total: int) -> tuple[Summary, dict[str, float]]:
-    """Train (unless `model.pt` exists) and benchmark one variant; its summary and validation metrics."""
-    root = Path(args.out) / variant.name
+def run_variant(args: Args, variant: Variant, seed: int, index: int, total: int) -> tuple[Summary, dict[str, float]]:
+    """Train (unless `model.pt` exists) and benchmark one variant with one training seed; its summary and
+    validation metrics."""
+    root = Path(args.out) / variant.name / f"seed{seed}"
     run_dir, model = root / "train", root / "train" / "model.pt"
-    tag = f"[{index}/{total}] {variant.name}"
+    tag = f"[{index}/{total}] {variant.name} seed {seed}"
     if model.exists():
         check_perception(model, load_train_config(args.config, []).init)
         print(f"{tag}: trained ({model})", flush=True)
     else:
-        command = train_command(args, variant, run_dir)
+        command = train_command(args, variant, seed, run_dir)
         print(f"{tag}: training{' (resuming)' if '--resume' in command else ''}: {' '.join(command[1:])}", flush=True)
         subprocess.run(command, check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     print(f"{tag}: dos-bench --agent reasonnet --split {args.split}", flush=True)
@@ -129,20 +146,30 @@ def occluded_ap(validation: dict[str, float]) -> float:
     return sum(values) / len(values) if values else float("nan")
 
 
-def ablation_table(results: dict[str, tuple[Summary, dict[str, float]]]) -> str:
-    """Markdown: a row per variant: ours (SR #1-#4, DS all, occluded occupancy AP) beside the paper's SR."""
+def across_seeds(values: list[float], decimals: int) -> str:
+    """One seed: the value; several: mean ± sample std over the seeds; "-" where a value is missing (nan)."""
+    if any(v != v for v in values):
+        return "-"
+    if len(values) == 1:
+        return f"{values[0]:.{decimals}f}"
+    return f"{statistics.mean(values):.{decimals}f} ± {statistics.stdev(values):.{decimals}f}"
+
+
+def ablation_table(results: dict[str, list[tuple[Summary, dict[str, float]]]]) -> str:
+    """Markdown: a row per variant: ours (SR #1-#4, DS all, occluded occupancy AP; over its seeds) beside the
+    paper's SR."""
     numbers = [f"#{k}" for k in range(1, len(dos_envs.SCENARIOS) + 1)]
-    head = ["variant", "setting", *(f"SR {n}" for n in numbers), "DS all", "occluded occupancy AP",
+    head = ["variant", "setting", "seeds", *(f"SR {n}" for n in numbers), "DS all", "occluded occupancy AP",
             *(f"paper SR {n}" for n in numbers)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for name, (summary, validation) in results.items():
+    for name, runs in results.items():
         variant = BY_NAME[name]
-        rows = {row.scenario: row for row in summary.rows}
-        sr = [f"{rows[s].stats['SR'].mean:.0f}" if s in rows else "-" for s in dos_envs.SCENARIOS]
-        total = summary.rows[-1].stats["DS"].mean
-        ap = occluded_ap(validation)
-        lines.append("| " + " | ".join([f"`{name}`", variant.setting, *sr, f"{total:.1f}",
-                                        "-" if ap != ap else f"{ap:.3f}", *map(str, variant.paper_sr)]) + " |")
+        rows = [{row.scenario: row for row in summary.rows} for summary, _ in runs]
+        sr = [across_seeds([r[s].stats["SR"].mean if s in r else float("nan") for r in rows], 0) for s in dos_envs.SCENARIOS]
+        total = across_seeds([summary.rows[-1].stats["DS"].mean for summary, _ in runs], 1)
+        ap = across_seeds([occluded_ap(validation) for _, validation in runs], 3)
+        lines.append("| " + " | ".join([f"`{name}`", variant.setting, str(len(runs)), *sr, total, ap,
+                                        *map(str, variant.paper_sr)]) + " |")
     return "\n".join(lines)
 
 
@@ -152,11 +179,11 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as err:
         print(f"dos-train ablations: error: {err}", file=sys.stderr)
         return 2
-    names = args.variant_names
-    results = {}
+    runs = [(name, seed) for name in args.variant_names for seed in args.seed_values]
+    results: dict[str, list[tuple[Summary, dict[str, float]]]] = {}
     try:
-        for i, name in enumerate(names, 1):
-            results[name] = run_variant(args, BY_NAME[name], i, len(names))
+        for i, (name, seed) in enumerate(runs, 1):
+            results.setdefault(name, []).append(run_variant(args, BY_NAME[name], seed, i, len(runs)))
     except ValueError as err:
         print(f"dos-train ablations: error: {err}", file=sys.stderr)
         return 2

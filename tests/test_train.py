@@ -214,23 +214,31 @@ def test_ablations_train_each_variant_drive_it_and_resume_without_redoing_anythi
         main(argv)
     assert e.value.code == 0
     first = capsys.readouterr().out
-    assert "[1/2] full: training" in first and "[2/2] no-global: training" in first
-    no_global, _ = load_model(out / "no-global" / "train" / "model.pt")
+    assert "[1/2] full seed 0: training" in first and "[2/2] no-global seed 0: training" in first
+    no_global, _ = load_model(out / "no-global" / "seed0" / "train" / "model.pt")
     assert not no_global.cfg.use_global_reasoning and no_global.cfg.short_term_frames == get_config("tiny").short_term_frames
     for variant in ("full", "no-global"):
-        record = json.loads((out / variant / "bench" / "episodes" / "parked_cars" / "case5_rep0.json").read_text())
+        record = json.loads((out / variant / "seed0" / "bench" / "episodes" / "parked_cars" / "case5_rep0.json").read_text())
         assert record["error"] is None and record["metrics"]["duration_s"] > 0
     table = (out / "ablations.md").read_text().splitlines()
-    assert table[0].startswith("| variant | setting | SR #1") and len(table) == 4
-    assert table[2].startswith("| `full` |") and table[2].endswith("| 63 | 73 | 80 | 70 |")
+    assert table[0].startswith("| variant | setting | seeds | SR #1") and len(table) == 4
+    assert table[2].startswith("| `full` |") and table[2].endswith("| 63 | 73 | 80 | 70 |") and "| 1 |" in table[2]
     assert "| - |" in table[3]  # no occupancy head, no occluded AP
-    stamp = (out / "full" / "train" / "model.pt").stat().st_mtime_ns
+    stamp = (out / "full" / "seed0" / "train" / "model.pt").stat().st_mtime_ns
     with pytest.raises(SystemExit):
         main(argv)
     again = capsys.readouterr().out
-    assert "[1/2] full: trained" in again and "training" not in again
-    assert (out / "full" / "train" / "model.pt").stat().st_mtime_ns == stamp
+    assert "[1/2] full seed 0: trained" in again and "training" not in again
+    assert (out / "full" / "seed0" / "train" / "model.pt").stat().st_mtime_ns == stamp
     assert (out / "ablations.md").read_text().splitlines() == table
+    # a second training seed: seed 0 is kept, seed 1 trained with it, and the cells become mean ± std over both
+    with pytest.raises(SystemExit):
+        main([*argv[:6], "full", "--seeds", "0,1", *argv[7:]])
+    seeds = capsys.readouterr().out
+    assert "[1/2] full seed 0: trained" in seeds and "[2/2] full seed 1: training" in seeds
+    assert load_model(out / "full" / "seed1" / "train" / "model.pt")[1]["train_config"]["seed"] == 1
+    row = (out / "ablations.md").read_text().splitlines()[2]
+    assert row.startswith("| `full` |") and "| 2 |" in row and " ± " in row
     # a new stage 1 (here: one perception weight changed) does not meet the variants trained on the old one
     state = torch.load(stage1, weights_only=False)
     state["model"]["perception.sign_query"] = state["model"]["perception.sign_query"] + 1.0
@@ -248,6 +256,10 @@ def test_ablations_train_each_variant_drive_it_and_resume_without_redoing_anythi
     with pytest.raises(SystemExit) as e:
         main(["ablations", "--config", str(config), "--variants", "full,no-memory"])
     assert e.value.code == 2 and "unknown variant(s) ['no-memory']" in capsys.readouterr().err
+    for seeds in ("0,0", "1,b"):
+        with pytest.raises(SystemExit) as e:
+            main(["ablations", "--config", str(config), "--seeds", seeds])
+        assert e.value.code == 2 and "--seeds must be" in capsys.readouterr().err
 
 
 def error_of(args: list[str], capsys) -> str:
