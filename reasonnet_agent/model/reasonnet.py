@@ -6,7 +6,7 @@ one by one (perception, which has no temporal state, is batched over the clip in
 Stages (paper §3.5): stage 1 trains perception with the stage-1 BEV-map and sign heads (discarded
 afterwards) and the waypoint GRU; stage 2 freezes perception and trains the temporal and global
 reasoning modules, the final sign head and the waypoint GRU (so the waypoint and consistency losses
-of stage 2 have parameters to act on).
+of stage 2 have parameters to act on), and with `plan_reads_reasoning` the plan readout.
 """
 
 from __future__ import annotations
