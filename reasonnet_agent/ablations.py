@@ -6,10 +6,10 @@ Every variant is a stage-2 run of `--config` (the same data, stage-1 perception,
 `model_overrides` on top, trained by `dos-train` in a subprocess (`torchrun` with `--nproc` > 1), then driven
 by the `reasonnet` agent through `dos-bench` on the eval split. With `--seeds 0,1,2` every variant is trained
 once per training seed (`<out>/<variant>/seed<k>/`) and each cell of the table is the mean ± std over them: two
-runs of one recipe differ by up to 20 SR points in a scenario on the `cpu` config, more than most variants. Each step leaves its result on disk: a
-finished variant is not trained again, an interrupted training continues from its `checkpoints/last.pt`, and
-the benchmark keeps its episode records, so rerunning the command after a crash picks up where it stopped.
-It prints one line per step ("[3/8] no-global: training") and, at the end, a Markdown table of closed-loop
+runs of one recipe differ by up to 20 SR points in a scenario on the `cpu` config, more than most variants.
+Each step leaves its result on disk: a finished variant is not trained again, an interrupted training
+continues from its `checkpoints/last.pt`, and the benchmark keeps its episode records, so rerunning the
+command after a crash picks up where it stopped. It prints one line per step ("[3/8] no-global seed 0: training") and, at the end, a Markdown table of closed-loop
 SR per scenario and DS beside the occupancy AP on occluded actors (the evidence when an ordering differs
 from the paper's) and the paper's published SR, written to `<out>/ablations.md`.
 """

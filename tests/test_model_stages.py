@@ -5,6 +5,7 @@ import torch
 
 from reasonnet_agent import ReasonNet, get_config, reasonnet_loss
 from reasonnet_agent.ablations import BY_NAME
+from reasonnet_agent.losses import waypoint_loss
 from reasonnet_agent.synthetic import synthetic_labels, synthetic_observation
 
 
@@ -84,7 +85,7 @@ def test_every_ablation_variant_gives_every_trainable_parameter_a_gradient(varia
 def waypoint_only_loss(model, cfg, obs):
     out = model.forward_clip(obs, burn_in=cfg.burn_in)
     target = synthetic_labels(cfg, out["waypoints"].shape[:2])
-    return (out["waypoints"] - target.waypoints).abs().mean(), out
+    return waypoint_loss(out["waypoints"], target.waypoints, target.waypoint_valid), out
 
 
 def test_the_plan_reads_the_reasoning_only_with_plan_reads_reasoning():

@@ -105,7 +105,6 @@ class PlanReadout(nn.Module):
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__()
-        self.cfg = cfg
         self.token_type = nn.Parameter(torch.randn(2, cfg.dim) * 0.02)  # 0: M_fused cell, 1: occupancy cell
         self.decoder = transformer_decoder(cfg, 1)
         self.out = nn.Linear(cfg.dim, cfg.dim)
