@@ -61,6 +61,9 @@ class ReasonNetConfig:
     long_term_selection: str = "full"  # one of SELECTION_STRATEGIES
     long_term_topk: int = 250  # K of the usage criterion (per evicted frame)
     object_threshold: float = 0.5  # M_p object probability that counts as "an object"
+    # frames between the two perception maps stage 2's motion cue compares (0: none, the paper, whose memory
+    # readout matches features by content and keeps no place; model/temporal.py MotionCue, a departure)
+    motion_lag: int = 0
 
     # --- global reasoning ---
     use_global_reasoning: bool = True
@@ -101,6 +104,8 @@ class ReasonNetConfig:
             raise ValueError("feature cell size / pillar_size must be a power of two")
         if self.short_term_frames < 0 or self.long_term_frames < 0 or self.memory_every < 1:
             raise ValueError("memory sizes must be >= 0 and memory_every >= 1")
+        if self.motion_lag < 0:
+            raise ValueError(f"motion_lag must be >= 0 (0: no motion cue), got {self.motion_lag}")
         if self.dim % self.heads or (self.dim % self.gat_heads):
             raise ValueError("dim must be divisible by heads and gat_heads")
 

@@ -9,8 +9,9 @@
     torchrun --nproc_per_node 2 -m reasonnet_agent.train --config ...             # data-parallel (DDP)
 
 Stage 1 trains perception with the stage-1 BEV-map and sign heads and the waypoint GRU; stage 2 loads a
-stage-1 checkpoint, freezes perception and trains temporal + global reasoning with the full loss, on clips
-whose first `burn_in` frames fill the memory bank. The optimiser is the paper's: AdamW, the two learning
+stage-1 checkpoint (or continues a stage-2 one with modules its model_overrides add), freezes perception and
+trains temporal + global reasoning with the full loss, on clips whose first `burn_in` frames fill the memory
+bank. The optimiser is the paper's: AdamW, the two learning
 rates scaled by batch_size / lr_reference_batch, weight decay on weights only, gradient clipping,
 linear warm-up then cosine decay per step. Every run writes to `out`: `train.csv` and TensorBoard scalars
 (`tb/`), `checkpoints/last.pt` every `checkpoint_every` steps (atomic; `--resume` continues from it with the
@@ -56,7 +57,9 @@ class TrainConfig:
     data: str = "data"  # dataset root (dos-collect --out)
     out: str = "runs/cpu_stage1"
     stage: int = 1
-    init: str = ""  # stage 2: the stage-1 checkpoint (its model config and sensors are used)
+    # stage 2: the stage-1 checkpoint (its model config and sensors are used), or a stage-2 one to continue with
+    # new modules (model_overrides that add a module: every trained weight is kept, the new ones start at their init)
+    init: str = ""
     epochs: int = 10
     warmup_epochs: float = 1.0
     batch_size: int = 16  # global batch, split evenly over data-parallel ranks
@@ -130,6 +133,21 @@ class Dist:
     @property
     def main(self) -> bool:
         return self.rank == 0
+
+
+def _continue_stage2(fresh: ReasonNet, trained: ReasonNet, init: str) -> None:
+    """Load a trained stage-2 model into `fresh`, whose config may only add modules (a motion cue, a plan
+    readout): every trained weight must fit, and only the added modules may stay at their initialisation."""
+    try:
+        result = fresh.load_state_dict(trained.state_dict(), strict=False)
+    except RuntimeError as error:  # a shape that differs
+        raise CheckpointError(f"init={init}: model_overrides change a trained module of this stage-2 checkpoint ({error})") from None
+    known = dict(trained.named_modules())
+    added = [name for name, _ in fresh.named_modules() if name not in known]
+    untrained = sorted(k for k in result.missing_keys if not any(k.startswith(a + ".") for a in added))
+    if result.unexpected_keys or untrained:
+        raise CheckpointError(f"init={init}: model_overrides must only add modules to a stage-2 checkpoint; dropped "
+                              f"{sorted(result.unexpected_keys)[:3]}, left untrained {untrained[:3]}")
 
 
 def init_distributed() -> Dist:
@@ -210,13 +228,14 @@ class Run:
         if not tc.init:
             raise CheckpointError("stage 2 starts from a stage-1 checkpoint: set init=<path to the stage-1 model.pt>")
         model, meta = load_model(tc.init, stage=2)
-        if meta["stage"] != 1:
-            raise CheckpointError(f"init={tc.init} is a stage-{meta['stage']} checkpoint; stage 2 starts from stage 1")
-        if tc.model_overrides:  # reasoning-module ablations on top of the stage-1 perception
+        if tc.model_overrides:  # reasoning-module ablations (or new modules) on top of the checkpoint's perception
             cfg = dataclasses.replace(model.cfg, **tc.model_overrides)
             fresh = ReasonNet(cfg, stage=2)
-            fresh.perception.load_state_dict(model.perception.state_dict())
-            fresh.waypoint_decoder.load_state_dict(model.waypoint_decoder.state_dict())
+            if meta["stage"] == 1:
+                fresh.perception.load_state_dict(model.perception.state_dict())
+                fresh.waypoint_decoder.load_state_dict(model.waypoint_decoder.state_dict())
+            else:
+                _continue_stage2(fresh, model, tc.init)
             model = fresh
         sensors = resolve_config(meta["sensors"])
         if tc.sensors and resolve_config(tc.sensors) != sensors:

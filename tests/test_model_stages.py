@@ -13,8 +13,20 @@ def module_of(name):
     return name.split(".")[0]
 
 
+# the departures that add stage-2 modules (a plan readout; a motion cue, part of the temporal module)
+ADDED = {"plan_reads_reasoning": True, "motion_lag": 2}
+
+
+def wake_added_modules(model):
+    """Their zero-initialised output layers, as after some training (at zero their input layers get no gradient)."""
+    if model.plan_readout is not None:
+        torch.nn.init.normal_(model.plan_readout.out.weight, std=0.1)
+    if model.temporal.motion is not None:
+        torch.nn.init.normal_(model.temporal.motion.net[-1].weight, std=0.1)
+
+
 @pytest.mark.parametrize(
-    "stage, plan_reads_reasoning, trained",
+    "stage, added, trained",
     [
         (1, False, {"perception", "stage1_bev_head", "stage1_sign_head", "waypoint_decoder"}),
         (2, False, {"temporal", "global_reasoning", "sign_head", "waypoint_decoder"}),
@@ -22,13 +34,12 @@ def module_of(name):
         (2, True, {"temporal", "global_reasoning", "plan_readout", "sign_head", "waypoint_decoder"}),
     ],
 )
-def test_gradients_reach_exactly_the_stage_parameters(stage, plan_reads_reasoning, trained):
+def test_gradients_reach_exactly_the_stage_parameters(stage, added, trained):
     torch.manual_seed(0)
     # object_threshold 0 makes every object node valid so the object-node path is exercised too.
-    cfg = get_config("tiny", object_threshold=0.0, plan_reads_reasoning=plan_reads_reasoning)
+    cfg = get_config("tiny", object_threshold=0.0, **(ADDED if added else {}))
     model = ReasonNet(cfg, stage=stage).train()
-    if model.plan_readout is not None:  # as after some training (at zero its input layers get zero gradients)
-        torch.nn.init.normal_(model.plan_readout.out.weight, std=0.1)
+    wake_added_modules(model)
     obs = synthetic_observation((2, 3), front=64, side=32, points=2048)
     loss, _ = reasonnet_loss(model.forward_clip(obs), synthetic_labels(cfg, (2, 3)), cfg)
     loss.backward()
@@ -67,13 +78,13 @@ def test_stage1_backward_at_contract_image_sizes():
     assert model.perception.image_backbone.stem[0].weight.grad.abs().sum() > 0
 
 
-@pytest.mark.parametrize("plan_reads_reasoning", [False, True])
+@pytest.mark.parametrize("added", [False, True])
 @pytest.mark.parametrize("variant", list(BY_NAME))
-def test_every_ablation_variant_gives_every_trainable_parameter_a_gradient(variant, plan_reads_reasoning):
+def test_every_ablation_variant_gives_every_trainable_parameter_a_gradient(variant, added):
     """Data-parallel training (DDP) refuses parameters that get no gradient: each variant of `dos-train ablations`
     must build only what it uses."""
     torch.manual_seed(0)
-    cfg = get_config("tiny", object_threshold=0.0, plan_reads_reasoning=plan_reads_reasoning, **BY_NAME[variant].overrides)
+    cfg = get_config("tiny", object_threshold=0.0, **(ADDED if added else {}), **BY_NAME[variant].overrides)
     model = ReasonNet(cfg, stage=2).train()
     obs = synthetic_observation((2, 4), front=64, side=32, points=2048)
     loss, _ = reasonnet_loss(model.forward_clip(obs), synthetic_labels(cfg, (2, 4)), cfg)
@@ -109,3 +120,26 @@ def test_the_plan_reads_the_reasoning_only_with_plan_reads_reasoning():
         loss.backward()
         reached = {module_of(n) for n, p in model.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
         assert ({"temporal", "global_reasoning"} <= reached) == flag, reached
+
+
+def test_the_motion_cue_reads_the_perception_of_motion_lag_frames_before():
+    """Without a memory (T_s = T_l = 0) a frame's outputs depend on that frame alone; with `motion_lag` k they also
+    depend on frame t - k (the first frame while t < k), and at initialisation they are those without the cue."""
+    obs = synthetic_observation((1, 5), front=64, side=32, points=2048)
+    changed = {k: v.clone() for k, v in obs.items()}
+    changed["lidar"][:, 0] = changed["lidar"][:, 0].flip(0)  # another frame 0 (the points in another order
+    changed["lidar"][:, 0, :, 1] *= -1.0  # and mirrored left-right)
+    outputs = {}
+    for lag in (0, 2):
+        torch.manual_seed(0)
+        cfg = get_config("tiny", short_term_frames=0, long_term_frames=0, motion_lag=lag)
+        model = ReasonNet(cfg, stage=2).eval()
+        with torch.no_grad():
+            outputs[lag] = model.forward_clip(obs)["bev_map"]
+            if lag:
+                torch.nn.init.normal_(model.temporal.motion.net[-1].weight, std=0.5)
+            first, second = model.forward_clip(obs)["bev_map"], model.forward_clip(changed)["bev_map"]
+        for t in range(1, 5):
+            same = torch.allclose(first[:, t], second[:, t])
+            assert same == (t > lag), (lag, t)
+    torch.testing.assert_close(outputs[0], outputs[2])

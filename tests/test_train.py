@@ -141,6 +141,17 @@ def test_stage2_checkpoint_rebuilds_the_model_and_names_a_sensor_mismatch(root, 
     assert columns["run/model.pt"]["waypoint_ade_m"] == pytest.approx(val["waypoint_ade_m"])
     main(["plot", "--run", str(tmp_path / "run")])
     assert (tmp_path / "run" / "curves.png").stat().st_size > 10_000
+    # a stage-2 checkpoint continues with new modules: every trained weight kept, only the new ones fresh
+    trained = model.state_dict()
+    config = str(config_file(tmp_path, root, stage=2, init=str(tmp_path / "run" / "model.pt"), out=str(tmp_path / "more")))
+    grown = Run(load_train_config(config, ["model_overrides.motion_lag=2", "model_overrides.plan_reads_reasoning=true"])).model
+    new = {k for k in grown.state_dict() if k not in trained}
+    assert new and all(k.startswith(("temporal.motion.", "plan_readout.")) for k in new)
+    assert all(torch.equal(grown.state_dict()[k], v) for k, v in trained.items())
+    no_memory = ["model_overrides.short_term_frames=0", "model_overrides.long_term_frames=0"]
+    for overrides, message in ((no_memory, "dropped"), (["model_overrides.key_dim=4"], "change a trained module")):
+        with pytest.raises(CheckpointError, match=message):
+            Run(load_train_config(config, overrides))
 
 
 def test_a_lidar_detail_map_is_cached_for_stage_2_and_gives_the_losses_of_an_uncached_run(root, tmp_path):

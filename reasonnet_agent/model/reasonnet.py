@@ -11,6 +11,7 @@ of stage 2 have parameters to act on), and with `plan_reads_reasoning` the plan 
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any
 
 import torch
@@ -32,7 +33,7 @@ FRAME_SHAPES: dict[str, tuple[int | None, ...]] = {
     **{name: (None, None, 3) for name in CAMERA_NAMES},  # uint8 H x W x RGB
     "lidar": (None, 4), "lidar_mask": (None,), "speed": (1,), "command": (), "target_point": (2,),
 }  # fmt: skip
-MEASUREMENTS = ("target_point",)  # what a forward from cached perception features still reads
+MEASUREMENTS = ("speed", "target_point")  # what a forward from cached perception features still reads
 
 
 class ReasonNet(nn.Module):
@@ -54,7 +55,7 @@ class ReasonNet(nn.Module):
         fuse_sign = cfg.use_global_reasoning and cfg.use_global_sign_feature
         self.sign_head = SignHead(cfg, cfg.dim * (2 if fuse_sign else 1))
         self.memory: MemoryBank | None = None
-        self.frame_index = 0
+        self.reset()
         self.set_stage(stage)
 
     # ----- training stages -----
@@ -106,9 +107,14 @@ class ReasonNet(nn.Module):
             "stop_logit": stop,
         }
 
-    def _reason(self, feats: PerceptionFeatures, target_point: torch.Tensor, memory: MemoryBank, frame: int) -> Outputs:
-        """Stage-2 outputs of one frame; reads and (every tau frames) writes `memory`."""
-        m_fused, m_p = self.temporal(feats, memory, write=frame % self.cfg.memory_every == 0)
+    def _reason(self, feats: PerceptionFeatures, obs: dict[str, torch.Tensor], memory: MemoryBank, frame: int,
+                maps: tuple[torch.Tensor, torch.Tensor] | None = None) -> Outputs:
+        """Stage-2 outputs of one frame (`obs`: its speed (B, 1) and target point (B, 2)); reads and (every tau
+        frames) writes `memory`. `maps`, for the motion cue only: stage 1's BEV maps of this frame and of
+        `motion_lag` frames before (the first frame's while the episode or clip is younger)."""
+        motion = None if maps is None else (*maps, obs["speed"].view(-1))
+        m_fused, m_p = self.temporal(feats, memory, write=frame % self.cfg.memory_every == 0, motion=motion)
+        target_point = obs["target_point"].float()
         out = {"bev_map": m_p}
         sign_feat, occupancy_cells = feats.sign, None
         if self.global_reasoning is not None:
@@ -133,19 +139,28 @@ class ReasonNet(nn.Module):
         b, t = obs["target_point"].shape[:2]
         if not 0 <= burn_in < t:
             raise ValueError(f"burn_in must be in [0, {t}) for clips of {t} frames, got {burn_in}")
-        target = obs["target_point"].float()  # (B, T, 2)
         if features is None:
             with torch.no_grad() if self.stage == 2 else torch.enable_grad():  # frozen in stage 2
                 features = self.perception({k: v.flatten(0, 1) for k, v in obs.items()})
         if self.stage == 1:
             if burn_in:
                 raise ValueError("stage 1 has no memory: burn_in must be 0")
-            return {k: v.unflatten(0, (b, t)) for k, v in self._stage1_outputs(features, target.flatten(0, 1)).items()}
+            target = obs["target_point"].float().flatten(0, 1)
+            return {k: v.unflatten(0, (b, t)) for k, v in self._stage1_outputs(features, target).items()}
         memory = MemoryBank(self.cfg)
+        maps = None
+        if self.cfg.motion_lag:  # stage 1's BEV maps of every frame (B, T, 8, H, W), frozen like the perception
+            with torch.no_grad():
+                maps = self.stage1_bev_head(features.bev, features.detail).unflatten(0, (b, t))
+
+        def reason(i: int) -> Outputs:
+            pair = None if maps is None else (maps[:, i], maps[:, max(i - self.cfg.motion_lag, 0)])
+            return self._reason(_frame(features, b, i), {k: v[:, i] for k, v in obs.items()}, memory, i, pair)
+
         with torch.no_grad():
             for i in range(burn_in):
-                self._reason(_frame(features, b, i), target[:, i], memory, i)
-        frames = [self._reason(_frame(features, b, i), target[:, i], memory, i) for i in range(burn_in, t)]
+                reason(i)
+        frames = [reason(i) for i in range(burn_in, t)]
         return {k: torch.stack([f[k] for f in frames], dim=1) for k in frames[0]}
 
     forward = forward_clip  # so DistributedDataParallel wraps the training forward
@@ -155,6 +170,7 @@ class ReasonNet(nn.Module):
         """Forget the memory; call at the start of every episode."""
         self.memory = None
         self.frame_index = 0
+        self.recent_maps: deque[torch.Tensor] = deque(maxlen=self.cfg.motion_lag + 1)  # stage-1 maps, for the motion cue
 
     @torch.no_grad()
     def step(self, obs: Batch) -> Outputs:
@@ -163,12 +179,15 @@ class ReasonNet(nn.Module):
         `eval()` first, as for any inference."""
         obs = self.prepare(obs, leading_dims=1)
         feats = self.perception(obs)
-        target = obs["target_point"].float()
         if self.stage == 1:
-            return self._stage1_outputs(feats, target)
+            return self._stage1_outputs(feats, obs["target_point"].float())
         if self.memory is None:
             self.memory = MemoryBank(self.cfg)
-        out = self._reason(feats, target, self.memory, self.frame_index)
+        maps = None
+        if self.cfg.motion_lag:
+            self.recent_maps.append(self.stage1_bev_head(feats.bev, feats.detail))
+            maps = (self.recent_maps[-1], self.recent_maps[0])
+        out = self._reason(feats, obs, self.memory, self.frame_index, maps)
         self.frame_index += 1
         return out
 

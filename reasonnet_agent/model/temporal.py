@@ -23,6 +23,8 @@ from ..config import ReasonNetConfig
 from .heads import BEV_CHANNELS, BEVMapHead, cell_objectness
 from .perception import PerceptionFeatures
 
+SPEED_SCALE = 10.0  # m/s per unit of the motion cue's speed channel (DOS speeds are 0-14 m/s)
+
 
 def l2_readout(
     query: torch.Tensor, keys: torch.Tensor, values: torch.Tensor, mask: torch.Tensor
@@ -147,6 +149,37 @@ class MemoryBank:
             self.long_keys[i], self.long_values[i] = k[excess_frames * self.cells :], v[excess_frames * self.cells :]
 
 
+class MotionCue(nn.Module):
+    """Stage 1's object maps of now and of `motion_lag` frames ago, side by side (`motion_lag` > 0, a departure).
+
+    The memory readout matches cells by content and returns what the matched cells held, not where they were,
+    so a truck braking beside the ego that paced it looks much the same to it before and after: in #2 case 6
+    the shipped model's M_p speed of that truck lagged its braking by more than a second, and its plan with
+    it; a first version of this cue, on the 5 m perception features, did not change that. Here the cue reads
+    the frozen stage-1 BEV head's maps (1 m cells, with sub-cell offsets), where 0.5 s of braking moves a
+    truck's centre by a cell, and the ego's speed (in the ego frame a standing object moves by it): two 3x3
+    convolutions on the BEV grid, folded into the feature grid (pixel-unshuffle) and projected by a 1x1
+    convolution that starts at zero, so that stage 2 starts as it would without the cue. Its output is added
+    to the current value before the fusion GRU."""
+
+    def __init__(self, cfg: ReasonNetConfig) -> None:
+        super().__init__()
+        hidden, s = 16, cfg.feature_stride
+        self.net = nn.Sequential(
+            nn.Conv2d(2 * BEV_CHANNELS + 1, hidden, 3, padding=1), nn.ReLU(inplace=True),
+            nn.Conv2d(hidden, hidden, 3, padding=1), nn.ReLU(inplace=True), nn.PixelUnshuffle(s),
+            nn.Conv2d(hidden * s * s, cfg.dim, 1),
+        )
+        nn.init.zeros_(self.net[-1].weight)
+        nn.init.zeros_(self.net[-1].bias)
+
+    def forward(self, now: torch.Tensor, past: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
+        """now, past: (B, 8, H, W) stage-1 BEV maps; speed: (B,) m/s -> (B, C, h, w) added to the value."""
+        b, _, h, w = now.shape
+        speed_map = (speed.float() / SPEED_SCALE).view(b, 1, 1, 1).expand(b, 1, h, w)
+        return self.net(torch.cat([now, past, speed_map], dim=1))
+
+
 class TemporalReasoning(nn.Module):
     """Reads the memory with the current query, fuses readouts and the current value with a GRU
     (-> M_fused), predicts the BEV map M_p and, when asked, writes (q, value) to the memory.
@@ -162,6 +195,7 @@ class TemporalReasoning(nn.Module):
         self.cfg = cfg
         self.fuse = nn.GRU(cfg.dim, cfg.dim, batch_first=True)  # per BEV cell, over T_h + 1 steps
         self.bev_head = BEVMapHead(cfg)  # M_p
+        self.motion = MotionCue(cfg) if cfg.motion_lag else None
         # Without a memory (T_s = T_l = 0, the paper's no-temporal ablation) nothing is read or written, and
         # the key and value encoders would be parameters without gradients (which DDP refuses).
         self.remembers = cfg.max_memory_frames > 0
@@ -175,10 +209,17 @@ class TemporalReasoning(nn.Module):
                 nn.Conv2d(cfg.dim, cfg.dim, 3, padding=1)
             )
 
-    def forward(self, feats: PerceptionFeatures, memory: MemoryBank, write: bool) -> tuple[torch.Tensor, torch.Tensor]:
-        """Returns M_fused (B, C, h, w) and M_p (B, 7, H, W); updates `memory` in place."""
+    def forward(self, feats: PerceptionFeatures, memory: MemoryBank, write: bool,
+                motion: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Returns M_fused (B, C, h, w) and M_p (B, 8, H, W); updates `memory` in place. `motion`: the motion
+        cue's input (stage-1 BEV maps now and `motion_lag` frames ago, (B, 8, H, W) each, and the speed (B,))."""
         b, c, h, w = feats.bev.shape
-        steps = [feats.bev.flatten(2).transpose(1, 2)[:, None]]  # current value, (B, 1, N, C)
+        current = feats.bev
+        if self.motion is not None:
+            if motion is None:
+                raise ValueError(f"motion_lag={self.cfg.motion_lag}: the temporal module needs the motion cue's input")
+            current = current + self.motion(*motion)
+        steps = [current.flatten(2).transpose(1, 2)[:, None]]  # current value, (B, 1, N, C)
         self.attention = None
         if self.remembers:
             query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)  # (B, N, Ck)
