@@ -13,6 +13,9 @@
   `bev_threshold`) within MATCH_RADIUS cells. The heat map is class-agnostic, so the AP above is dominated by
   the far more numerous vehicles; a true centre is a pedestrian when its label's box length is below
   PEDESTRIAN_MAX_LENGTH (pedestrians are 0.5 m, cars 4 m+; `losses.object_centres`);
+- BEV speed error of moving vehicles: the mean absolute error (m/s) of the speed channel at the true centres
+  of vehicles whose labelled speed is at least MOVING_SPEED. A single frame shows where a vehicle is, not how
+  fast it goes, so this is where memory (or a motion cue) should show: #2 and #4 are read from trucks that brake;
 - light-state accuracy (4 classes) and stop-sign accuracy.
 """
 from __future__ import annotations
@@ -25,6 +28,7 @@ BINS = 1000
 MATCH_RADIUS = 2.0  # cells (= metres on the 1 m grid)
 PEAK_SCORE = 0.05
 RECALL_SCORE = 0.5
+MOVING_SPEED = 1.0  # m/s: the labelled speed from which a vehicle counts as moving for the speed error
 GROUPS = ("all", "visible", "occluded")
 
 
@@ -60,7 +64,8 @@ class Evaluation:
 
     def __init__(self, future_steps: int):
         self.steps = future_steps
-        self.sums = {"ade": 0.0, "fde": 0.0, "wp_frames": 0, "light_ok": 0, "stop_ok": 0, "frames": 0}
+        self.sums = {"ade": 0.0, "fde": 0.0, "wp_frames": 0, "light_ok": 0, "stop_ok": 0, "frames": 0,
+                     "speed_error": 0.0, "moving": 0}
         self.occ = {g: torch.zeros(future_steps, 2, BINS, dtype=torch.long) for g in GROUPS}  # [step, pos/neg, bin]
         self.iou = {g: torch.zeros(future_steps, 3, dtype=torch.long) for g in GROUPS}  # [step, tp/fp/fn]
         self.det_scores: list[torch.Tensor] = []
@@ -81,7 +86,12 @@ class Evaluation:
         self.sums["light_ok"] += int((flat(outputs["light_logits"]).argmax(-1) == flat(targets.light_state)).sum())
         self.sums["stop_ok"] += int(((flat(outputs["stop_logit"]) > 0).long() == flat(targets.stop_sign)).sum())
         self.sums["frames"] += int(targets.light_state.numel())
-        self._detection(flat(outputs["bev_map"])[:, 0], flat(targets.bev_map))
+        bev, truth = flat(outputs["bev_map"]), flat(targets.bev_map)
+        self._detection(bev[:, 0], truth)
+        centres, pedestrians = object_centres(truth)
+        moving = centres & ~pedestrians & (truth[:, 7] >= MOVING_SPEED)  # (N, H, W)
+        self.sums["speed_error"] += float((bev[:, 7] - truth[:, 7]).abs()[moving].sum())
+        self.sums["moving"] += int(moving.sum())
         if "occupancy" in outputs:
             self._occupancy(flat(outputs["occupancy"]), flat(targets.occupancy), flat(targets.future_valid),
                             None if targets.occupancy_hidden is None else flat(targets.occupancy_hidden))
@@ -142,6 +152,8 @@ class Evaluation:
         for kind, (found, total) in self.recall.items():
             if total:
                 out[f"bev_recall_{kind}"] = found / total
+        if s["moving"]:
+            out["bev_speed_error_moving_mps"] = s["speed_error"] / s["moving"]
         for g in GROUPS:
             if not self.occ[g].any():
                 continue

@@ -63,3 +63,21 @@ def test_recall_is_split_into_pedestrians_and_vehicles_by_the_labelled_box_lengt
     ev.update(outputs_from(targets, heat=heat)[0], targets)
     m = ev.summary()
     assert m["bev_recall_pedestrian"] == 0 and m["bev_recall_vehicle"] == 1
+
+
+def test_the_speed_error_counts_moving_vehicles_only():
+    targets = synthetic_labels(CFG, (1, 1), objects=3)
+    centres = (targets.bev_map[0, 0, 0] >= 0.99).nonzero().tolist()
+    assert len(centres) == 3
+    (pr, pc), (sr, sc), (mr, mc) = centres
+    label = targets.bev_map[0, 0]
+    label[3, pr, pc], label[7, pr, pc] = 0.5, 2.0  # a walking pedestrian
+    label[3, sr, sc], label[7, sr, sc] = 4.5, 0.0  # a parked car
+    label[3, mr, mc], label[7, mr, mc] = 4.5, 12.0  # a moving car
+    outputs = outputs_from(targets)[0]
+    outputs["bev_map"][0, 0, 7, pr, pc] += 5.0
+    outputs["bev_map"][0, 0, 7, sr, sc] += 5.0
+    outputs["bev_map"][0, 0, 7, mr, mc] -= 3.0  # the one error that counts
+    ev = Evaluation(CFG.future_steps)
+    ev.update(outputs, targets)
+    assert ev.summary()["bev_speed_error_moving_mps"] == pytest.approx(3.0)
