@@ -125,14 +125,17 @@ class SocialAgent(VisibleRulesAgent):
     `hold_s` seconds after. Braking is the observed loss of speed between two sightings, so a parked car
     (seen standing, never slowing) raises no alarm without any ground-truth `parked` flag."""
 
-    def __init__(self, brake_threshold: float = 2.5, hold_s: float = 3.0, **kw):
+    def __init__(self, brake_threshold: float = 2.5, hold_s: float = 3.0, react_after_s: float = 0.0, **kw):
         super().__init__(**kw)
-        self.brake_threshold, self.hold_s = brake_threshold, hold_s
+        # react_after_s: an alarm is acted on once it is this old (0: at once); how late a learned agent may
+        # read the braking and still pass (README, "A motion cue")
+        self.brake_threshold, self.hold_s, self.react_after_s = brake_threshold, hold_s, react_after_s
 
     def reset(self) -> None:
         super().reset()
         self._speeds: dict[int, tuple[float, float]] = {}  # id -> (time, speed) of the last observation
         self._alarms: dict[int, tuple[float, np.ndarray, float]] = {}  # id -> (until, position, heading)
+        self._raised: dict[int, float] = {}  # id -> when its current alarm was raised
 
     def perceive(self, view: PerceptionView) -> tuple[Scene, int]:
         scene, light = super().perceive(view)
@@ -158,11 +161,13 @@ class SocialAgent(VisibleRulesAgent):
                 until, front, h = self._alarms[actor_id]
                 self._alarms[actor_id] = (max(until, now + 0.5), front, h)
         self._alarms = {i: a for i, a in self._alarms.items() if a[0] >= now}
-        if not self._alarms:
+        self._raised = {i: self._raised.get(i, now) for i in self._alarms}
+        acted = [a for i, a in self._alarms.items() if now - self._raised[i] >= self.react_after_s - 1e-9]
+        if not acted:
             return scene
         # a hazard across the road: 3 m deep along the braking vehicle's heading, 14 m wide
         rows = [dict(id=-1 - i, kind=ActorKind.PEDESTRIAN, position=pos, heading=h, length=3.0, width=14.0,
-                     height=1.5) for i, (_, pos, h) in enumerate(self._alarms.values())]
+                     height=1.5) for i, (_, pos, h) in enumerate(acted)]
         return replace(scene, actors=seen.concat(Actors.from_rows(rows)))
 
     @staticmethod

@@ -110,3 +110,14 @@ def test_social_infers_a_hazard_from_unexplained_braking(cause):
     if not cause:
         # the inferred hazard lies across the road just in front of the braking truck, covering our lane
         assert scene.actors.position[phantoms][0, 0] > 25.8 and scene.actors.width[phantoms][0] >= 7.0
+
+
+def test_social_acts_on_an_alarm_only_once_it_is_react_after_s_old():
+    agent = SocialAgent(react_after_s=0.3)
+    agent.reset()
+    phantoms = []
+    for k, vx in enumerate([10.0, 5.0, 4.0, 3.0, 2.0, 1.0]):  # the truck brakes from t = 0.1 s
+        rows = [car(3, 25.0 + k, y=-3.5, vx=vx, kind=ActorKind.TRUCK)]
+        scene, _ = agent.perceive(perception(Actors.from_rows(rows), [True], t=0.1 * k, light=LightState.NONE))
+        phantoms.append(bool((scene.actors.id < 0).any()))
+    assert phantoms == [False, False, False, False, True, True]  # raised at 0.1 s, acted on from 0.4 s
