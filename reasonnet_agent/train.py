@@ -11,9 +11,8 @@
 Stage 1 trains perception with the stage-1 BEV-map and sign heads and the waypoint GRU; stage 2 loads a
 stage-1 checkpoint (or continues a stage-2 one with modules its model_overrides add), freezes perception and
 trains temporal + global reasoning with the full loss, on clips whose first `burn_in` frames fill the memory
-bank. The optimiser is the paper's: AdamW, the two learning
-rates scaled by batch_size / lr_reference_batch, weight decay on weights only, gradient clipping,
-linear warm-up then cosine decay per step. Every run writes to `out`: `train.csv` and TensorBoard scalars
+bank. The optimiser is the paper's: AdamW, the two learning rates scaled by batch_size / lr_reference_batch,
+weight decay on weights only, gradient clipping, linear warm-up then cosine decay per step. Every run writes to `out`: `train.csv` and TensorBoard scalars
 (`tb/`), `checkpoints/last.pt` every `checkpoint_every` steps (atomic; `--resume` continues from it with the
 same losses as an uninterrupted run), `model.pt` at the end, `val.json` of the last validation.
 """
