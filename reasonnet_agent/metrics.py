@@ -87,8 +87,8 @@ class Evaluation:
         self.sums["stop_ok"] += int(((flat(outputs["stop_logit"]) > 0).long() == flat(targets.stop_sign)).sum())
         self.sums["frames"] += int(targets.light_state.numel())
         bev, truth = flat(outputs["bev_map"]), flat(targets.bev_map)
-        self._detection(bev[:, 0], truth)
-        centres, pedestrians = object_centres(truth)
+        centres, pedestrians = object_centres(truth)  # (N, H, W) each
+        self._detection(bev[:, 0], centres, pedestrians)
         moving = centres & ~pedestrians & (truth[:, 7] >= MOVING_SPEED)  # (N, H, W)
         self.sums["speed_error"] += float((bev[:, 7] - truth[:, 7]).abs()[moving].sum())
         self.sums["moving"] += int(moving.sum())
@@ -112,14 +112,13 @@ class Evaluation:
                 a = above[:, k]
                 self.iou[g][k] += torch.stack([(a & p).sum(), (a & n).sum(), (~a & p).sum()])
 
-    def _detection(self, heat: torch.Tensor, target: torch.Tensor) -> None:
-        """heat (N, H, W) predicted probability; target (N, 8, H, W) the BEV label."""
+    def _detection(self, heat: torch.Tensor, centres: torch.Tensor, pedestrians: torch.Tensor) -> None:
+        """heat (N, H, W) predicted probability; centres, pedestrians (N, H, W) the label's (`object_centres`)."""
         peaks = heat_peaks(heat)
         for i in range(heat.shape[0]):
             pred = peaks[i].nonzero().float()
-            centres, pedestrians = object_centres(target[i])
-            truth = centres.nonzero().float()
-            pedestrian = pedestrians[centres]  # (len(truth),)
+            truth = centres[i].nonzero().float()
+            pedestrian = pedestrians[i][centres[i]]  # (len(truth),)
             scores = heat[i][peaks[i]]
             self.det_positives += len(truth)
             tp = torch.zeros(len(pred), dtype=torch.bool)

@@ -115,7 +115,7 @@ def test_the_plan_reads_the_reasoning_only_with_plan_reads_reasoning():
         loss, out = waypoint_only_loss(model, cfg, obs)
         torch.testing.assert_close(out["waypoints"], stage1)
         if flag:
-            torch.nn.init.normal_(model.plan_readout.out.weight, std=0.1)
+            wake_added_modules(model)
             loss, _ = waypoint_only_loss(model, cfg, obs)
         loss.backward()
         reached = {module_of(n) for n, p in model.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
