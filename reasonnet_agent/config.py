@@ -50,6 +50,10 @@ class ReasonNetConfig:
     # feature grid (0: none, the paper, whose feature grid is the BEV grid). A departure for feature_stride > 1:
     # a 0.5 m pedestrian is then one sub-cell of a 5 m feature cell, and the cpu model found 2.7 % of them.
     lidar_detail_channels: int = 0
+    # The LiDAR sweep this many frames (0.1 s each) before is pillarised with the current one, its points flagged
+    # (0: one sweep, the paper). A departure, as CenterPoint's multi-sweep input: one sweep shows where a truck
+    # is, not that it brakes, and the cpu model's speed channel missed moving vehicles by 1.9 m/s on average.
+    lidar_past_frames: int = 0
     # --- perception: BEV decoder and heads ---
     bev_decoder_layers: int = 3  # K_bev
     future_steps: int = 4  # T_f (0.5 s apart)
@@ -104,6 +108,8 @@ class ReasonNetConfig:
             raise ValueError("feature cell size / pillar_size must be a power of two")
         if self.short_term_frames < 0 or self.long_term_frames < 0 or self.memory_every < 1:
             raise ValueError("memory sizes must be >= 0 and memory_every >= 1")
+        if self.lidar_past_frames < 0:
+            raise ValueError(f"lidar_past_frames must be >= 0 (0: one sweep), got {self.lidar_past_frames}")
         if self.motion_lag < 0:
             raise ValueError(f"motion_lag must be >= 0 (0: no motion cue), got {self.motion_lag}")
         if self.dim % self.heads or (self.dim % self.gat_heads):

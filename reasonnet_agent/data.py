@@ -34,7 +34,7 @@ from experts.dataset.torch_dataset import ClipDataset, SensorRenderer
 from .losses import Targets
 from .model.perception import PerceptionFeatures
 
-SENSOR_KEYS = (*CAMERA_NAMES, "lidar", "lidar_mask")
+SENSOR_KEYS = (*CAMERA_NAMES, "lidar", "lidar_mask", "lidar_past", "lidar_mask_past")
 FEATURE_FIELDS = tuple(f.name for f in dataclasses.fields(PerceptionFeatures))  # a cache holds those the model has
 
 
@@ -75,14 +75,25 @@ def is_validation(entry: Mapping[str, Any], val_every: int) -> bool:
     return val_every > 0 and entry["source"] == "procedural" and entry["number"] % val_every == 0
 
 
+def past_sweep(sensors: Mapping[str, Any], frames: int) -> tuple[int, SensorRenderer] | None:
+    """`ClipDataset`'s `past`: the LiDAR sweep `frames` frames before each frame (cameras off: they would
+    be rendered for nothing), None for frames 0 (the model's `lidar_past_frames` off)."""
+    if frames == 0:
+        return None
+    lidar_only = {name: {**sensors[name], "enabled": name == "lidar"} for name in sensors}
+    return frames, SensorRenderer(lidar_only)
+
+
 def clip_dataset(root: str | os.PathLike, split: str, val_every: int, clip_len: int, stride: int,
-                 sensors: Mapping[str, Any] | None) -> ClipDataset:
-    """The train or val clips of `root`; `sensors` (a sensor config) re-renders the cameras and LiDAR."""
+                 sensors: Mapping[str, Any] | None, past_frames: int = 0) -> ClipDataset:
+    """The train or val clips of `root`; `sensors` (a sensor config) re-renders the cameras and LiDAR, and
+    with `past_frames` the LiDAR sweep that many frames before each frame too (`past_sweep`)."""
     if split not in ("train", "val"):
         raise ValueError(f"split must be 'train' or 'val', got {split!r}")
     render = None if sensors is None else SensorRenderer(dict(sensors))
+    past = None if sensors is None else past_sweep(sensors, past_frames)
     ds = ClipDataset(root, clip_len=clip_len, stride=stride, render=render, cache_shards=EpisodeBlockSampler.BLOCK + 1,
-                     select=lambda e: is_validation(e, val_every) == (split == "val"))
+                     select=lambda e: is_validation(e, val_every) == (split == "val"), past=past)
     if len(ds) == 0:
         raise DatasetError(f"dataset {root} has no {split} clips of {clip_len} frames "
                            f"({len(ds.entries)} {split} episodes; val_every={val_every})")
@@ -232,7 +243,8 @@ def build_feature_cache(model: torch.nn.Module, root: str | os.PathLike, sensors
     from tqdm import tqdm
 
     cache_dir.mkdir(parents=True, exist_ok=True)
-    ds = ClipDataset(root, clip_len=1, render=SensorRenderer(dict(sensors)), cache_shards=1, select=select)
+    ds = ClipDataset(root, clip_len=1, render=SensorRenderer(dict(sensors)), cache_shards=1, select=select,
+                     past=past_sweep(sensors, model.cfg.lidar_past_frames))
     todo = [i for i, e in enumerate(ds.entries) if not (cache_dir / e["name"]).is_dir()]
     clips = np.flatnonzero(np.isin(ds.clips[:, 0], todo))  # episode-major, frames in order
     loader = DataLoader(torch.utils.data.Subset(ds, clips.tolist()), batch_size=batch_size, num_workers=workers)

@@ -22,15 +22,23 @@ def synthetic_observation(
     def image(size: int) -> torch.Tensor:
         return torch.randint(0, 256, (*leading, size, size, 3), dtype=torch.uint8, generator=g)
 
-    lidar = torch.rand(*leading, points, 4, generator=g) * torch.tensor([60.0, 60.0, 4.0, 1.0]) - torch.tensor([25.0, 30.0, 2.0, 0.0])
+    def lidar() -> torch.Tensor:
+        return torch.rand(*leading, points, 4, generator=g) * torch.tensor([60.0, 60.0, 4.0, 1.0]) - torch.tensor([25.0, 30.0, 2.0, 0.0])
+
+    def lidar_mask() -> torch.Tensor:
+        return (torch.rand(*leading, points, generator=g) < 0.9).to(torch.int8)
+
+    points_now = lidar()
     return {
         "front": image(front),
         **{name: image(side) for name in ("left", "right", "rear", "focus")},
-        "lidar": lidar,
-        "lidar_mask": (torch.rand(*leading, points, generator=g) < 0.9).to(torch.int8),
+        "lidar": points_now,
+        "lidar_mask": lidar_mask(),
         "speed": torch.rand(*leading, 1, generator=g) * 8,
         "command": torch.randint(0, 4, leading, generator=g),
         "target_point": torch.rand(*leading, 2, generator=g) * torch.tensor([30.0, 10.0]) - torch.tensor([0.0, 5.0]),
+        "lidar_past": lidar(),  # read by models with lidar_past_frames only (a dataset's earlier sweep)
+        "lidar_mask_past": lidar_mask(),
     }
 
 

@@ -253,7 +253,7 @@ class Run:
         tc = self.tc
         if tc.stage == 2 and tc.cache_features:
             return FeatureClips(clip_dataset(tc.data, split, tc.val_every, clip_len, stride, None), self.cache_dir)
-        return clip_dataset(tc.data, split, tc.val_every, clip_len, stride, self.sensors)
+        return clip_dataset(tc.data, split, tc.val_every, clip_len, stride, self.sensors, self.cfg.lidar_past_frames)
 
     def loader(self, dataset, sampler) -> torch.utils.data.DataLoader:
         return torch.utils.data.DataLoader(dataset, batch_sampler=sampler, num_workers=self.tc.workers,

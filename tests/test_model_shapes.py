@@ -129,6 +129,23 @@ def test_the_lidar_detail_map_reaches_the_bev_map_only_near_its_points():
     assert len(changed) and (changed - cell).abs().max() <= 3
 
 
+def test_the_earlier_sweep_is_pillarised_beside_the_current_one_and_told_apart():
+    """With `lidar_past_frames` a point of the earlier sweep moves the LiDAR features as a point does; the same
+    point in the other sweep gives other features (its flag), and without the option the past is never read."""
+    cfg = get_config("tiny", lidar_past_frames=5)
+    pillars = ReasonNet(cfg, stage=1).eval().perception.lidar_backbone
+    point, none, one = torch.tensor([[[7.6, -3.2, 0.5, 1.0]]]), torch.zeros(1, 1), torch.ones(1, 1)
+    with torch.no_grad():
+        empty = pillars(point, none, (point, none))[0]
+        now = pillars(point, one, (point, none))[0]
+        before = pillars(point, none, (point, one))[0]
+    assert not torch.allclose(now, empty) and not torch.allclose(before, empty) and not torch.allclose(now, before)
+    single = ReasonNet(get_config("tiny"), stage=1).eval()
+    assert "lidar_past" not in single.observation_keys and "lidar_past" in ReasonNet(cfg, stage=1).observation_keys
+    with torch.no_grad():
+        assert single.perception.lidar_backbone(point, one)[0].shape == now.shape
+
+
 def test_a_shape_the_model_does_not_expect_is_an_error_naming_key_and_shapes():
     """The dataset's speed is (B, T); the model reads (B, T, 1). Adding dims at the front would turn
     a (B, 1) clip into (1, B) outputs that broadcast against (B, 1) labels."""

@@ -8,7 +8,8 @@ from reasonnet_agent.synthetic import synthetic_observation
 
 
 @pytest.mark.parametrize("overrides", [{}, {"long_term_selection": "usage", "memory_every": 2}, {"use_global_reasoning": False},
-                                       {"plan_reads_reasoning": True}, {"motion_lag": 3, "plan_reads_reasoning": True}])
+                                       {"plan_reads_reasoning": True}, {"motion_lag": 3, "plan_reads_reasoning": True},
+                                       {"lidar_past_frames": 2}])
 def test_clip_forward_equals_streaming(overrides):
     torch.manual_seed(0)
     # object_threshold 0.3 keeps some (not all) cells as objects, so selection and object nodes matter.
@@ -20,18 +21,25 @@ def test_clip_forward_equals_streaming(overrides):
         torch.nn.init.normal_(model.temporal.motion.net[-1].weight, std=0.5)
     clip_len = 7  # long enough to fill the short-term buffer and move frames to the long-term one
     obs = synthetic_observation((2, clip_len), front=64, side=32, points=2048, seed=3)
+    if cfg.lidar_past_frames:  # a clip's earlier sweeps as a dataset gives them: frame t - k's, none before frame k
+        k = cfg.lidar_past_frames
+        for key in ("lidar", "lidar_mask"):
+            past = torch.zeros_like(obs[key])
+            past[:, k:] = obs[key][:, :-k]
+            obs[f"{key}_past"] = past
     with torch.no_grad():
         clip = model.forward_clip(obs)
     model.reset()
-    steps = [model.step({k: v[:, t] for k, v in obs.items()}) for t in range(clip_len)]
+    sensed = {k: v for k, v in obs.items() if not k.endswith("_past")}  # streaming keeps its own earlier sweeps
+    steps = [model.step({k: v[:, t] for k, v in sensed.items()}) for t in range(clip_len)]
     assert model.memory.long_term_frames() > 0
     for key, value in clip.items():
         streamed = torch.stack([s[key] for s in steps], dim=1)
         torch.testing.assert_close(value, streamed, rtol=1e-4, atol=1e-5, msg=key)
     # the memory changes the outputs: frame 0 and a later identical frame differ
     model.reset()
-    first = model.step({k: v[:, 0] for k, v in obs.items()})
-    again = model.step({k: v[:, 0] for k, v in obs.items()})
+    first = model.step({k: v[:, 0] for k, v in sensed.items()})
+    again = model.step({k: v[:, 0] for k, v in sensed.items()})
     assert not torch.allclose(first["bev_map"], again["bev_map"])
     if cfg.plan_reads_reasoning:  # and then the plan too
         assert not torch.allclose(first["waypoints"], again["waypoints"])

@@ -154,10 +154,13 @@ def test_stage2_checkpoint_rebuilds_the_model_and_names_a_sensor_mismatch(root, 
             Run(load_train_config(config, overrides))
 
 
-def test_a_lidar_detail_map_is_cached_for_stage_2_and_gives_the_losses_of_an_uncached_run(root, tmp_path):
+@pytest.mark.parametrize("override", ["lidar_detail_channels=3", "lidar_past_frames=2"])
+def test_a_perception_option_is_cached_for_stage_2_and_gives_the_losses_of_an_uncached_run(root, tmp_path, override):
+    """The feature cache renders what the perception reads (the detail map; the earlier sweep of every frame)
+    as the uncached clips do: the same losses."""
     for run in ("s1", "cached_True", "cached_False"):
         (tmp_path / run).mkdir()
-    main(["--config", str(config_file(tmp_path / "s1", root, max_steps=0, epochs=1)), "model_overrides.lidar_detail_channels=3"])
+    main(["--config", str(config_file(tmp_path / "s1", root, max_steps=0, epochs=1)), f"model_overrides.{override}"])
     init = str(tmp_path / "s1" / "run" / "model.pt")
     runs = {}
     for cached in (True, False):
@@ -166,9 +169,22 @@ def test_a_lidar_detail_map_is_cached_for_stage_2_and_gives_the_losses_of_an_unc
         runs[cached] = losses(tmp / "run")
     assert runs[True] and runs[True] == pytest.approx(runs[False], rel=1e-4)
     model, _ = load_model(tmp_path / "cached_True" / "run" / "model.pt")
-    assert model.cfg.lidar_detail_channels == 3  # stage 2 keeps stage 1's perception config
-    details = [np.load(f) for f in (root / "feature_cache").glob("*/*/detail.npy")]
-    assert details and all(d.shape[1:] == (3, model.cfg.bev_h, model.cfg.bev_w) for d in details)
+    key, value = override.split("=")
+    assert getattr(model.cfg, key) == int(value)  # stage 2 keeps stage 1's perception config
+    if key == "lidar_detail_channels":
+        details = [np.load(f) for f in (root / "feature_cache").glob("*/*/detail.npy")]
+        assert details and all(d.shape[1:] == (3, model.cfg.bev_h, model.cfg.bev_w) for d in details)
+
+
+def test_a_clip_holds_the_sweep_past_frames_before_each_frame_and_none_before_the_first(root):
+    k = 2
+    ds = clip_dataset(root, "train", 4, 3, 1, SENSORS, past_frames=k)
+    first, later = ds[0], ds[k + 1]  # clips of episode 0 starting at frames 0 and k + 1
+    assert (first["lidar_past"][:k] == 0).all() and (first["lidar_mask_past"][:k] == 0).all()
+    torch.testing.assert_close(first["lidar_past"][k], first["lidar"][0])  # LiDAR alone renders the same sweep
+    torch.testing.assert_close(later["lidar_mask_past"][0], first["lidar_mask"][1])
+    torch.testing.assert_close(later["lidar_past"][0], first["lidar"][1])
+    assert {"front", "lidar"} <= set(later) and "front_past" not in later
 
 
 def test_resume_after_sigkill_gives_the_same_losses(root, stage1, tmp_path):

@@ -5,8 +5,10 @@ burn-in plus supervised frames; see `reasonnet_agent/data.py`). Each item is a d
 with a leading time axis (clip_len, ...): every per-frame array of the shard (measurements, actions, labels,
 `label_clean`, the ego pose) plus, when a `render` callable is given, the sensors it returns for each frame
 from the stored scene and the episode's road map (`render(scene, roadmap) -> dict[str, ndarray]`, e.g.
-`SensorRenderer(config)` around `dos_envs.sensors.SensorSuite`). Also `episode` (index position) and
-`start` (first frame).
+`SensorRenderer(config)` around `dos_envs.sensors.SensorSuite`). With `past=(k, render)` each frame also
+gets what that renderer returns for frame t - k under `<key>_past` keys (zeros before the episode's first
+frame, as a streaming agent has no earlier sweep then). Also `episode` (index position) and `start` (first
+frame).
 
 Each loader worker keeps its last `cache_shards` episodes in memory; a shard that cannot be read raises
 `ShardError` naming the file (and with `verify=True` a shard whose sha256 differs from the index does too).
@@ -56,9 +58,13 @@ class ClipDataset(Dataset):
 
     def __init__(self, root: str | os.PathLike, clip_len: int, stride: int = 1,
                  render: Renderer | None = None, scenarios: Sequence[str] | None = None,
-                 cache_shards: int = 4, verify: bool = False, select: Callable[[dict], bool] | None = None):
+                 cache_shards: int = 4, verify: bool = False, select: Callable[[dict], bool] | None = None,
+                 past: tuple[int, Renderer] | None = None):
         self.root = Path(root)
         self.clip_len, self.render, self.cache_shards, self.verify = clip_len, render, cache_shards, verify
+        if past is not None and past[0] < 1:
+            raise ValueError(f"past frames must be >= 1, got {past[0]}")
+        self.past = past
         self.entries = [e for e in read_index(self.root) if (scenarios is None or e["scenario"] in scenarios)
                         and (select is None or select(e))]
         starts = [(i, s) for i, e in enumerate(self.entries) for s in range(0, e["frames"] - clip_len + 1, stride)]
@@ -91,10 +97,17 @@ class ClipDataset(Dataset):
         frames = slice(start, start + self.clip_len)
         item = {k: torch.from_numpy(np.ascontiguousarray(v[frames])) for k, v in shard.arrays.items()
                 if k not in _EPISODE_KEYS and not k.startswith("actor_")}
+        roadmap = shard.roadmap if self.render is not None or self.past is not None else None
         if self.render is not None:
-            roadmap = shard.roadmap
             views = [self.render(shard.scene(t), roadmap) for t in range(start, start + self.clip_len)]
             item.update({k: torch.from_numpy(np.stack([v[k] for v in views])) for k in views[0]})
+        if self.past is not None:
+            lag, render = self.past
+            views = [render(shard.scene(max(t - lag, 0)), roadmap) for t in range(start, start + self.clip_len)]
+            for k in views[0]:
+                x = np.stack([v[k] for v in views])
+                x[: max(lag - start, 0)] = 0  # frames with no frame lag steps before them
+                item[f"{k}_past"] = torch.from_numpy(x)
         item["episode"], item["start"] = episode, start
         return item
 

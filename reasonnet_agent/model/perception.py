@@ -77,7 +77,9 @@ class PointPillars(nn.Module):
     Points in x in [-H_b, H - H_b), y in [-W/2, W/2) are binned into pillar_size pillars, the pillar
     features are scattered to a BEV canvas and downsampled by stride-2 convs to dim x grid_h x grid_w.
     With `lidar_detail_channels` the same point features are also max-pooled into the BEV grid's own cells
-    and convolved to a (lidar_detail_channels, H, W) detail map.
+    and convolved to a (lidar_detail_channels, H, W) detail map. With `lidar_past_frames` an earlier sweep's
+    points join the current ones, each point flagged 0 (now) or 1 (before), in its own ego frame: an object
+    that keeps pace with the ego leaves both sweeps' points in one place, one that brakes leaves them apart.
     """
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
@@ -88,8 +90,10 @@ class PointPillars(nn.Module):
         self.gx = round(cfg.bev_h * cfg.bev_resolution / cfg.pillar_size)
         self.gy = round(self.width_m / cfg.pillar_size)
         # 9 point features as in PointPillars: x, y, z, intensity, offset to the pillar's point mean (3),
-        # offset to the pillar centre (2).
-        self.pointnet = nn.Sequential(nn.Linear(9, cfg.pillar_channels, bias=False), nn.BatchNorm1d(cfg.pillar_channels), nn.ReLU())
+        # offset to the pillar centre (2); with an earlier sweep a 10th after the intensity, its flag
+        self.two_sweeps = cfg.lidar_past_frames > 0
+        self.pointnet = nn.Sequential(nn.Linear(9 + self.two_sweeps, cfg.pillar_channels, bias=False),
+                                      nn.BatchNorm1d(cfg.pillar_channels), nn.ReLU())
         layers, c = [], cfg.pillar_channels
         for _ in range(round(math.log2(cfg.pillar_downsample))):
             layers.append(conv_bn_relu(c, cfg.dim, stride=2))
@@ -100,9 +104,15 @@ class PointPillars(nn.Module):
         c_d = cfg.lidar_detail_channels
         self.detail = nn.Sequential(conv_bn_relu(cfg.pillar_channels, c_d), conv_bn_relu(c_d, c_d)) if c_d else None
 
-    def forward(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """points: (B, P, 4) ego-frame (x, y, z, intensity); mask: (B, P) -> features (B, dim, grid_h, grid_w) and
-        the detail map (B, lidar_detail_channels, H, W), None without one."""
+    def forward(self, points: torch.Tensor, mask: torch.Tensor,
+                past: tuple[torch.Tensor, torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """points: (B, P, 4) ego-frame (x, y, z, intensity); mask: (B, P); past: the earlier sweep's (points, mask)
+        (`lidar_past_frames` > 0 only) -> features (B, dim, grid_h, grid_w) and the detail map
+        (B, lidar_detail_channels, H, W), None without one."""
+        if self.two_sweeps:
+            flag = lambda x, v: torch.cat([x, torch.full_like(x[..., :1], v)], -1)  # noqa: E731
+            points = torch.cat([flag(points, 0.0), flag(past[0], 1.0)], 1)  # (B, 2P, 5)
+            mask = torch.cat([mask, past[1]], 1)
         b, p, _ = points.shape
         row, col = ego_to_cell(points[..., 0], points[..., 1], self.back, self.width_m, self.pillar)
         keep = (mask > 0) & (row >= 0) & (row < self.gx) & (col >= 0) & (col < self.gy)
@@ -195,7 +205,8 @@ class Perception(nn.Module):
         measurement = self.measurement_embed(torch.cat([obs["speed"].view(-1, 1).float(), command], dim=1))
         memory = self.encoder(torch.cat([self.image_tokens(obs), measurement[:, None]], dim=1))
 
-        lidar, detail = self.lidar_backbone(obs["lidar"].float(), obs["lidar_mask"])  # (B, C, h, w), (B, C_d, H, W)
+        past = (obs["lidar_past"].float(), obs["lidar_mask_past"]) if cfg.lidar_past_frames else None
+        lidar, detail = self.lidar_backbone(obs["lidar"].float(), obs["lidar_mask"], past)  # (B, C, h, w), (B, C_d, H, W)
         b, c, h, w = lidar.shape
         bev_queries = lidar.flatten(2).transpose(1, 2) + grid_encoding(h, w, c, lidar.device)
         queries = torch.cat(

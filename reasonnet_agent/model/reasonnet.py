@@ -32,7 +32,9 @@ Outputs = dict[str, torch.Tensor]
 FRAME_SHAPES: dict[str, tuple[int | None, ...]] = {
     **{name: (None, None, 3) for name in CAMERA_NAMES},  # uint8 H x W x RGB
     "lidar": (None, 4), "lidar_mask": (None,), "speed": (1,), "command": (), "target_point": (2,),
+    "lidar_past": (None, 4), "lidar_mask_past": (None,),  # lidar_past_frames > 0 only; streaming keeps them itself
 }  # fmt: skip
+PAST_SWEEP = ("lidar_past", "lidar_mask_past")
 MEASUREMENTS = ("speed", "target_point")  # what a forward from cached perception features still reads
 
 
@@ -171,13 +173,23 @@ class ReasonNet(nn.Module):
         self.memory = None
         self.frame_index = 0
         self.recent_maps: deque[torch.Tensor] = deque(maxlen=self.cfg.motion_lag + 1)  # stage-1 maps, for the motion cue
+        self.recent_sweeps: deque[tuple[torch.Tensor, torch.Tensor]] = deque(maxlen=self.cfg.lidar_past_frames + 1)
+
+    @property
+    def observation_keys(self) -> tuple[str, ...]:
+        """The keys of a frame the model reads (in training: the dataset's; streaming adds the past sweep)."""
+        return tuple(k for k in FRAME_SHAPES if k not in PAST_SWEEP or self.cfg.lidar_past_frames)
 
     @torch.no_grad()
     def step(self, obs: Batch) -> Outputs:
         """One frame of streaming inference. `obs` is the raw observation dict (numpy or torch,
         with or without a leading batch dim); outputs always have a leading batch dim. Call
         `eval()` first, as for any inference."""
-        obs = self.prepare(obs, leading_dims=1)
+        obs = self.prepare(obs, leading_dims=1, keys=tuple(k for k in FRAME_SHAPES if k not in PAST_SWEEP))
+        if self.cfg.lidar_past_frames:  # the sweep lidar_past_frames steps ago; none (all masked) before it
+            self.recent_sweeps.append((obs["lidar"], obs["lidar_mask"]))
+            past = self.recent_sweeps[0] if len(self.recent_sweeps) == self.recent_sweeps.maxlen else None
+            obs["lidar_past"], obs["lidar_mask_past"] = past or (torch.zeros_like(obs["lidar"]), torch.zeros_like(obs["lidar_mask"]))
         feats = self.perception(obs)
         if self.stage == 1:
             return self._stage1_outputs(feats, obs["target_point"].float())
@@ -197,7 +209,7 @@ class ReasonNet(nn.Module):
         shape raises an error naming the key and both shapes. Image/LiDAR preprocessing is in Perception."""
         device = next(self.parameters()).device
         out, lead = {}, None
-        for key in keys or FRAME_SHAPES:
+        for key in keys or self.observation_keys:
             frame = FRAME_SHAPES[key]
             if key not in obs:
                 raise KeyError(f"observation has no {key!r} (keys: {sorted(obs)})")
