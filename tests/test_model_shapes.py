@@ -129,9 +129,9 @@ def test_the_lidar_detail_map_reaches_the_bev_map_only_near_its_points():
     assert len(changed) and (changed - cell).abs().max() <= 3
 
 
-def test_the_earlier_sweep_is_pillarised_beside_the_current_one_and_told_apart():
+def test_the_earlier_sweep_is_pillarised_on_its_own_canvas_and_told_apart():
     """With `lidar_past_frames` a point of the earlier sweep moves the LiDAR features as a point does; the same
-    point in the other sweep gives other features (its flag), and without the option the past is never read."""
+    point in the other sweep gives other features (its own canvas), and without the option the past is never read."""
     cfg = get_config("tiny", lidar_past_frames=5)
     pillars = ReasonNet(cfg, stage=1).eval().perception.lidar_backbone
     point, none, one = torch.tensor([[[7.6, -3.2, 0.5, 1.0]]]), torch.zeros(1, 1), torch.ones(1, 1)

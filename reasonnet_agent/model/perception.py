@@ -77,9 +77,12 @@ class PointPillars(nn.Module):
     Points in x in [-H_b, H - H_b), y in [-W/2, W/2) are binned into pillar_size pillars, the pillar
     features are scattered to a BEV canvas and downsampled by stride-2 convs to dim x grid_h x grid_w.
     With `lidar_detail_channels` the same point features are also max-pooled into the BEV grid's own cells
-    and convolved to a (lidar_detail_channels, H, W) detail map. With `lidar_past_frames` an earlier sweep's
-    points join the current ones, each point flagged 0 (now) or 1 (before), in its own ego frame: an object
-    that keeps pace with the ego leaves both sweeps' points in one place, one that brakes leaves them apart.
+    and convolved to a (lidar_detail_channels, H, W) detail map. With `lidar_past_frames` an earlier sweep,
+    in its own ego frame, is pillarised alone by the same PointNet and its canvas stacked on the current one's,
+    so the first convolution compares the two sweeps cell by cell: a truck that keeps pace with the ego fills
+    the same pillars in both, one that brakes does not. (Pooling both sweeps' points into shared pillars, as
+    CenterPoint does with ego-compensated sweeps, blurred the current one: the cpu stage 1's vehicle recall
+    fell from 0.67 to 0.30.)
     """
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
@@ -90,11 +93,10 @@ class PointPillars(nn.Module):
         self.gx = round(cfg.bev_h * cfg.bev_resolution / cfg.pillar_size)
         self.gy = round(self.width_m / cfg.pillar_size)
         # 9 point features as in PointPillars: x, y, z, intensity, offset to the pillar's point mean (3),
-        # offset to the pillar centre (2); with an earlier sweep a 10th after the intensity, its flag
-        self.two_sweeps = cfg.lidar_past_frames > 0
-        self.pointnet = nn.Sequential(nn.Linear(9 + self.two_sweeps, cfg.pillar_channels, bias=False),
-                                      nn.BatchNorm1d(cfg.pillar_channels), nn.ReLU())
-        layers, c = [], cfg.pillar_channels
+        # offset to the pillar centre (2).
+        self.pointnet = nn.Sequential(nn.Linear(9, cfg.pillar_channels, bias=False), nn.BatchNorm1d(cfg.pillar_channels), nn.ReLU())
+        self.sweeps = 2 if cfg.lidar_past_frames else 1
+        layers, c = [], cfg.pillar_channels * self.sweeps
         for _ in range(round(math.log2(cfg.pillar_downsample))):
             layers.append(conv_bn_relu(c, cfg.dim, stride=2))
             c = cfg.dim
@@ -109,31 +111,37 @@ class PointPillars(nn.Module):
         """points: (B, P, 4) ego-frame (x, y, z, intensity); mask: (B, P); past: the earlier sweep's (points, mask)
         (`lidar_past_frames` > 0 only) -> features (B, dim, grid_h, grid_w) and the detail map
         (B, lidar_detail_channels, H, W), None without one."""
-        if self.two_sweeps:
-            flag = lambda x, v: torch.cat([x, torch.full_like(x[..., :1], v)], -1)  # noqa: E731
-            points = torch.cat([flag(points, 0.0), flag(past[0], 1.0)], 1)  # (B, 2P, 5)
-            mask = torch.cat([mask, past[1]], 1)
+        feats, pillar, pts, batch_idx = self._point_features(points, mask)
+        b = points.shape[0]
+        canvas = _max_canvas(feats, pillar, b, self.gx, self.gy)  # (B, C_p, gx, gy)
+        if self.sweeps == 2:
+            canvas = torch.cat([canvas, _max_canvas(*self._point_features(*past)[:2], b, self.gx, self.gy)], 1)
+        grid = self.downsample(canvas)
+        if self.detail is None:
+            return grid, None
+        # the kept points all lie inside the BEV extent, which the BEV grid's cells tile too
+        r, c = ego_to_cell(pts[:, 0], pts[:, 1], self.back, self.width_m, self.cell)
+        r, c = r.clamp(0, self.bev_h - 1), c.clamp(0, self.bev_w - 1)
+        cells = (batch_idx * self.bev_h + r) * self.bev_w + c
+        return grid, self.detail(_max_canvas(feats, cells, b, self.bev_h, self.bev_w))
+
+    def _point_features(self, points: torch.Tensor, mask: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The PointNet features (N, C_p) of the N points inside the pillar grid, their flat pillar index (N,),
+        the points (N, 4) and their batch index (N,)."""
         b, p, _ = points.shape
         row, col = ego_to_cell(points[..., 0], points[..., 1], self.back, self.width_m, self.pillar)
         keep = (mask > 0) & (row >= 0) & (row < self.gx) & (col >= 0) & (col < self.gy)
-        batch_idx = torch.arange(b, device=points.device)[:, None].expand(b, p)
-        pillar = ((batch_idx * self.gx + row) * self.gy + col)[keep]  # (N,) flat pillar index per kept point
+        batch_idx = torch.arange(b, device=points.device)[:, None].expand(b, p)[keep]
         pts, row, col = points[keep], row[keep], col[keep]
+        pillar = (batch_idx * self.gx + row) * self.gy + col  # (N,) flat pillar index per kept point
 
         n_pillars = b * self.gx * self.gy
         count = torch.bincount(pillar, minlength=n_pillars).clamp(min=1).float()
         mean = torch.zeros(n_pillars, 3, device=points.device).index_add_(0, pillar, pts[:, :3]) / count[:, None]
         cx, cy = cell_centre(row, col, self.back, self.width_m, self.pillar)
         feats = torch.cat([pts, pts[:, :3] - mean[pillar], (pts[:, 0] - cx)[:, None], (pts[:, 1] - cy)[:, None]], dim=1)
-        feats = self.pointnet(feats)  # (N, C_p), >= 0 after the ReLU, so a zero canvas is a valid max identity
-        grid = self.downsample(_max_canvas(feats, pillar, b, self.gx, self.gy))
-        if self.detail is None:
-            return grid, None
-        # the kept points all lie inside the BEV extent, which the BEV grid's cells tile too
-        r, c = ego_to_cell(pts[:, 0], pts[:, 1], self.back, self.width_m, self.cell)
-        r, c = r.clamp(0, self.bev_h - 1), c.clamp(0, self.bev_w - 1)
-        cells = (batch_idx[keep] * self.bev_h + r) * self.bev_w + c
-        return grid, self.detail(_max_canvas(feats, cells, b, self.bev_h, self.bev_w))
+        # (N, C_p), >= 0 after the ReLU, so a zero canvas is a valid max identity
+        return self.pointnet(feats), pillar, pts, batch_idx
 
 
 def _max_canvas(feats: torch.Tensor, index: torch.Tensor, b: int, rows: int, cols: int) -> torch.Tensor:
