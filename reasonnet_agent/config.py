@@ -87,6 +87,8 @@ class ReasonNetConfig:
     weight_bev: float = 0.4
     # a pedestrian centre's weight in the BEV focal loss, against a vehicle's 1 (1: the paper's single map)
     bev_pedestrian_weight: float = 1.0
+    # the speed channel's weight in the BEV box loss, against each other box channel's 1 (1: the paper's mean)
+    bev_speed_weight: float = 1.0
     weight_occupancy: float = 0.2
     weight_consistency: float = 0.05
     use_consistency_loss: bool = True

@@ -77,7 +77,7 @@ def is_validation(entry: Mapping[str, Any], val_every: int) -> bool:
 
 def past_sweep(sensors: Mapping[str, Any], frames: int) -> tuple[int, SensorRenderer] | None:
     """`ClipDataset`'s `past`: the LiDAR sweep `frames` frames before each frame (cameras off: they would
-    be rendered for nothing), None for frames 0 (the model's `lidar_past_frames` off)."""
+    be rendered for nothing); None when `frames` is 0 (the model's `lidar_past_frames` off)."""
     if frames == 0:
         return None
     lidar_only = {name: {**sensors[name], "enabled": name == "lidar"} for name in sensors}

@@ -67,17 +67,22 @@ def object_centres(target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return centres, centres & (target[..., 3, :, :] < PEDESTRIAN_MAX_LENGTH)
 
 
-def bev_map_loss(pred: torch.Tensor, target: torch.Tensor, pedestrian_weight: float = 1.0) -> torch.Tensor:
+def bev_map_loss(pred: torch.Tensor, target: torch.Tensor, pedestrian_weight: float = 1.0,
+                 speed_weight: float = 1.0) -> torch.Tensor:
     """pred, target: (..., 8, H, W). Focal loss on the heat map + L1 on the 7 box channels at centres
-    (offset, extent, heading sin/cos, speed): the mean error per channel at each frame's centres.
+    (offset, extent, heading sin/cos, speed): the weighted mean error per channel at each frame's centres, the
+    speed channel weighing `speed_weight` times each other one.
     A pedestrian's centre (`object_centres`) weighs `pedestrian_weight` times a vehicle's in the focal loss:
     the map is class-agnostic, where CenterPoint gives each class group its own head and normaliser."""
     centres, pedestrian = object_centres(target)
     weight = None if pedestrian_weight == 1.0 else 1.0 + (pedestrian_weight - 1.0) * pedestrian.float()
     centres = centres[..., None, :, :]  # (..., 1, H, W), broadcast over the box channels
     heat = focal_loss(pred[..., 0, :, :], target[..., 0, :, :], positive_weight=weight)
-    box_error = ((pred[..., 1:, :, :] - target[..., 1:, :, :]).abs() * centres).sum((-3, -2, -1))
-    return heat + (box_error / (centres.sum((-3, -2, -1)) * (target.shape[-3] - 1)).clamp(min=1)).mean()
+    channels = torch.ones(target.shape[-3] - 1, device=pred.device)
+    channels[-1] = speed_weight
+    error = (pred[..., 1:, :, :] - target[..., 1:, :, :]).abs() * channels[:, None, None]  # (..., 7, H, W)
+    box_error = (error * centres).sum((-3, -2, -1))
+    return heat + (box_error / (centres.sum((-3, -2, -1)) * channels.sum()).clamp(min=1)).mean()
 
 
 def occupancy_loss(pred: torch.Tensor, target: torch.Tensor, kind: str, valid: torch.Tensor | None = None) -> torch.Tensor:
@@ -164,7 +169,7 @@ def reasonnet_loss(outputs: dict[str, torch.Tensor], targets: Targets, cfg: Reas
     valid = targets.future_valid.float()
     terms = {
         "waypoints": waypoint_loss(outputs["waypoints"], targets.waypoints, targets.waypoint_valid.float()),
-        "bev": bev_map_loss(outputs["bev_map"], targets.bev_map, cfg.bev_pedestrian_weight),
+        "bev": bev_map_loss(outputs["bev_map"], targets.bev_map, cfg.bev_pedestrian_weight, cfg.bev_speed_weight),
         "sign": sign_loss(outputs["light_logits"], outputs["stop_logit"], targets.light_state, targets.stop_sign),
     }
     weights = {"waypoints": cfg.weight_waypoints, "bev": cfg.weight_bev, "sign": cfg.weight_sign}

@@ -65,6 +65,19 @@ def test_bev_regression_counts_only_object_centres():
     assert (bev_map_loss(pred, target) - base).item() == pytest.approx(2.0)
 
 
+def test_the_speed_channel_weighs_speed_weight_times_another_box_channel():
+    target = torch.zeros(1, 8, 6, 6)
+    target[0, 0, 2, 2] = 1.0
+    pred = target.clone().clamp(1e-4, 1 - 1e-4)
+    base = bev_map_loss(pred, target, speed_weight=4.0)
+    extent, speed = pred.clone(), pred.clone()
+    extent[0, 3, 2, 2] += 1.0  # an error of 1 m in the length
+    speed[0, 7, 2, 2] += 1.0  # an error of 1 m/s in the speed
+    assert (bev_map_loss(speed, target) - bev_map_loss(pred, target)).item() == pytest.approx(1 / 7)
+    assert (bev_map_loss(extent, target, speed_weight=4.0) - base).item() == pytest.approx(1 / 10)
+    assert (bev_map_loss(speed, target, speed_weight=4.0) - base).item() == pytest.approx(4 / 10)
+
+
 def test_a_pedestrian_centre_weighs_pedestrian_weight_times_a_vehicle_centre_in_the_bev_loss():
     target = torch.zeros(1, 8, 6, 6)
     target[0, 0, 1, 1] = target[0, 0, 4, 4] = 1.0

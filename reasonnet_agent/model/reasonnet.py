@@ -187,7 +187,7 @@ class ReasonNet(nn.Module):
         `eval()` first, as for any inference."""
         obs = self.prepare(obs, leading_dims=1, keys=tuple(k for k in FRAME_SHAPES if k not in PAST_SWEEP))
         if self.cfg.lidar_past_frames:  # the sweep lidar_past_frames steps ago; none (all masked) before it
-            self.recent_sweeps.append((obs["lidar"], obs["lidar_mask"]))
+            self.recent_sweeps.append((obs["lidar"].clone(), obs["lidar_mask"].clone()))  # not a view of the env's array
             past = self.recent_sweeps[0] if len(self.recent_sweeps) == self.recent_sweeps.maxlen else None
             obs["lidar_past"], obs["lidar_mask_past"] = past or (torch.zeros_like(obs["lidar"]), torch.zeros_like(obs["lidar_mask"]))
         feats = self.perception(obs)
