@@ -118,7 +118,22 @@ def load_train_config(path: str | None, overrides: list[str], base: dict[str, An
     unknown = sorted(set(values) - known)
     if unknown:
         raise ValueError(f"unknown train config key(s) {unknown} in {path or 'overrides'}; valid keys: {sorted(known)}")
-    return TrainConfig(**values)
+    return TrainConfig(**{k: _typed(k, v) for k, v in values.items()})
+
+
+def _typed(key: str, value: Any) -> Any:
+    """A scalar train config value as its field's type; YAML reads 5e-4 (no dot) as a string, so a number
+    written so is taken; any other mismatch is an error naming the key."""
+    kind = {f.name: f.type for f in dataclasses.fields(TrainConfig)}[key]
+    if kind == "float" and isinstance(value, (int, str)) and not isinstance(value, bool):
+        try:
+            return float(value)
+        except ValueError:
+            pass
+    scalar = {"float": float, "int": int, "bool": bool}.get(kind)
+    if scalar is not None and (not isinstance(value, scalar) or (scalar is int and isinstance(value, bool))):
+        raise ValueError(f"train config: {key} must be of type {kind}, got {value!r}")
+    return value
 
 
 # ----- distributed -----

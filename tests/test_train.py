@@ -314,6 +314,8 @@ def test_bad_inputs_stop_with_one_clear_message(root, tmp_path, capsys):
     message = error_of(["--config", config, f"data={corrupt}"], capsys)
     assert "corrupt" in message and str(shard) in message
     assert "unknown train config key(s) ['learning_rate']" in error_of(["--config", config, "learning_rate=1"], capsys)
+    assert "epochs must be of type int, got 'two'" in error_of(["--config", config, "epochs=two"], capsys)
+    assert load_train_config(config, ["lr=5e-4"]).lr == 5e-4  # YAML reads 5e-4 as a string
     assert "stage 2 starts from a stage-1 checkpoint" in error_of(["--config", config, "stage=2"], capsys)
     assert "no checkpoint at" in error_of(["--config", config, "stage=2", f"init={tmp_path / 'none.pt'}"], capsys)
     assert "unknown sensor config key 'front.pixels'" in error_of(["--config", config, "sensors.front.pixels=3"], capsys)
