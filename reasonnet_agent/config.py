@@ -50,9 +50,9 @@ class ReasonNetConfig:
     # feature grid (0: none, the paper, whose feature grid is the BEV grid). A departure for feature_stride > 1:
     # a 0.5 m pedestrian is then one sub-cell of a 5 m feature cell, and the cpu model found 2.7 % of them.
     lidar_detail_channels: int = 0
-    # The LiDAR sweep this many frames (0.1 s each) before is pillarised with the current one, its points flagged
-    # (0: one sweep, the paper). A departure, as CenterPoint's multi-sweep input: one sweep shows where a truck
-    # is, not that it brakes, and the cpu model's speed channel missed moving vehicles by 1.9 m/s on average.
+    # The LiDAR sweep this many frames (0.1 s each) before is pillarised too, onto its own canvas beside the
+    # current one's (0: one sweep, the paper). A departure, after CenterPoint's multi-sweep input: one sweep shows
+    # where a truck is, not that it brakes, and the cpu model's speed channel missed moving vehicles by 1.9 m/s.
     lidar_past_frames: int = 0
     # --- perception: BEV decoder and heads ---
     bev_decoder_layers: int = 3  # K_bev

@@ -12,9 +12,10 @@ Stage 1 trains perception with the stage-1 BEV-map and sign heads and the waypoi
 stage-1 checkpoint (or continues a stage-2 one with modules its model_overrides add), freezes perception and
 trains temporal + global reasoning with the full loss, on clips whose first `burn_in` frames fill the memory
 bank. The optimiser is the paper's: AdamW, the two learning rates scaled by batch_size / lr_reference_batch,
-weight decay on weights only, gradient clipping, linear warm-up then cosine decay per step. Every run writes to `out`: `train.csv` and TensorBoard scalars
-(`tb/`), `checkpoints/last.pt` every `checkpoint_every` steps (atomic; `--resume` continues from it with the
-same losses as an uninterrupted run), `model.pt` at the end, `val.json` of the last validation.
+weight decay on weights only, gradient clipping, linear warm-up then cosine decay per step. Every run writes
+to `out`: `train.csv` and TensorBoard scalars (`tb/`), `checkpoints/last.pt` every `checkpoint_every` steps
+(atomic; `--resume` continues from it with the same losses as an uninterrupted run), `model.pt` at the end,
+`val.json` of the last validation.
 """
 from __future__ import annotations
 
@@ -114,17 +115,16 @@ def load_train_config(path: str | None, overrides: list[str], base: dict[str, An
         for k in parents:
             target = target.setdefault(k, {})
         target[leaf] = yaml.safe_load(text)
-    known = {f.name for f in dataclasses.fields(TrainConfig)}
-    unknown = sorted(set(values) - known)
+    types = {f.name: f.type for f in dataclasses.fields(TrainConfig)}
+    unknown = sorted(set(values) - set(types))
     if unknown:
-        raise ValueError(f"unknown train config key(s) {unknown} in {path or 'overrides'}; valid keys: {sorted(known)}")
-    return TrainConfig(**{k: _typed(k, v) for k, v in values.items()})
+        raise ValueError(f"unknown train config key(s) {unknown} in {path or 'overrides'}; valid keys: {sorted(types)}")
+    return TrainConfig(**{k: _typed(k, v, types[k]) for k, v in values.items()})
 
 
-def _typed(key: str, value: Any) -> Any:
-    """A scalar train config value as its field's type; YAML reads 5e-4 (no dot) as a string, so a number
-    written so is taken; any other mismatch is an error naming the key."""
-    kind = {f.name: f.type for f in dataclasses.fields(TrainConfig)}[key]
+def _typed(key: str, value: Any, kind: str) -> Any:
+    """A scalar train config value as its field's type `kind`; YAML reads 5e-4 (no dot) as a string, so a
+    number written so is taken; any other mismatch is an error naming the key."""
     if kind == "float" and isinstance(value, (int, str)) and not isinstance(value, bool):
         try:
             return float(value)

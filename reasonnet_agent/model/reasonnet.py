@@ -35,6 +35,7 @@ FRAME_SHAPES: dict[str, tuple[int | None, ...]] = {
     "lidar_past": (None, 4), "lidar_mask_past": (None,),  # lidar_past_frames > 0 only; streaming keeps them itself
 }  # fmt: skip
 PAST_SWEEP = ("lidar_past", "lidar_mask_past")
+SENSED = tuple(k for k in FRAME_SHAPES if k not in PAST_SWEEP)  # what the env gives a streaming step
 MEASUREMENTS = ("speed", "target_point")  # what a forward from cached perception features still reads
 
 
@@ -178,14 +179,14 @@ class ReasonNet(nn.Module):
     @property
     def observation_keys(self) -> tuple[str, ...]:
         """The keys of a frame the model reads (in training: the dataset's; streaming adds the past sweep)."""
-        return tuple(k for k in FRAME_SHAPES if k not in PAST_SWEEP or self.cfg.lidar_past_frames)
+        return SENSED + PAST_SWEEP if self.cfg.lidar_past_frames else SENSED
 
     @torch.no_grad()
     def step(self, obs: Batch) -> Outputs:
         """One frame of streaming inference. `obs` is the raw observation dict (numpy or torch,
         with or without a leading batch dim); outputs always have a leading batch dim. Call
         `eval()` first, as for any inference."""
-        obs = self.prepare(obs, leading_dims=1, keys=tuple(k for k in FRAME_SHAPES if k not in PAST_SWEEP))
+        obs = self.prepare(obs, leading_dims=1, keys=SENSED)
         if self.cfg.lidar_past_frames:  # the sweep lidar_past_frames steps ago; none (all masked) before it
             self.recent_sweeps.append((obs["lidar"].clone(), obs["lidar_mask"].clone()))  # not a view of the env's array
             past = self.recent_sweeps[0] if len(self.recent_sweeps) == self.recent_sweeps.maxlen else None
