@@ -84,6 +84,9 @@ class ReasonNetConfig:
     # --- losses (the paper's appendix) ---
     weight_sign: float = 0.2
     weight_waypoints: float = 0.4
+    # a frame where the expert brakes hard (losses.braking_frames) weighs this many times any other in the
+    # waypoint loss (1: the paper's mean): stopping for a hazard is a few per cent of the frames a plan learns from
+    waypoint_brake_weight: float = 1.0
     weight_bev: float = 0.4
     # a pedestrian centre's weight in the BEV focal loss, against a vehicle's 1 (1: the paper's single map)
     bev_pedestrian_weight: float = 1.0

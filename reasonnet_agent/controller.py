@@ -16,7 +16,8 @@ Rules on top, each a brake request with a reason (the strongest one brakes):
 - emergency stop (`max_deceleration`): the ego's current box meets occupancy above `occupancy_threshold` at the
   first horizon, or the ego's footprint at a future waypoint meets a BEV object above `bev_threshold`; with
   `occupancy_horizons` > 0 (a departure), also its box at waypoint k, grown by `occupancy_margin`, against the
-  occupancy predicted for that time;
+  occupancy predicted for that time; with `bev_motion_horizons` > 0 (a departure, after InterFuser's safety
+  check), also its box at waypoint k against each BEV object ahead moved on at its predicted velocity to that time;
 - creep (a departure, after TransFuser's unblocking): at rest for `creep_after_s` with only the waypoints
   asking to stay, drive at `creep_speed` for `creep_s`; the rules above still brake it.
 The output maps (acceleration, wheel angle) to the action with `dos_envs.contract.controls_to_action`.
@@ -32,13 +33,14 @@ import numpy as np
 import torch
 
 from dos_envs.common.scene import LightState
-from dos_envs.contract import (EGO_LENGTH, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, STOP_SIGN_LABEL_RANGE,
+from dos_envs.contract import (EGO_LENGTH, EGO_WIDTH, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, STOP_SIGN_LABEL_RANGE,
                                controls_to_action)
 from dos_envs.labels import FUTURE_DT
 
-from .bev_grid import ego_to_sample_grid
+from .bev_grid import cell_centre, ego_to_sample_grid
 from .config import ReasonNetConfig
 from .losses import footprint_points
+from .metrics import heat_peaks
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,9 @@ class ControllerConfig:
     occupancy_horizons: int = 0
     occupancy_margin: float = 0.0  # m the ego's box grows on every side in those future-horizon checks
     bev_threshold: float = 0.5
+    # horizons at which the ego's box at waypoint k is checked against each BEV object moved on at its predicted
+    # speed and heading for 0.5 k s (0: the paper's check of the objects where they are now)
+    bev_motion_horizons: int = 0
     frame_rate: float = 10.0
 
     @classmethod
@@ -167,6 +172,36 @@ class Controller:
         heat = torch.nn.functional.grid_sample(out["bev_map"][:, :1].float(), grid, align_corners=False).view(-1)
         if float((heat * in_front).max()) > cfg.bev_threshold:
             return "object on the planned path"
+        return self.moving_object_on_path(out["bev_map"][0].float(), waypoints)
+
+    def moving_object_on_path(self, bev: torch.Tensor, waypoints: np.ndarray) -> str | None:
+        """The first of `bev_motion_horizons` horizons k at which a BEV object ahead of the ego's front, moved on
+        at its predicted velocity for 0.5 k s, meets the ego's box at waypoint k (grown by the object's half width).
+        Objects heading within 45 deg of the ego's own heading are left to the plan: #4's trucks beside the ego, their
+        heading 15-20 deg off in an episode's first frames, were moved into its path and the ego stopped for them."""
+        horizons, mc = min(self.cfg.bev_motion_horizons, len(waypoints)), self.model_cfg
+        if horizons == 0:
+            return None
+        peaks = heat_peaks(bev[None, 0])[0] & (bev[0] > self.cfg.bev_threshold)  # (H, W): object centre cells
+        rows, cols = peaks.nonzero(as_tuple=True)
+        x, y = cell_centre(rows, cols, mc.bev_back, mc.bev_w * mc.bev_resolution, mc.bev_resolution)
+        position = torch.stack([x + bev[1, rows, cols], y + bev[2, rows, cols]], dim=-1).double().numpy()  # (N, 2)
+        box = bev[3:, rows, cols].double().numpy()  # (5, N) length, width, heading sin and cos (relative), speed
+        ahead = (position[:, 0] > EGO_LENGTH / 2) & (box[3] < math.cos(math.radians(45.0)))
+        if not ahead.any():
+            return None
+        position, box = position[ahead], box[:, ahead]
+        heading = np.arctan2(box[2], box[3])
+        velocity = np.clip(box[4], 0.0, None)[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
+        half_width = np.clip(box[1], 0.0, None) / 2
+        previous = np.vstack([np.zeros(2), waypoints[:-1]])
+        for k in range(horizons):
+            segment = waypoints[k] - previous[k]
+            forward = segment / n if (n := np.hypot(*segment)) > 1e-3 else np.array([1.0, 0.0])
+            relative = position + velocity * FUTURE_DT * (k + 1) - waypoints[k]  # (N, 2)
+            along, across = relative @ forward, relative @ np.array([-forward[1], forward[0]])
+            if ((np.abs(along) < EGO_LENGTH / 2 + half_width) & (np.abs(across) < EGO_WIDTH / 2 + half_width)).any():
+                return f"moving object on the path at +{FUTURE_DT * (k + 1):.1f} s"
         return None
 
     def stop_sign_rule(self, predicted: bool, speed: float) -> float | None:

@@ -15,7 +15,7 @@ import torch
 from torch import nn
 
 from dos_envs.contract import EGO_LENGTH, EGO_WIDTH
-from dos_envs.labels import PEDESTRIAN_MAX_LENGTH
+from dos_envs.labels import FUTURE_DT, PEDESTRIAN_MAX_LENGTH
 
 from .bev_grid import ego_to_sample_grid
 from .config import ReasonNetConfig
@@ -93,9 +93,27 @@ def occupancy_loss(pred: torch.Tensor, target: torch.Tensor, kind: str, valid: t
     return (bce if valid is None else bce * valid).mean()
 
 
-def waypoint_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
-    """L1 over (..., T_f, 2) waypoints; steps where `valid` (..., T_f) is False count as zero."""
-    return ((pred - target).abs().sum(-1) * valid).mean() / 2
+BRAKING_MIN_SPEED = 2.0  # [m/s] slower than this over the first segment, a frame is not "braking"
+
+
+def braking_frames(target: torch.Tensor) -> torch.Tensor:
+    """target: (..., T_f, 2) expert waypoints -> (...) bool: the expert's speed over its last segment is below half
+    its speed over the first, which is at least BRAKING_MIN_SPEED: it is stopping or slowing hard within T_f."""
+    previous = torch.cat([torch.zeros_like(target[..., :1, :]), target[..., :-1, :]], dim=-2)
+    segment = (target - previous).norm(dim=-1)  # (..., T_f) metres per FUTURE_DT
+    first = segment[..., 0] / FUTURE_DT
+    return (first >= BRAKING_MIN_SPEED) & (segment[..., -1] < 0.5 * segment[..., 0])
+
+
+def waypoint_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor, brake_weight: float = 1.0) -> torch.Tensor:
+    """L1 over (..., T_f, 2) waypoints; steps where `valid` (..., T_f) is False count as zero. A frame where the
+    expert brakes (`braking_frames`, its last step valid) weighs `brake_weight` times any other (the mean stays over
+    all frames)."""
+    error = (pred - target).abs().sum(-1) * valid  # (..., T_f)
+    if brake_weight != 1.0:
+        braking = braking_frames(target) & (valid[..., -1] > 0)
+        error = error * (1.0 + (brake_weight - 1.0) * braking.float())[..., None]
+    return error.mean() / 2
 
 
 def sign_loss(light_logits: torch.Tensor, stop_logit: torch.Tensor, light: torch.Tensor, stop: torch.Tensor) -> torch.Tensor:
@@ -168,7 +186,8 @@ def reasonnet_loss(outputs: dict[str, torch.Tensor], targets: Targets, cfg: Reas
     check_shapes(outputs, targets)
     valid = targets.future_valid.float()
     terms = {
-        "waypoints": waypoint_loss(outputs["waypoints"], targets.waypoints, targets.waypoint_valid.float()),
+        "waypoints": waypoint_loss(outputs["waypoints"], targets.waypoints, targets.waypoint_valid.float(),
+                                   cfg.waypoint_brake_weight),
         "bev": bev_map_loss(outputs["bev_map"], targets.bev_map, cfg.bev_pedestrian_weight, cfg.bev_speed_weight),
         "sign": sign_loss(outputs["light_logits"], outputs["stop_logit"], targets.light_state, targets.stop_sign),
     }

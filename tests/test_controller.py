@@ -110,6 +110,34 @@ def test_occupancy_on_a_future_waypoint_brakes_only_when_those_horizons_are_chec
     assert action_to_controls(c.step(beside, 8.0))[0] == pytest.approx(-MAX_DECELERATION)
 
 
+def moving_object(x: float, y: float, heading_deg: float, speed: float, width: float) -> dict[str, torch.Tensor]:
+    """A 10 m/s plan straight ahead and one BEV object, its centre cell at ego (x, y), moving at `speed` m/s."""
+    out = prediction(10.0)
+    row, col = int(x + CFG.bev_back), int(y + W / 2)
+    out["bev_map"][0, :, row, col] = torch.tensor([0.9, x - (row + 0.5 - CFG.bev_back), y - (col + 0.5 - W / 2), width,
+                                                   width, np.sin(np.radians(heading_deg)), np.cos(np.radians(heading_deg)), speed])
+    return out
+
+
+def test_an_object_crossing_into_the_path_brakes_only_when_its_motion_is_checked():
+    from reasonnet_agent.controller import ControllerConfig
+
+    # a pedestrian 15 m ahead and 4 m right, walking left at 2.5 m/s: beside the path now, in it at +1.5 s
+    walker = moving_object(15.0, -4.0, 90.0, 2.5, 0.5)
+    assert action_to_controls(Controller(CFG).step(walker, 10.0))[0] >= 0  # the paper's rule: where it is now
+    c = Controller(CFG, ControllerConfig(bev_motion_horizons=4))
+    assert action_to_controls(c.step(walker, 10.0))[0] == pytest.approx(-MAX_DECELERATION)
+    assert c.last["brake"] == "moving object on the path at +1.5 s"
+    c = Controller(CFG, ControllerConfig(bev_motion_horizons=2))  # +1.5 s is not looked at
+    assert action_to_controls(c.step(walker, 10.0))[0] >= 0
+    # a truck in the next lane, its heading 20 deg off (as a single-frame map may have it): moved on at 10 m/s it
+    # would cut into the path at +1 s, but an object heading the ego's way is left to the plan
+    truck = moving_object(4.0, 3.5, -20.0, 10.0, 2.5)
+    assert action_to_controls(Controller(CFG, ControllerConfig(bev_motion_horizons=4)).step(truck, 10.0))[0] >= 0
+    assert action_to_controls(Controller(CFG, ControllerConfig(bev_motion_horizons=4)).step(
+        moving_object(4.0, 3.5, -60.0, 10.0, 2.5), 10.0))[0] == pytest.approx(-MAX_DECELERATION)
+
+
 def test_at_rest_under_waypoints_that_stay_it_creeps_after_a_while_unless_something_is_ahead():
     def stay(i, d, **kw):
         out = prediction(**kw)

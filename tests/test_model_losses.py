@@ -5,7 +5,7 @@ import torch
 
 from reasonnet_agent import consistency_loss, get_config, reasonnet_loss
 from reasonnet_agent.bev_grid import ego_to_cell
-from reasonnet_agent.losses import Targets, bev_map_loss, focal_loss, occupancy_loss, waypoint_loss
+from reasonnet_agent.losses import Targets, bev_map_loss, braking_frames, focal_loss, occupancy_loss, waypoint_loss
 from reasonnet_agent.synthetic import synthetic_labels
 
 CFG = get_config("tiny")
@@ -76,6 +76,19 @@ def test_the_speed_channel_weighs_speed_weight_times_another_box_channel():
     assert (bev_map_loss(speed, target) - bev_map_loss(pred, target)).item() == pytest.approx(1 / 7)
     assert (bev_map_loss(extent, target, speed_weight=4.0) - base).item() == pytest.approx(1 / 10)
     assert (bev_map_loss(speed, target, speed_weight=4.0) - base).item() == pytest.approx(4 / 10)
+
+
+def test_a_frame_where_the_expert_brakes_weighs_brake_weight_times_another_in_the_waypoint_loss():
+    cruising = [[5.0, 0.0], [10.0, 0.0], [15.0, 0.0], [20.0, 0.0]]  # 10 m/s held
+    stopping = [[5.0, 0.0], [8.0, 0.0], [9.0, 0.0], [9.2, 0.0]]  # 10 m/s, then 0.4 m/s over the last segment
+    creeping = [[0.5, 0.0], [0.7, 0.0], [0.8, 0.0], [0.8, 0.0]]  # 1 m/s: too slow to count as braking
+    target = torch.tensor([cruising, stopping, creeping])
+    assert braking_frames(target).tolist() == [False, True, False]
+    pred, valid = target + torch.tensor([1.0, 0.0]), torch.ones(3, 4)  # 1 m off at every step of every frame
+    assert waypoint_loss(pred, target, valid).item() == pytest.approx(0.5)
+    assert waypoint_loss(pred, target, valid, brake_weight=4.0).item() == pytest.approx((1 + 4 + 1) / 3 / 2)
+    valid[1, -1] = 0  # a stop the episode does not hold to its last step is not weighed up
+    assert waypoint_loss(pred, target, valid, brake_weight=4.0).item() == pytest.approx(11 / 12 / 2)
 
 
 def test_a_pedestrian_centre_weighs_pedestrian_weight_times_a_vehicle_centre_in_the_bev_loss():
