@@ -6,7 +6,9 @@
 It drives from the observation alone (it never reads `info`), streaming one frame per 10 Hz step with the
 model's memory reset in `reset()`. The env must render the sensors the checkpoint was trained with: the agent
 declares them (`env_config_for`, read by the runner), and an observation of another size is an error naming
-both.
+both. A checkpoint drives at the stage it was trained to: a stage-1 one from its single-frame plan and stage-1
+BEV map (no memory, no occupancy), a quick look at a perception before the hour its stage 2 takes; loaded as
+stage 2 it would drive with reasoning modules that were never trained.
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ class ReasonNetAgent(Agent):
 
     def __init__(self, checkpoint: str = DEFAULT_CHECKPOINT, threads: int = 1, controller: dict[str, Any] | None = None):
         torch.set_num_threads(threads)
-        self.model, meta = load_model(checkpoint, stage=2)
+        self.model, meta = load_model(checkpoint)  # at its own stage
         self.sensors = meta["sensors"]
         self.controller = Controller(self.model.cfg, ControllerConfig.from_dict(controller or {}))
         self.checked = False

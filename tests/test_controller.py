@@ -194,23 +194,37 @@ def test_the_steering_comes_back_when_the_waypoints_straighten():
     assert turning[-1] > 0.05 and abs(after[-1]) < 0.05 * turning[-1]
 
 
-def test_the_agent_drives_an_episode_from_the_observation_alone(tmp_path):
-    """An untrained tiny model in a checkpoint: one episode end to end, valid actions, bounded memory."""
-    import gymnasium as gym
-
+def tiny_checkpoint(tmp_path, stage: int):
+    """An untrained tiny model saved as a checkpoint of `stage`, with small sensors."""
     from reasonnet_agent import ReasonNet
-    from reasonnet_agent.agent import ReasonNetAgent
     from reasonnet_agent.checkpoint import model_state, save_checkpoint
     from dos_envs.sensors.config import resolve_config
 
     sensors = resolve_config({"front": {"width": 48, "height": 48}, **{n: {"width": 32, "height": 32} for n in ("left", "right", "rear", "focus")},
                               "lidar": {"points": 1024, "channels": 8, "azimuth_steps": 128}})
-    path = tmp_path / "tiny.pt"
-    save_checkpoint(path, {**model_state(ReasonNet(CFG, stage=2), CFG, sensors, 2), "train_config": {}, "dataset": {}})
-    agent = ReasonNetAgent(str(path))
-    env = gym.make("dos_envs:dos/ParkedCars-v0", config=ReasonNetAgent.env_config_for(str(path)))
+    path = tmp_path / f"stage{stage}.pt"
+    save_checkpoint(path, {**model_state(ReasonNet(CFG, stage=stage), CFG, sensors, stage), "train_config": {}, "dataset": {}})
+    return str(path)
+
+
+def tiny_agent(tmp_path, stage: int, env_id: str):
+    """The agent of `tiny_checkpoint`, reset, and the env it needs at case 0 with its first observation."""
+    import gymnasium as gym
+
+    from reasonnet_agent.agent import ReasonNetAgent
+
+    path = tiny_checkpoint(tmp_path, stage)
+    agent, env = ReasonNetAgent(path), gym.make(env_id, config=ReasonNetAgent.env_config_for(path))
     obs, _ = env.reset(options={"case": 0})
     agent.reset()
+    return agent, env, obs
+
+
+def test_the_agent_drives_an_episode_from_the_observation_alone(tmp_path):
+    """An untrained tiny model in a checkpoint: one episode end to end, valid actions, bounded memory."""
+    import gymnasium as gym
+
+    agent, env, obs = tiny_agent(tmp_path, 2, "dos_envs:dos/ParkedCars-v0")
     for _ in range(60):
         action = agent.act(obs, {})
         assert action.shape == (2,) and np.all(np.abs(action) <= 1) and np.all(np.isfinite(action))
@@ -231,3 +245,14 @@ def test_the_agent_drives_an_episode_from_the_observation_alone(tmp_path):
     with pytest.raises(ValueError, match=r"'front' is \(224, 224, 3\), the checkpoint was trained with \(48, 48, 3\)"):
         agent.act(obs, {})
     wrong.close()
+
+
+def test_a_stage_1_checkpoint_drives_from_its_single_frame_plan(tmp_path):
+    """Not with the stage-2 modules it never trained: its outputs have no occupancy and its memory stays empty."""
+    agent, env, obs = tiny_agent(tmp_path, 1, "dos_envs:dos/SuddenBrake-v0")
+    for _ in range(5):
+        action = agent.act(obs, {})
+        assert action.shape == (2,) and np.all(np.abs(action) <= 1)
+        obs, *_ = env.step(action)
+    assert agent.model.stage == 1 and "occupancy" not in agent.outputs and agent.model.memory is None
+    env.close()
