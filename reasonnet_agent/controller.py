@@ -194,9 +194,7 @@ class Controller:
         heading = np.arctan2(box[2], box[3])
         velocity = np.clip(box[4], 0.0, None)[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=-1)
         half_width = np.clip(box[1], 0.0, None) / 2
-        previous = np.vstack([np.zeros(2), waypoints[:-1]])
-        for k in range(horizons):
-            segment = waypoints[k] - previous[k]
+        for k, segment in enumerate(np.diff(waypoints[:horizons], axis=0, prepend=np.zeros((1, 2)))):
             forward = segment / n if (n := np.hypot(*segment)) > 1e-3 else np.array([1.0, 0.0])
             relative = position + velocity * FUTURE_DT * (k + 1) - waypoints[k]  # (N, 2)
             along, across = relative @ forward, relative @ np.array([-forward[1], forward[0]])

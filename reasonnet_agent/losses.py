@@ -93,14 +93,18 @@ def occupancy_loss(pred: torch.Tensor, target: torch.Tensor, kind: str, valid: t
     return (bce if valid is None else bce * valid).mean()
 
 
+def segments(waypoints: torch.Tensor) -> torch.Tensor:
+    """(..., T_f, 2) waypoints -> (..., T_f, 2) displacements, each from the previous waypoint (the first from the ego)."""
+    return torch.diff(waypoints, dim=-2, prepend=torch.zeros_like(waypoints[..., :1, :]))
+
+
 BRAKING_MIN_SPEED = 2.0  # [m/s] slower than this over the first segment, a frame is not "braking"
 
 
 def braking_frames(target: torch.Tensor) -> torch.Tensor:
     """target: (..., T_f, 2) expert waypoints -> (...) bool: the expert's speed over its last segment is below half
     its speed over the first, which is at least BRAKING_MIN_SPEED: it is stopping or slowing hard within T_f."""
-    previous = torch.cat([torch.zeros_like(target[..., :1, :]), target[..., :-1, :]], dim=-2)
-    segment = (target - previous).norm(dim=-1)  # (..., T_f) metres per FUTURE_DT
+    segment = segments(target).norm(dim=-1)  # (..., T_f) metres per FUTURE_DT
     first = segment[..., 0] / FUTURE_DT
     return (first >= BRAKING_MIN_SPEED) & (segment[..., -1] < 0.5 * segment[..., 0])
 
@@ -135,8 +139,7 @@ def footprint_points(waypoints: torch.Tensor, cfg: ReasonNetConfig, margin: floa
     along = torch.linspace(-half_length, half_length, n, device=waypoints.device)
     across = torch.linspace(-half_width, half_width, n, device=waypoints.device)
     offsets = torch.stack(torch.meshgrid(along, across, indexing="ij"), dim=-1).view(-1, 2)  # (S, 2)
-    previous = torch.cat([torch.zeros_like(waypoints[:, :1]), waypoints[:, :-1]], dim=1)
-    segment = (waypoints - previous).detach()
+    segment = segments(waypoints).detach()
     length = segment.norm(dim=-1, keepdim=True)
     forward = torch.where(length > 1e-3, segment / length.clamp(min=1e-3), torch.tensor([1.0, 0.0], device=waypoints.device))
     left = torch.stack([-forward[..., 1], forward[..., 0]], dim=-1)
@@ -161,8 +164,7 @@ def consistency_loss(waypoints: torch.Tensor, occupancy: torch.Tensor, cfg: Reas
     occ = occupancy.detach().reshape(-1, 1, h, w)  # one map per (sample, step)
     covered = nn.functional.grid_sample(occ, grid.reshape(occ.shape[0], 1, -1, 2), align_corners=False)
     covered = covered.view(wp.shape[0], steps, -1).mean(-1)  # (N, T_f) average over the covered area
-    previous = torch.cat([torch.zeros_like(wp[:, :1]), wp[:, :-1]], dim=1)
-    length = (wp - previous).norm(dim=-1).sum(-1)  # (N,)
+    length = segments(wp).norm(dim=-1).sum(-1)  # (N,)
     return ((covered.sum(-1) - cfg.consistency_lambda * length) / steps).mean()
 
 
