@@ -59,7 +59,8 @@ class FakeDOSEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self.case = (options or {})["case"]
+        # a procedural variant (no case option) plays the case of its seed's parity: odd seeds collide
+        self.case = (options or {}).get("case", None if seed is None else seed % 2)
         self.position, self.speed, self.steps = 0.0, 0.0, 0
         _log_event(f"reset {self.case}")
         return self._obs(), {}
@@ -198,6 +199,20 @@ def test_run_writes_records_summary_and_video(events: Path, tmp_path: Path) -> N
     assert videos == ["parked_cars_case1_rep0.gif", "parked_cars_case1_rep1.gif"]
     with Image.open(out / "videos" / videos[0]) as gif:
         assert gif.n_frames == _record(out, "parked_cars", 1)["steps"] + 1  # the reset frame, then one per step
+
+
+def test_the_variants_split_runs_procedural_variants_recorded_by_seed(events: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    summary = run_benchmark(RunSpec(agent="constant-speed", scenarios="parked_cars", split="variants", variants=3,
+                                    seed=2, workers=1, out=out))
+    names = sorted(path.name for path in (out / "episodes" / "parked_cars").glob("*.json"))
+    assert names == ["seed5002_rep0.json", "seed5003_rep0.json", "seed5004_rep0.json"]
+    record = json.loads((out / "episodes" / "parked_cars" / "seed5003_rep0.json").read_text())
+    assert (record["case"], record["seed"], record["metrics"]["success"]) == (None, 5003, False)
+    assert sorted(_resets(events)) == ["reset 0", "reset 0", "reset 1"]  # reset with no case option each time
+    assert summary.rows[-1].episodes == 3 and summary.rows[-1].stats["SR"].mean == pytest.approx(200 / 3)
+    assert run_benchmark(RunSpec(agent="constant-speed", scenarios="parked_cars", split="variants", variants=3,
+                                 seed=2, workers=1, out=out)).ran == 0  # a rerun resumes
 
 
 def test_rerun_skips_recorded_episodes(events: Path, tmp_path: Path) -> None:
@@ -343,6 +358,9 @@ def test_refuses_an_out_dir_of_another_agent(events: Path, tmp_path: Path) -> No
         (["--agent-kwargs", "{target_speed: 3}"], "--agent-kwargs is not valid JSON"),
         (["--agent-kwargs", "[1]"], "--agent-kwargs must be a JSON object"),
         (["--video", "left_turn:3"], "video item 'left_turn:3' is not among this run's scenarios and cases"),
+        (["--split", "variants", "--cases", "3"], "--split variants runs procedural variants: --cases and --video"),
+        (["--split", "variants", "--repeats", "2"], "a variant is its seed, so --repeats must be 1"),
+        (["--split", "variants", "--variants", "0"], "variants must be an integer >= 1, got 0"),
     ],
 )
 def test_bad_arguments_are_named(events: Path, argv: list[str], message: str, capsys: pytest.CaptureFixture) -> None:

@@ -1,7 +1,8 @@
 """The on-disk layout of a benchmark run: one JSON record per episode, written atomically, and the rules that
 decide which recorded episodes a rerun may keep.
 
-    <out>/episodes/<scenario>/case<k>_rep<r>.json   one record per episode (metrics, or the error traceback)
+    <out>/episodes/<scenario>/case<k>_rep<r>.json   one record per episode (metrics, or the error traceback;
+                                                    seed<s>_rep0.json for the procedural variant of seed s)
     <out>/videos/<scenario>_case<k>_rep<r>.gif      top-down videos of the episodes asked for
     <out>/summary.csv, <out>/summary.json           the table (written by `summary.py`)
     <out>/.lock                                     held by the run using the folder (`RecordStore.exclusive`)
@@ -31,18 +32,25 @@ class RunError(RuntimeError):
 
 @dataclass(frozen=True)
 class Episode:
-    """One episode to run: a fixed case of a scenario, in one repeat."""
+    """One episode to run: a fixed case of a scenario, in one repeat, or (`case` None) its procedural variant
+    of `seed`."""
 
     scenario: str
     env_id: str
-    case: int
+    case: int | None
     repeat: int
     seed: int
     video: bool = False
 
     @property
+    def stem(self) -> str:
+        """The episode's file stem, e.g. case5_rep0, or seed5003_rep0 for a procedural variant."""
+        which = f"seed{self.seed}" if self.case is None else f"case{self.case}"
+        return f"{which}_rep{self.repeat}"
+
+    @property
     def name(self) -> str:
-        return f"{self.scenario}/case{self.case}_rep{self.repeat}"
+        return f"{self.scenario}/{self.stem}"
 
 
 @functools.lru_cache(maxsize=1)
@@ -138,10 +146,10 @@ class RecordStore:
         self.videos_dir = self.out_dir / "videos"
 
     def record_path(self, episode: Episode) -> Path:
-        return self.episodes_dir / episode.scenario / f"case{episode.case}_rep{episode.repeat}.json"
+        return self.episodes_dir / f"{episode.name}.json"
 
     def video_path(self, episode: Episode) -> Path:
-        return self.videos_dir / f"{episode.scenario}_case{episode.case}_rep{episode.repeat}.gif"
+        return self.videos_dir / f"{episode.scenario}_{episode.stem}.gif"
 
     def write(self, record: dict[str, Any], episode: Episode) -> None:
         write_json(self.record_path(episode), record)

@@ -38,6 +38,11 @@ SPLITS: dict[str, tuple[int, ...]] = {
     "all": tuple(range(dos_envs.NUM_CASES)),
 }
 ALL = "all"
+# `--split variants`: procedural variants (scenes no fixed case holds), to choose settings on without the eval
+# cases. Variant i is the scene of seed VARIANT_SEED + --seed + i; dos-collect's procedural episodes take 31-bit
+# hashed seeds (`experts.dataset.collect`), so a dataset almost surely holds none of these scenes.
+VARIANTS = "variants"
+VARIANT_SEED = 5000
 DEFAULT_EPISODE_TIMEOUT_S = 900.0  # an expert episode takes seconds; a slow learned agent with sensors, minutes
 
 
@@ -62,7 +67,10 @@ class RunSpec:
         (ALL,), f"comma-separated: {', '.join(dos_envs.SCENARIOS)} (or env IDs: ParkedCars, dos/ParkedCars-v0); or "
         f"all (the four); or {dos_envs.TOWN} (DOS-Town's {NUM_ROUTES} routes, whatever the split)"
     )
-    split: str = option("eval", "case split: train (0-4), eval (5-24) or all (0-24)")
+    split: str = option("eval", f"case split: train (0-4), eval (5-24) or all (0-24); or {VARIANTS}: --variants "
+                        "procedural variants per scenario, to choose settings on without the eval cases")
+    variants: int = option(20, f"with --split {VARIANTS}: variants per scenario; variant i is the scene of seed "
+                           f"{VARIANT_SEED} + --seed + i")
     cases: Sequence[int] | None = option(
         None, f"comma-separated cases 0..{dos_envs.NUM_CASES - 1} (overrides --split)"
     )
@@ -88,11 +96,13 @@ class RunSpec:
     def __post_init__(self) -> None:
         scenarios = _items(self.scenarios)
         self.scenarios = tuple(dos_envs.SCENARIOS if ALL in scenarios else dict.fromkeys(map(_scenario, scenarios)))
-        if self.split not in SPLITS:
-            raise ValueError(f"unknown split {self.split!r}; valid: {', '.join(SPLITS)}")
+        if self.split not in (*SPLITS, VARIANTS):
+            raise ValueError(f"unknown split {self.split!r}; valid: {', '.join([*SPLITS, VARIANTS])}")
+        if self.split == VARIANTS:
+            self._check_variants()
         self._town_routes = tuple(range(NUM_ROUTES)) if self.cases is None else \
             tuple(c for c in dict.fromkeys(self.cases) if c < NUM_ROUTES)
-        self.cases = tuple(SPLITS[self.split] if self.cases is None else dict.fromkeys(self.cases))
+        self.cases = tuple(SPLITS.get(self.split, ()) if self.cases is None else dict.fromkeys(self.cases))
         for case in self.cases:
             _check_case(case)
         if self.repeats < 1 or self.workers < 1:
@@ -108,6 +118,16 @@ class RunSpec:
             raise ValueError(f"agent_kwargs must be a JSON object (a dict), got {self.agent_kwargs!r}")
         self.out = Path(self.out) if self.out is not None else Path("results") / folder_name(self.agent)
         self.video = self._resolve_video(_items(self.video))
+
+    def _check_variants(self) -> None:
+        if self.cases is not None or _items(self.video):
+            raise ValueError(f"--split {VARIANTS} runs procedural variants: --cases and --video name fixed cases")
+        if dos_envs.TOWN in self.scenarios:
+            raise ValueError(f"--split {VARIANTS}: {dos_envs.TOWN} has routes, not procedural variants")
+        if self.repeats != 1:
+            raise ValueError(f"--split {VARIANTS}: a variant is its seed, so --repeats must be 1 (use --variants)")
+        if isinstance(self.variants, bool) or not isinstance(self.variants, int) or self.variants < 1:
+            raise ValueError(f"variants must be an integer >= 1, got {self.variants!r}")
 
     def _resolve_video(self, items: list[str]) -> tuple[str, ...]:
         if ALL in items:
@@ -131,6 +151,10 @@ class RunSpec:
         return self._town_routes if scenario == dos_envs.TOWN else self.cases
 
     def episodes(self) -> list[Episode]:
+        if self.split == VARIANTS:
+            first = VARIANT_SEED + self.seed
+            return [Episode(scenario, dos_envs.env_id(scenario), case=None, repeat=0, seed=first + i)
+                    for scenario in self.scenarios for i in range(self.variants)]
         return [
             Episode(
                 scenario=scenario,
@@ -252,7 +276,8 @@ def build_parser() -> argparse.ArgumentParser:
     add("agent", fields["agent"].default)
     add("agent_kwargs", "{}", metavar="JSON")
     add("scenarios", ALL, type=_items)
-    add("split", fields["split"].default, choices=list(SPLITS))
+    add("split", fields["split"].default, choices=[*SPLITS, VARIANTS])
+    add("variants", fields["variants"].default, type=int)
     add("cases", None, type=_case_list)
     add("repeats", fields["repeats"].default, type=int)
     add("seed", fields["seed"].default, type=int)
