@@ -97,6 +97,9 @@ class ReasonNetConfig:
     use_consistency_loss: bool = True
     consistency_lambda: float = 0.01  # lambda: reward per metre of trajectory length
     occupancy_loss: str = "bce"  # "bce" or "focal"
+    # the cells of actors hidden from the sensors now, in the occupancy loss, against every other cell's 1
+    # (1: the paper's mean; a departure): they are a few cells in 2,500, and finding them is global reasoning's job
+    occupancy_hidden_weight: float = 1.0
     footprint_samples: int = 5  # samples per side of the ego-footprint grid (size: dos_envs.contract)
 
     def __post_init__(self) -> None:

@@ -32,7 +32,7 @@ class Targets:
     future_valid: torch.Tensor  # (..., T_f) bool: the future step lies inside the episode
     light_state: torch.Tensor  # (...) int64, LightState
     stop_sign: torch.Tensor  # (...) int64, 0/1
-    occupancy_hidden: torch.Tensor | None = None  # (..., T_f, H, W) bool: hidden actors' cells (metrics)
+    occupancy_hidden: torch.Tensor | None = None  # (..., T_f, H, W) bool: hidden actors' cells (metrics, loss weight)
 
     def to(self, device: torch.device | str) -> "Targets":
         return Targets(**{f.name: None if (v := getattr(self, f.name)) is None else v.to(device) for f in fields(self)})
@@ -85,11 +85,21 @@ def bev_map_loss(pred: torch.Tensor, target: torch.Tensor, pedestrian_weight: fl
     return heat + (box_error / (centres.sum((-3, -2, -1)) * channels.sum()).clamp(min=1)).mean()
 
 
-def occupancy_loss(pred: torch.Tensor, target: torch.Tensor, kind: str, valid: torch.Tensor | None = None) -> torch.Tensor:
-    """pred, target: (..., T_f, H, W); valid (..., T_f): steps inside the episode; kind "bce" or "focal"."""
+def occupancy_loss(pred: torch.Tensor, target: torch.Tensor, kind: str, valid: torch.Tensor | None = None,
+                   hidden: torch.Tensor | None = None, hidden_weight: float = 1.0) -> torch.Tensor:
+    """pred, target, hidden: (..., T_f, H, W); valid (..., T_f): steps inside the episode; kind "bce" or "focal".
+    With `hidden_weight` != 1, each cell of `hidden` (the actors the sensors do not see now) weighs that much in
+    the loss, every other cell 1."""
+    weight = None
+    if hidden_weight != 1.0:
+        if hidden is None:
+            raise ValueError("occupancy_hidden_weight needs the dataset's occupancy_hidden labels "
+                             "(collected with record_visibility)")
+        weight = 1.0 + (hidden_weight - 1.0) * hidden.float()
     if kind == "focal":
-        return focal_loss(pred, target, beta=0.0, positive=0.5, valid=valid)
-    bce = nn.functional.binary_cross_entropy(pred.clamp(EPS, 1 - EPS), target, reduction="none").mean((-2, -1))
+        return focal_loss(pred, target, beta=0.0, positive=0.5, valid=valid, positive_weight=weight)
+    bce = nn.functional.binary_cross_entropy(pred.clamp(EPS, 1 - EPS), target, reduction="none")
+    bce = (bce if weight is None else bce * weight).mean((-2, -1))
     return (bce if valid is None else bce * valid).mean()
 
 
@@ -195,7 +205,8 @@ def reasonnet_loss(outputs: dict[str, torch.Tensor], targets: Targets, cfg: Reas
     }
     weights = {"waypoints": cfg.weight_waypoints, "bev": cfg.weight_bev, "sign": cfg.weight_sign}
     if "occupancy" in outputs:
-        terms["occupancy"] = occupancy_loss(outputs["occupancy"], targets.occupancy, cfg.occupancy_loss, valid)
+        terms["occupancy"] = occupancy_loss(outputs["occupancy"], targets.occupancy, cfg.occupancy_loss, valid,
+                                            targets.occupancy_hidden, cfg.occupancy_hidden_weight)
         weights["occupancy"] = cfg.weight_occupancy
         if cfg.use_consistency_loss:
             terms["consistency"] = consistency_loss(outputs["waypoints"], outputs["occupancy"], cfg)

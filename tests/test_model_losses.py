@@ -91,6 +91,26 @@ def test_a_frame_where_the_expert_brakes_weighs_brake_weight_times_another_in_th
     assert waypoint_loss(pred, target, valid, brake_weight=4.0).item() == pytest.approx(11 / 12 / 2)
 
 
+def test_a_hidden_actors_cell_weighs_hidden_weight_times_another_in_the_occupancy_loss():
+    target = torch.zeros(1, 2, 4, 4)
+    target[0, :, 1, 1] = target[0, :, 2, 2] = 1.0  # two actors; the one at (2, 2) is hidden from the sensors
+    hidden = torch.zeros_like(target, dtype=torch.bool)
+    hidden[0, :, 2, 2] = True
+    pred = target.clamp(1e-3, 1 - 1e-3)
+    missed_visible, missed_hidden = pred.clone(), pred.clone()
+    missed_visible[0, :, 1, 1] = missed_hidden[0, :, 2, 2] = 0.5
+    for kind in ("bce", "focal"):
+        assert occupancy_loss(missed_hidden, target, kind, hidden=hidden).item() == pytest.approx(
+            occupancy_loss(missed_visible, target, kind, hidden=hidden).item())  # weight 1: the paper's loss
+        for weight in (3.0, 10.0):
+            visible = occupancy_loss(missed_visible, target, kind, hidden=hidden, hidden_weight=weight)
+            hidden_miss = occupancy_loss(missed_hidden, target, kind, hidden=hidden, hidden_weight=weight)
+            base = occupancy_loss(pred, target, kind, hidden=hidden, hidden_weight=weight)
+            assert (hidden_miss - base).item() == pytest.approx(weight * (visible - base).item(), rel=1e-3)
+        with pytest.raises(ValueError, match="occupancy_hidden"):
+            occupancy_loss(pred, target, kind, hidden_weight=3.0)
+
+
 def test_a_pedestrian_centre_weighs_pedestrian_weight_times_a_vehicle_centre_in_the_bev_loss():
     target = torch.zeros(1, 8, 6, 6)
     target[0, 0, 1, 1] = target[0, 0, 4, 4] = 1.0
