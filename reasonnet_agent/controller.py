@@ -4,8 +4,8 @@ Two PID controllers: lateral on the heading to an aim point `aim_distance` metre
 waypoints (proportional and derivative only by default: `turn_ki`), longitudinal on the speed between the
 first two waypoints (their distance per 0.5 s, as InterFuser: from rest, a launch's first waypoint is a few
 centimetres ahead, the second already shows the speed). When that speed, or the next segment's
-(`brake_segments`), is below the ego's, it brakes at the deceleration the waypoints imply (InterFuser brakes
-fully there).
+(`brake_segments`), is below the ego's, it brakes at `brake_gain` times the deceleration the waypoints imply
+(InterFuser brakes fully there).
 Rules on top, each a brake request with a reason (the strongest one brakes):
 - a predicted red or yellow light: a comfortable stop (`stop_deceleration`);
 - a predicted stop sign (a departure in when): a full stop held `stop_hold_s`, planned `stop_sign_distance`
@@ -66,6 +66,10 @@ class ControllerConfig:
     # 3: 85), since the model puts a slow-down it has just inferred late in its plan
     brake_segments: int = 2
     stop_deceleration: float = 4.0  # m/s^2 for lights, stop signs and slowing down
+    # the plan's implied deceleration is braked at this many times (1: as planned; a departure): a plan regressed on
+    # frames that look alike slows for a hidden hazard by about half of what the demonstrator did. Chosen on the
+    # procedural variants (`dos-bench --split variants`, 20 per scenario): mean SR 71.2 at 1, 80.0 at 1.5, 78.8 at 2
+    brake_gain: float = 1.5
     light_threshold: float = 0.5  # probability of red + yellow that means "stop for the light"
     stop_sign_threshold: float = 0.5
     # m from where a sign is first predicted to the planned full stop: inside the criterion's zone (the last 8 m
@@ -268,7 +272,7 @@ class Controller:
             # they had already slowed for), at least `stop_deceleration` when they ask for a stop
             implied = float(np.max(((speed - segments) / ((np.arange(len(segments)) + 1.5) * FUTURE_DT))[slow]))
             floor = cfg.stop_deceleration if (segments[slow] < cfg.brake_speed).any() else 0.0
-            requests["slowing down"] = min(max(implied, floor), MAX_DECELERATION)
+            requests["slowing down"] = min(max(cfg.brake_gain * implied, floor), MAX_DECELERATION)
         reason = max(requests, key=requests.__getitem__) if requests else None
         if reason is None:
             accel = float(np.clip(self.speed.step(desired - speed), 0.0, MAX_ACCELERATION))

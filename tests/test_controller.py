@@ -60,15 +60,19 @@ def test_occupancy_under_the_ego_is_an_emergency_stop():
     assert action_to_controls(c.step(out, 5.0))[0] == pytest.approx(-MAX_DECELERATION)
 
 
-def test_waypoints_that_slow_down_brake_at_the_deceleration_they_imply():
-    # the expert braking at 6 m/s^2 from 9 m/s: its waypoints at 0.5 s steps under constant deceleration
+def test_waypoints_that_slow_down_brake_at_brake_gain_times_the_deceleration_they_imply():
+    from reasonnet_agent.controller import ControllerConfig
+
+    # the expert braking at 4 m/s^2 from 9 m/s: its waypoints at 0.5 s steps under constant deceleration
     t = 0.5 * np.arange(1, 5)
-    x = np.minimum(9.0 * t - 3.0 * t**2, 9.0**2 / 12.0)
+    x = np.minimum(9.0 * t - 2.0 * t**2, 9.0**2 / 8.0)
     out = prediction()
     out["waypoints"] = torch.tensor(np.stack([x, 0 * x], 1), dtype=torch.float32)[None]
-    c = Controller(CFG)
-    accel, _ = action_to_controls(c.step(out, speed=9.0))
-    assert c.last["brake"] == "slowing down" and accel == pytest.approx(-6.0, abs=0.2)
+    for gain, expected in ((1.0, 4.0), (ControllerConfig().brake_gain, 4.0 * ControllerConfig().brake_gain),
+                           (3.0, MAX_DECELERATION)):
+        c = Controller(CFG, ControllerConfig(brake_gain=gain))
+        accel, _ = action_to_controls(c.step(out, speed=9.0))
+        assert c.last["brake"] == "slowing down" and accel == pytest.approx(-expected, abs=0.15), gain
 
 
 def test_a_plan_that_slows_after_its_first_second_brakes_now():
@@ -82,7 +86,8 @@ def test_a_plan_that_slows_after_its_first_second_brakes_now():
     assert action_to_controls(first_only.step(out, speed=12.0))[0] >= 0.0
     c = Controller(CFG)
     accel, _ = action_to_controls(c.step(out, speed=12.0))
-    assert c.last["brake"] == "slowing down" and accel == pytest.approx(-(12.0 - 6.0) / 1.25, abs=0.05)
+    implied = (12.0 - 6.0) / 1.25  # to the third segment's speed by the time it is driven
+    assert c.last["brake"] == "slowing down" and accel == pytest.approx(-c.cfg.brake_gain * implied, abs=0.05)
 
 
 def test_a_launch_from_rest_goes_although_its_first_waypoint_is_centimetres_ahead():

@@ -5,6 +5,11 @@
 # what the sensors saw; the expert slows for #4's hidden runner 1.0-2.3 s before any truck brakes)
 # dos-train --config configs/train/cpu_stage1.yaml
 model: cpu
+# Perception that sees pedestrians and motion (each a departure: reasonnet_agent/README.md). PointPillars also
+# pillarises the sweep 0.5 s before on a canvas of its own (a single sweep shows where a truck is, not that it
+# brakes), the speed channel weighs 5 box channels in the BEV loss, an 8-channel detail map on the 1 m BEV grid
+# lets a 0.5 m pedestrian be found inside a 5 m feature cell, and pedestrian centres weigh 3 in the focal loss.
+model_overrides: {lidar_past_frames: 5, bev_speed_weight: 5, lidar_detail_channels: 8, bev_pedestrian_weight: 3}
 sensors:
   front: {width: 128, height: 128}
   left: {width: 64, height: 64}
