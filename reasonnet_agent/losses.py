@@ -41,6 +41,11 @@ EPS = 1e-4
 PEAK = 0.99  # heat-map cells at least this hot are object centres (CenterPoint's regression cells)
 
 
+def weighted(mask: torch.Tensor, weight: float) -> torch.Tensor:
+    """Per-element loss weights: `weight` where `mask` is True, 1 elsewhere."""
+    return 1.0 + (weight - 1.0) * mask.float()
+
+
 def focal_loss(prob: torch.Tensor, target: torch.Tensor, alpha: float = 2.0, beta: float = 4.0, positive: float = PEAK,
                valid: torch.Tensor | None = None, positive_weight: torch.Tensor | None = None) -> torch.Tensor:
     """Penalty-reduced focal loss of CenterNet/CenterPoint on (..., H, W) maps, each map normalised by its
@@ -75,7 +80,7 @@ def bev_map_loss(pred: torch.Tensor, target: torch.Tensor, pedestrian_weight: fl
     A pedestrian's centre (`object_centres`) weighs `pedestrian_weight` times a vehicle's in the focal loss:
     the map is class-agnostic, where CenterPoint gives each class group its own head and normaliser."""
     centres, pedestrian = object_centres(target)
-    weight = None if pedestrian_weight == 1.0 else 1.0 + (pedestrian_weight - 1.0) * pedestrian.float()
+    weight = None if pedestrian_weight == 1.0 else weighted(pedestrian, pedestrian_weight)
     centres = centres[..., None, :, :]  # (..., 1, H, W), broadcast over the box channels
     heat = focal_loss(pred[..., 0, :, :], target[..., 0, :, :], positive_weight=weight)
     channels = torch.ones(target.shape[-3] - 1, device=pred.device)
@@ -95,7 +100,7 @@ def occupancy_loss(pred: torch.Tensor, target: torch.Tensor, kind: str, valid: t
         if hidden is None:
             raise ValueError("occupancy_hidden_weight needs the dataset's occupancy_hidden labels "
                              "(collected with record_visibility)")
-        weight = 1.0 + (hidden_weight - 1.0) * hidden.float()
+        weight = weighted(hidden, hidden_weight)
     if kind == "focal":
         return focal_loss(pred, target, beta=0.0, positive=0.5, valid=valid, positive_weight=weight)
     bce = nn.functional.binary_cross_entropy(pred.clamp(EPS, 1 - EPS), target, reduction="none")
@@ -126,7 +131,7 @@ def waypoint_loss(pred: torch.Tensor, target: torch.Tensor, valid: torch.Tensor,
     error = (pred - target).abs().sum(-1) * valid  # (..., T_f)
     if brake_weight != 1.0:
         braking = braking_frames(target) & (valid[..., -1] > 0)
-        error = error * (1.0 + (brake_weight - 1.0) * braking.float())[..., None]
+        error = error * weighted(braking, brake_weight)[..., None]
     return error.mean() / 2
 
 

@@ -7,7 +7,7 @@ import torch
 
 from dos_envs.contract import MAX_DECELERATION, action_to_controls
 from reasonnet_agent import get_config
-from reasonnet_agent.controller import Controller
+from reasonnet_agent.controller import Controller, ControllerConfig
 
 CFG = get_config("tiny")
 H, W = CFG.bev_h, CFG.bev_w
@@ -61,8 +61,6 @@ def test_occupancy_under_the_ego_is_an_emergency_stop():
 
 
 def test_waypoints_that_slow_down_brake_at_brake_gain_times_the_deceleration_they_imply():
-    from reasonnet_agent.controller import ControllerConfig
-
     # the expert braking at 4 m/s^2 from 9 m/s: its waypoints at 0.5 s steps under constant deceleration
     t = 0.5 * np.arange(1, 5)
     x = np.minimum(9.0 * t - 2.0 * t**2, 9.0**2 / 8.0)
@@ -78,8 +76,6 @@ def test_waypoints_that_slow_down_brake_at_brake_gain_times_the_deceleration_the
 def test_a_plan_that_slows_after_its_first_second_brakes_now():
     """Trained by L1 on braking it did not see coming, the model puts the slow-down late in its plan (in #2
     beside a braking truck: 12.3, 11.4, 8.3 m/s per segment); the brake reads the second segment too."""
-    from reasonnet_agent.controller import ControllerConfig
-
     out = prediction()
     out["waypoints"] = torch.tensor([[6.0, 0.0], [12.0, 0.0], [15.0, 0.0], [18.0, 0.0]])[None]  # 12, 12, 6, 6 m/s
     first_only = Controller(CFG, ControllerConfig(brake_segments=1))
@@ -100,8 +96,6 @@ def test_a_launch_from_rest_goes_although_its_first_waypoint_is_centimetres_ahea
 
 
 def test_occupancy_on_a_future_waypoint_brakes_only_when_those_horizons_are_checked():
-    from reasonnet_agent.controller import ControllerConfig
-
     out = prediction(8.0)  # the ego's box at waypoint 1 (+1 s) is 8 m ahead
     out["occupancy"][0, 1, int(CFG.bev_back) + 7 : int(CFG.bev_back) + 10, W // 2 - 1 : W // 2 + 1] = 0.9
     assert action_to_controls(Controller(CFG).step(out, 8.0))[0] >= 0  # the paper's rule: the current box only
@@ -125,8 +119,6 @@ def moving_object(x: float, y: float, heading_deg: float, speed: float, width: f
 
 
 def test_an_object_crossing_into_the_path_brakes_only_when_its_motion_is_checked():
-    from reasonnet_agent.controller import ControllerConfig
-
     # a pedestrian 15 m ahead and 4 m right, walking left at 2.5 m/s: beside the path now, in it at +1.5 s
     walker = moving_object(15.0, -4.0, 90.0, 2.5, 0.5)
     assert action_to_controls(Controller(CFG).step(walker, 10.0))[0] >= 0  # the paper's rule: where it is now
