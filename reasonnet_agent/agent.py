@@ -40,6 +40,10 @@ class ReasonNetAgent(Agent):
         self.outputs: dict[str, torch.Tensor] = {}  # the last step's model outputs
 
     @classmethod
+    def artifacts_for(cls, checkpoint: str = DEFAULT_CHECKPOINT, **_: Any) -> list[str]:
+        return [checkpoint]
+
+    @classmethod
     def env_config_for(cls, checkpoint: str = DEFAULT_CHECKPOINT, **_: Any) -> dict[str, Any]:
         """The env config this agent needs: the checkpoint's sensors."""
         return {"sensors": read_checkpoint(checkpoint)["sensors"]}

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import pytest
 
+from dos_envs.common.files import file_sha256
 from dos_envs.common.process import lock_folder
 from experts.dataset.collect import Args, collect, episode_specs
 from experts.dataset.collect import main as collect_main
 from experts.dataset.index import INDEX_NAME, read_index
-from experts.dataset.shard import file_sha256
 
 REPO = Path(__file__).resolve().parents[1]
 

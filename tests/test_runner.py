@@ -24,8 +24,10 @@ from PIL import Image
 import dos_envs
 from dos_envs.benchmark import RunSpec, run_benchmark
 from dos_envs.benchmark.pool import _Queue
+from dos_envs.benchmark.agents import AgentError
 from dos_envs.benchmark.records import Episode, RunError, code_version
 from dos_envs.benchmark.runner import main
+from dos_envs.common.files import file_sha256
 from dos_envs.common.parallel import imap_unordered
 from experts.baselines import ConstantSpeedAgent
 
@@ -145,6 +147,18 @@ class CrashingAgent(ConstantSpeedAgent):
         return super().act(obs, info)
 
 
+class FileAgent(ConstantSpeedAgent):
+    """The constant-speed agent built from a file, as a checkpoint-loading agent is."""
+
+    def __init__(self, path: str) -> None:
+        super().__init__()
+        self.path = path
+
+    @classmethod
+    def artifacts_for(cls, path: str, **_: Any) -> list[str]:
+        return [path]
+
+
 @pytest.fixture
 def events(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     """Route the scenarios to the fake env; returns the event log the env writes."""
@@ -239,6 +253,22 @@ def test_a_record_made_by_other_code_is_run_again(events: Path, tmp_path: Path) 
     path.write_text(json.dumps({**record, "code": "0" * 16}))
     again = run_benchmark(RunSpec(**spec))
     assert (again.ran, again.skipped) == (1, 0) and len(_resets(events)) == 2
+
+
+def test_a_record_made_from_another_file_at_the_same_path_is_run_again(events: Path, tmp_path: Path) -> None:
+    """A checkpoint retrained (or copied over) at the path the records name makes another agent."""
+    weights = tmp_path / "model.pt"
+    weights.write_bytes(b"first training run")
+    spec = dict(agent=f"{__name__}:FileAgent", agent_kwargs={"path": str(weights)}, scenarios="parked_cars",
+                cases=[2], workers=1, out=tmp_path / "out")
+    run_benchmark(RunSpec(**spec))
+    assert _record(tmp_path / "out", "parked_cars", 2)["artifacts"] == {str(weights): file_sha256(weights)}
+    assert run_benchmark(RunSpec(**spec)).ran == 0
+    weights.write_bytes(b"second training run")
+    assert run_benchmark(RunSpec(**spec)).ran == 1 and len(_resets(events)) == 2
+    weights.unlink()
+    with pytest.raises(AgentError, match="cannot read FileAgent's file"):
+        run_benchmark(RunSpec(**spec))
 
 
 def test_crashing_agent_is_recorded_and_retried(events: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from dos_envs.agent import Agent
+from dos_envs.common.files import file_sha256
 
 SHIPPED_PPO = Path(__file__).resolve().parents[2] / "checkpoints" / "ppo_kinematics.zip"  # dos-rl's shipped model
 
@@ -72,6 +73,20 @@ class AgentRecipe:
         arguments, e.g. a checkpoint's sensors), else the class attribute `env_config`."""
         hook = getattr(self.cls, "env_config_for", None)
         return hook(**self.kwargs) if hook is not None else self.cls.env_config
+
+    @property
+    def artifacts(self) -> dict[str, str]:
+        """The SHA-256 of each file the agent loads (`artifacts_for(**kwargs)` where the class defines it, e.g. a
+        checkpoint), by its path as given."""
+        hook = getattr(self.cls, "artifacts_for", None)
+        paths = hook(**self.kwargs) if hook is not None else []
+        digests = {}
+        for path in map(str, paths):
+            try:
+                digests[path] = file_sha256(path)
+            except OSError as err:
+                raise AgentError(f"cannot read {self.cls.__name__}'s file {path!r}: {err}") from err
+        return digests
 
 
 def resolve_agent(name: str, kwargs: dict[str, Any] | None = None) -> AgentRecipe:
@@ -158,6 +173,10 @@ class SB3Agent(Agent):
         space = self.model.observation_space
         # The env may observe more sensors than the model was trained on; a Dict policy rejects extra keys.
         self.obs_keys: tuple[str, ...] | None = tuple(space.spaces) if hasattr(space, "spaces") else None
+
+    @classmethod
+    def artifacts_for(cls, path: str, **_: Any) -> list[str]:
+        return [path]
 
     @classmethod
     def env_config_for(cls, path: str, **_: Any) -> dict[str, Any]:

@@ -71,20 +71,23 @@ def code_version() -> str:
 
 @dataclass(frozen=True)
 class AgentIdentity:
-    """What makes episodes recorded earlier comparable with this run's: the same agent, built the same way,
-    driving the same env config, with the same code. Values are stored as they read back from JSON, so they
-    compare equal."""
+    """What makes episodes recorded earlier comparable with this run's: the same agent, built the same way
+    from the same files (`artifacts`: the SHA-256 of each file it loads, so a checkpoint retrained at the same
+    path is another agent), driving the same env config, with the same code. Values are stored as they read
+    back from JSON, so they compare equal."""
 
     agent: str
     agent_kwargs: dict[str, Any]
+    artifacts: dict[str, str]
     env_config: dict[str, Any]
     privileged: bool
     code: str
 
     @classmethod
-    def of(cls, agent: str, agent_kwargs: dict[str, Any], env_config: dict[str, Any], privileged: bool):
-        return cls(agent, _json_roundtrip(agent_kwargs), _json_roundtrip(env_config), bool(privileged),
-                   code_version())
+    def of(cls, agent: str, agent_kwargs: dict[str, Any], artifacts: dict[str, str], env_config: dict[str, Any],
+           privileged: bool):
+        return cls(agent, _json_roundtrip(agent_kwargs), dict(artifacts), _json_roundtrip(env_config),
+                   bool(privileged), code_version())
 
     def matches(self, record: dict[str, Any]) -> bool:
         return all(record.get(key) == value for key, value in asdict(self).items())

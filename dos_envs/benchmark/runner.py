@@ -200,7 +200,8 @@ def run_benchmark(spec: RunSpec) -> Summary:
     recorded as errors and listed in `Summary.errors`; they never stop the run.
     """
     recipe = resolve_agent(spec.agent, spec.agent_kwargs)
-    identity = AgentIdentity.of(spec.agent, spec.agent_kwargs, recipe.env_config, recipe.cls.privileged)
+    identity = AgentIdentity.of(spec.agent, spec.agent_kwargs, recipe.artifacts, recipe.env_config,
+                                recipe.cls.privileged)
     assert isinstance(spec.out, Path)
     store = RecordStore(spec.out)
     with store.exclusive():

@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 
-from experts.dataset.shard import SHARD_SUFFIX, Shard, ShardError, file_sha256, verify_shard
+from dos_envs.common.files import file_sha256
+from experts.dataset.shard import SHARD_SUFFIX, Shard, ShardError, verify_shard
 
 INDEX_NAME = "index.jsonl"
 SHARD_DIR = "shards"

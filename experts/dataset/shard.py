@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from dos_envs.common.files import file_sha256
 from dos_envs.common.scene import Actors, RoadMap, Scene
 
 SHARD_SUFFIX = ".npz"
@@ -88,14 +89,6 @@ def pack_roadmap(roadmap: RoadMap) -> dict[str, np.ndarray]:
 def unpack_roadmap(arrays: Mapping[str, np.ndarray]) -> RoadMap:
     x_min, y_min, res = (float(v) for v in arrays["roadmap_origin"])
     return RoadMap(np.asarray(arrays["roadmap_grid"]), x_min, y_min, res)
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def shard_bytes(arrays: Mapping[str, np.ndarray], meta: Mapping[str, Any]) -> bytes:

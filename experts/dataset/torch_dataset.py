@@ -25,9 +25,10 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
+from dos_envs.common.files import file_sha256
 from dos_envs.common.scene import RoadMap, Scene
 from experts.dataset.index import read_index
-from experts.dataset.shard import Shard, ShardError, file_sha256
+from experts.dataset.shard import Shard, ShardError
 
 # Per-episode arrays that are not per-frame values (the packed actors and the road map).
 _EPISODE_KEYS = ("actor_offsets", "roadmap_grid", "roadmap_origin")
