@@ -23,8 +23,8 @@ from PIL import Image
 
 import dos_envs
 from dos_envs.benchmark import RunSpec, run_benchmark
-from dos_envs.benchmark.pool import _Queue
 from dos_envs.benchmark.agents import AgentError
+from dos_envs.benchmark.pool import _Queue
 from dos_envs.benchmark.records import Episode, RunError, code_version
 from dos_envs.benchmark.runner import main
 from dos_envs.common.files import file_sha256
