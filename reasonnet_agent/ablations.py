@@ -1,15 +1,17 @@
 """The paper's ablation table (its Tables 2-4) on DOS, from a dataset, in one resumable command.
 
-    dos-train ablations --config configs/train/cpu_stage2.yaml --out runs/ablations
+    dos-train ablations --config configs/train/cpu_stage2.yaml --out runs/ablations \
+        --overrides "init=checkpoints/cpu_stage1.pt"
 
 Every variant is a stage-2 run of `--config` (the same data, stage-1 perception, schedule and seed) with its
-`model_overrides` on top, trained by `dos-train` in a subprocess (`torchrun` with `--nproc` > 1), then driven
+`model_overrides` on top (and `--overrides`, train-config `key=value`s for every variant), trained by `dos-train` in a subprocess (`torchrun` with `--nproc` > 1), then driven
 by the `reasonnet` agent through `dos-bench` on the eval split. With `--seeds 0,1,2` every variant is trained
 once per training seed (`<out>/<variant>/seed<k>/`) and each cell of the table is the mean ± std over them: two
 runs of one recipe differ by up to 20 SR points in a scenario on the `cpu` config, more than most variants.
 Each step leaves its result on disk: a finished variant is not trained again, an interrupted training
 continues from its `checkpoints/last.pt`, and the benchmark keeps its episode records, so rerunning the
-command after a crash picks up where it stopped. It prints one line per step ("[3/8] no-global seed 0: training") and, at the end, a Markdown table of closed-loop
+command after a crash picks up where it stopped. A `model.pt` put in place by hand (the shipped checkpoint as
+`full`) is validated on the config's dataset when its `val.json` is missing. It prints one line per step ("[3/8] no-global seed 0: training") and, at the end, a Markdown table of closed-loop
 SR per scenario and DS beside the occupancy AP on occluded actors (the evidence when an ordering differs
 from the paper's) and the paper's published SR, written to `<out>/ablations.md`.
 """
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import shlex
 import statistics
 import subprocess
 import sys
@@ -32,7 +35,7 @@ from dos_envs.benchmark.summary import Summary
 from dos_envs.common.cli import option, parse_args
 
 from .checkpoint import read_checkpoint
-from .train import load_train_config
+from .train import evaluate, load_train_config
 
 
 @dataclass(frozen=True)
@@ -62,7 +65,9 @@ class Args:
 
     config: str = option("configs/train/cpu_stage2.yaml", "the stage-2 train config every variant starts from")
     out: str = option("runs/ablations", "one folder per variant and seed under this (<variant>/seed<k>/train, bench)")
-    variants: str = option(",".join(BY_NAME), "comma-separated variants to run")
+    variants: str = option(",".join(BY_NAME), "comma-separated variants to run (the table keeps the paper's order)")
+    overrides: str = option("", "space-separated train-config key=value overrides for every variant, e.g. "
+                                "'init=checkpoints/cpu_stage1.pt data=data'")
     seeds: str | None = option(None, "comma-separated training seeds (default: the config's); with several, a cell is "
                                      "the mean ± std over them")
     nproc: int = option(2, "data-parallel training processes (torchrun) per variant")
@@ -81,9 +86,14 @@ class Args:
         if not Path(self.config).is_file():
             raise ValueError(f"no train config at {self.config} (see configs/train/)")
         if self.seeds is None:
-            self.seeds = str(load_train_config(self.config, []).seed)
+            self.seeds = str(self.train_config.seed)
         if not self.seed_values or len(set(self.seed_values)) != len(self.seed_values):
             raise ValueError(f"--seeds must be distinct integers, got {self.seeds!r}")
+
+    @property
+    def train_config(self):
+        """The train config every variant starts from: --config with --overrides."""
+        return load_train_config(self.config, shlex.split(self.overrides))
 
     @property
     def variant_names(self) -> list[str]:
@@ -104,7 +114,8 @@ def train_command(args: Args, variant: Variant, seed: int, run_dir: Path) -> lis
          "-m", "reasonnet_agent.train"]
     overrides = [f"model_overrides.{k}={json.dumps(v)}" for k, v in variant.overrides.items()]
     resume = ["--resume"] if (run_dir / "checkpoints" / "last.pt").exists() else []
-    return [*launcher, "--config", args.config, f"out={run_dir}", f"seed={seed}", *overrides, *resume]
+    return [*launcher, "--config", args.config, *shlex.split(args.overrides), f"out={run_dir}", f"seed={seed}",
+            *overrides, *resume]
 
 
 def check_perception(model: Path, init: str) -> None:
@@ -124,8 +135,9 @@ def run_variant(args: Args, variant: Variant, seed: int, index: int, total: int)
     root = Path(args.out) / variant.name / f"seed{seed}"
     run_dir, model = root / "train", root / "train" / "model.pt"
     tag = f"[{index}/{total}] {variant.name} seed {seed}"
+    tc = args.train_config
     if model.exists():
-        check_perception(model, load_train_config(args.config, []).init)
+        check_perception(model, tc.init)
         print(f"{tag}: trained ({model})", flush=True)
     else:
         command = train_command(args, variant, seed, run_dir)
@@ -136,8 +148,12 @@ def run_variant(args: Args, variant: Variant, seed: int, index: int, total: int)
                    split=args.split, cases=None if args.cases is None else [int(c) for c in args.cases.split(",")],
                    repeats=args.repeats, workers=args.workers, out=root / "bench")
     summary = run_benchmark(spec)
-    validation = json.loads((run_dir / "val.json").read_text())
-    return summary, validation
+    val = run_dir / "val.json"
+    if not val.exists():
+        print(f"{tag}: dos-train eval --checkpoint {model} data={tc.data}", flush=True)
+        (metrics,) = evaluate(str(model), None, [f"data={tc.data}", f"val_every={tc.val_every}"], "val", False).values()
+        val.write_text(json.dumps({"step": read_checkpoint(model)["step"], **metrics}, indent=1))
+    return summary, json.loads(val.read_text())
 
 
 def occluded_ap(validation: dict[str, float]) -> float:
@@ -162,8 +178,8 @@ def ablation_table(results: dict[str, list[tuple[Summary, dict[str, float]]]]) -
     head = ["variant", "setting", "seeds", *(f"SR {n}" for n in numbers), "DS all", "occluded occupancy AP",
             *(f"paper SR {n}" for n in numbers)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-    for name, runs in results.items():
-        variant = BY_NAME[name]
+    for variant in (v for v in VARIANTS if v.name in results):
+        name, runs = variant.name, results[variant.name]
         rows = [{row.scenario: row for row in summary.rows} for summary, _ in runs]
         sr = [across_seeds([r[s].stats["SR"].mean if s in r else float("nan") for r in rows], 0) for s in dos_envs.SCENARIOS]
         total = across_seeds([summary.rows[-1].stats["DS"].mean for summary, _ in runs], 1)

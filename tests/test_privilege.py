@@ -103,7 +103,7 @@ def run_third_party(tmp_path, class_name: str) -> list[tuple[dict, dict]]:
     """Resolve `test_privilege:<class_name>` as `--agent` would and run one episode with the benchmark's runner."""
     name = f"{__name__}:{class_name}"
     recipe = resolve_agent(name)
-    identity = AgentIdentity.of(name, {}, recipe.artifacts, recipe.env_config, recipe.cls.privileged)
+    identity = AgentIdentity.of(name, {}, recipe)
     runner = EpisodeRunner(recipe, identity, RecordStore(tmp_path))
     try:
         record = runner.run(Episode("parked_cars", "dos/ParkedCars-v0", SAMPLE_CASE, 0, 0))

@@ -18,9 +18,12 @@ import os
 from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from dos_envs.common.process import FolderError, exclusive_folder
+
+if TYPE_CHECKING:
+    from .agents import AgentRecipe
 
 
 CODE_PACKAGES = ("dos_envs", "experts", "reasonnet_agent", "rl_agent")
@@ -84,10 +87,11 @@ class AgentIdentity:
     code: str
 
     @classmethod
-    def of(cls, agent: str, agent_kwargs: dict[str, Any], artifacts: dict[str, str], env_config: dict[str, Any],
-           privileged: bool):
-        return cls(agent, _json_roundtrip(agent_kwargs), dict(artifacts), _json_roundtrip(env_config),
-                   bool(privileged), code_version())
+    def of(cls, agent: str, agent_kwargs: dict[str, Any], recipe: AgentRecipe):
+        """The identity of `agent` called with `agent_kwargs`, whose resolved `recipe` names its files, env
+        config and privilege."""
+        return cls(agent, _json_roundtrip(agent_kwargs), dict(recipe.artifacts), _json_roundtrip(recipe.env_config),
+                   bool(recipe.cls.privileged), code_version())
 
     def matches(self, record: dict[str, Any]) -> bool:
         return all(record.get(key) == value for key, value in asdict(self).items())

@@ -200,8 +200,7 @@ def run_benchmark(spec: RunSpec) -> Summary:
     recorded as errors and listed in `Summary.errors`; they never stop the run.
     """
     recipe = resolve_agent(spec.agent, spec.agent_kwargs)
-    identity = AgentIdentity.of(spec.agent, spec.agent_kwargs, recipe.artifacts, recipe.env_config,
-                                recipe.cls.privileged)
+    identity = AgentIdentity.of(spec.agent, spec.agent_kwargs, recipe)
     assert isinstance(spec.out, Path)
     store = RecordStore(spec.out)
     with store.exclusive():
