@@ -1,0 +1,30 @@
+model: cpu
+model_overrides:
+  occupancy_loss: focal
+  use_consistency_loss: false
+sensors: {}
+data: data
+out: checkpoints/ablations/no-consistency/seed0/train
+stage: 2
+init: checkpoints/cpu_stage1.pt
+epochs: 6
+warmup_epochs: 0.3
+batch_size: 16
+lr: 0.001
+lr_image_backbone: 0.0005
+lr_reference_batch: 16
+weight_decay: 0.07
+grad_clip: 10.0
+loss_frames: 16
+frame_stride: 1
+augment: true
+balance_lights_at_rest: false
+cache_features: true
+val_every: 8
+val_interval: 1
+checkpoint_every: 200
+log_every: 20
+workers: 1
+threads: 1
+seed: 0
+max_steps: 0
