@@ -17,6 +17,7 @@ from the paper's) and the paper's published SR, written to `<out>/ablations.md`.
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import shlex
@@ -35,7 +36,7 @@ from dos_envs.benchmark.summary import Summary
 from dos_envs.common.cli import option, parse_args
 
 from .checkpoint import read_checkpoint
-from .train import evaluate, load_train_config
+from .train import TrainConfig, evaluate, load_train_config
 
 
 @dataclass(frozen=True)
@@ -90,9 +91,9 @@ class Args:
         if not self.seed_values or len(set(self.seed_values)) != len(self.seed_values):
             raise ValueError(f"--seeds must be distinct integers, got {self.seeds!r}")
 
-    @property
-    def train_config(self):
-        """The train config every variant starts from: --config with --overrides."""
+    @functools.cached_property
+    def train_config(self) -> TrainConfig:
+        """The train config every variant starts from: --config with --overrides (read once)."""
         return load_train_config(self.config, shlex.split(self.overrides))
 
     @property
