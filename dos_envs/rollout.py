@@ -49,10 +49,11 @@ class Rollout:
         return self.terminated or self.truncated
 
 
-def rollout(env: gym.Env, agent: Agent, *, case: int | None = None, seed: int | None = None,
+def rollout(env: gym.Env, agent: Agent, *, case: int | None = None, seed: int | None = None, twin: bool = False,
             max_steps: int = MAX_EPISODE_STEPS, control: Callable[[np.ndarray], np.ndarray] | None = None,
             on_step: Callable[[Step], bool | None] | None = None) -> Rollout:
-    """Reset `agent` and `env` (fixed case `case`, or the procedural variant of `seed`) and drive until the
+    """Reset `agent` and `env` (fixed case `case`, or the procedural variant of `seed`; its hazard-free twin
+    when `twin`) and drive until the
     episode ends, `max_steps` steps have been taken, or `on_step` returns True.
 
     `control` maps the agent's action to the one executed (the collector's recovery noise). `on_step` is
@@ -61,7 +62,8 @@ def rollout(env: gym.Env, agent: Agent, *, case: int | None = None, seed: int | 
     privileged = bool(getattr(agent, "privileged", False))
     agent.reset()
     option = getattr(env.unwrapped, "case_option", "case")  # DOS-Town's fixed cases are its routes
-    obs, info = env.reset(seed=seed, options=None if case is None else {option: case})
+    options = ({} if case is None else {option: case}) | ({"twin": True} if twin else {})
+    obs, info = env.reset(seed=seed, options=options or None)
     terminated = truncated = False
     steps = 0
     while steps < max_steps:

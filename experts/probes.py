@@ -3,9 +3,14 @@
 They are kept as registered agents (`dos-bench --agent probe-...`) so that anyone can check that the
 benchmark does not reward the trick: under the DOS scoring each must fail most cases of every scenario
 (README, "Benchmark integrity"). Each is a small override of the rule planner (`experts.expert.RuleAgent`),
-on the same perception view as `visible`.
+on the same perception view as `visible`. The kinds of trick: blanket caution (a speed cap), caution keyed to
+a scene feature that comes with the hazard (large vehicles, parked vans, a truck standing in the box, stop
+lines), timing (a wait at every line, a wait after every green, a hard or a blind launch) and speed (the
+limiter's top speed).
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -32,9 +37,12 @@ class SlowNearOccludersProbe(VisibleRulesAgent):
     caution keyed to where occlusions tend to be, not to any evidence of a hidden road user."""
 
     def __init__(self, slow: float = 4.0, near: float = 30.0, lateral: float = 8.0, line: float = 30.0,
-                 min_length: float = 5.0, **kw):
+                 min_length: float = 5.0, standing: bool | None = None, **kw):
+        """`standing`: True counts only standing vehicles (parked vans, a truck waiting in the box), False only
+        moving ones (a platoon beside the ego), None both."""
         super().__init__(**kw)
         self.slow, self.near, self.lateral, self.line, self.min_length = slow, near, lateral, line, min_length
+        self.standing = standing
         self._stop_line_distance = np.inf
 
     def plan(self, view: PerceptionView) -> tuple[float, float]:
@@ -45,6 +53,8 @@ class SlowNearOccludersProbe(VisibleRulesAgent):
         own = super().caution_speed(scene, route, s)
         a = scene.actors
         big = ((a.kind == ActorKind.CAR) | (a.kind == ActorKind.TRUCK)) & (a.length >= self.min_length)
+        if self.standing is not None:
+            big &= (np.hypot(*a.velocity.T) < 0.5) == self.standing
         rel = scene.to_ego_frame(a.position[big])
         near = (rel[:, 0] > -5.0) & (rel[:, 0] < self.near) & (np.abs(rel[:, 1]) < self.lateral)
         if near.any() or self._stop_line_distance < self.line:
@@ -100,3 +110,81 @@ class WaitAtLinesProbe(VisibleRulesAgent):
             if not self._done:
                 light = int(LightState.RED)  # stop there as at a red light
         return super()._stop_line_accel(view, light, v)
+
+
+class WaitAfterGreenProbe(VisibleRulesAgent):
+    """`visible` that, standing at a stop line, goes only `wait_s` seconds after it could have gone (its light
+    seen green, or its stop sign stood at with the junction clear): a hazard timed to an ego that goes at once
+    has passed by then."""
+
+    def __init__(self, wait_s: float = 3.0, **kw):
+        super().__init__(**kw)
+        self.wait_s = wait_s
+
+    def reset(self) -> None:
+        super().reset()
+        self._free_since: float | None = None
+
+    def _stop_line_accel(self, view: PerceptionView, light: int, v: float) -> float:
+        cap = super()._stop_line_accel(view, light, v)
+        at_line = v < 0.5 and view.stop_line_distance < 4.0
+        if not at_line or cap < 0.0:  # moving, away from a line, or held there anyway
+            self._free_since = None if not at_line else self._free_since
+            return cap
+        now = view.scene.time
+        self._free_since = now if self._free_since is None else self._free_since
+        return cap if now - self._free_since >= self.wait_s else -COMFORT_DECEL
+
+
+class BlindLaunchProbe(VisibleRulesAgent):
+    """`visible` that, once it has stood at a stop line and goes, crosses the junction at full throttle up to
+    `launch_speed` m/s reacting to nothing (for `blind_for` metres past the line), then drives as `visible`."""
+
+    def __init__(self, launch_speed: float = 10.0, blind_for: float = 35.0, **kw):
+        super().__init__(**kw)
+        self.launch_speed, self.blind_for = launch_speed, blind_for
+
+    def reset(self) -> None:
+        super().reset()
+        self._stood_at_line = False
+        self._blind_until: float | None = None  # route s where the blind run ends
+
+    def plan(self, view: PerceptionView) -> tuple[float, float]:
+        accel, steer = super().plan(view)
+        v, s = view.ego_speed, view.route_s
+        if v < 0.5 and view.stop_line_distance < 4.0:
+            self._stood_at_line = True
+        if self._stood_at_line and self._blind_until is None and accel > 0.0:
+            self._blind_until = s + view.stop_line_distance + self.blind_for
+        if self._blind_until is not None and s < self._blind_until:
+            return (MAX_ACCELERATION if v < self.launch_speed else 0.0), steer
+        return accel, steer
+
+
+class CreepPastStandingTrucksProbe(VisibleRulesAgent):
+    """`visible` capped at `creep` m/s while a standing truck (`min_length` m or longer) is within `near` m of
+    it: creeping through every left turn with a truck waiting in the box, to see past it in time."""
+
+    def __init__(self, creep: float = 2.0, near: float = 30.0, min_length: float = 8.0, **kw):
+        super().__init__(**kw)
+        self.creep, self.near, self.min_length = creep, near, min_length
+
+    def caution_speed(self, scene: Scene, route, s: float) -> float:
+        own = super().caution_speed(scene, route, s)
+        a = scene.actors
+        truck = (a.kind == ActorKind.TRUCK) & (a.length >= self.min_length) & (np.hypot(*a.velocity.T) < 0.5)
+        if (np.hypot(*(a.position[truck] - scene.ego_position).T) < self.near).any():
+            return min(own, self.creep)
+        return own
+
+
+class LimiterSpeedProbe(VisibleRulesAgent):
+    """`visible` that cruises at the ego's top speed (`top_speed`, the limiter's) wherever the curves allow,
+    instead of the route's speed: it outruns a hazard that is timed to traffic at the route's pace."""
+
+    def __init__(self, top_speed: float = 15.0, **kw):
+        super().__init__(**kw)
+        self.top_speed = top_speed
+
+    def plan(self, view: PerceptionView) -> tuple[float, float]:
+        return super().plan(dataclasses.replace(view, free_speed=self.top_speed))

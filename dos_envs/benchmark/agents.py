@@ -37,6 +37,13 @@ AGENTS: dict[str, str | tuple[str, dict[str, Any]]] = {
     "probe-slow-near-occluders": "experts.probes:SlowNearOccludersProbe",
     "probe-hard-launch": "experts.probes:HardLaunchProbe",
     "probe-wait-at-lines": "experts.probes:WaitAtLinesProbe",
+    "probe-wait-after-green": "experts.probes:WaitAfterGreenProbe",
+    "probe-blind-launch": "experts.probes:BlindLaunchProbe",
+    "probe-slow-at-vans": ("experts.probes:SlowNearOccludersProbe", {"slow": 3.5, "line": 0.0, "standing": True}),
+    "probe-slow-beside-trucks": ("experts.probes:SlowNearOccludersProbe",
+                                 {"slow": 6.0, "line": 0.0, "min_length": 8.0, "standing": False}),
+    "probe-creep-past-trucks": "experts.probes:CreepPastStandingTrucksProbe",
+    "probe-limiter-speed": "experts.probes:LimiterSpeedProbe",
     "ppo-kinematics": ("dos_envs.benchmark.agents:SB3Agent", {"path": str(SHIPPED_PPO), "algorithm": "PPO"}),
 }
 

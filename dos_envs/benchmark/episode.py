@@ -81,7 +81,8 @@ class EpisodeRunner:
 
         # MAX_EPISODE_STEPS guards against an env that never ends its episode: it becomes an error record
         # instead of stalling the worker forever.
-        result = rollout(env, self.agent, case=episode.case, seed=episode.seed, on_step=film if episode.video else None)
+        result = rollout(env, self.agent, case=episode.case, seed=episode.seed, twin=episode.twin,
+                         on_step=film if episode.video else None)
         if not result.ended:
             raise RuntimeError(f"the episode did not end within {MAX_EPISODE_STEPS} steps")
         info = result.info

@@ -2,7 +2,8 @@
 decide which recorded episodes a rerun may keep.
 
     <out>/episodes/<scenario>/case<k>_rep<r>.json   one record per episode (metrics, or the error traceback;
-                                                    seed<s>_rep0.json for the procedural variant of seed s)
+                                                    seed<s>_rep0.json for the procedural variant of seed s;
+                                                    case<k>_twin_rep<r>.json for the case's hazard-free twin)
     <out>/videos/<scenario>_case<k>_rep<r>.gif      top-down videos of the episodes asked for
     <out>/summary.csv, <out>/summary.json           the table (written by `summary.py`)
     <out>/.lock                                     held by the run using the folder (`RecordStore.exclusive`)
@@ -36,7 +37,7 @@ class RunError(RuntimeError):
 @dataclass(frozen=True)
 class Episode:
     """One episode to run: a fixed case of a scenario, in one repeat, or (`case` None) its procedural variant
-    of `seed`."""
+    of `seed`; the scene itself, or (`twin`) its counterfactual twin without the hazard."""
 
     scenario: str
     env_id: str
@@ -44,12 +45,18 @@ class Episode:
     repeat: int
     seed: int
     video: bool = False
+    twin: bool = False
 
     @property
     def stem(self) -> str:
-        """The episode's file stem, e.g. case5_rep0, or seed5003_rep0 for a procedural variant."""
+        """The episode's file stem, e.g. case5_rep0, case5_twin_rep0, or seed5003_rep0 for a procedural variant."""
         which = f"seed{self.seed}" if self.case is None else f"case{self.case}"
-        return f"{which}_rep{self.repeat}"
+        return f"{which}{'_twin' if self.twin else ''}_rep{self.repeat}"
+
+    @property
+    def pair(self) -> tuple:
+        """What the two members of a counterfactual pair share: the scene and the repeat."""
+        return (self.scenario, self.case, self.seed, self.repeat)
 
     @property
     def name(self) -> str:
@@ -118,6 +125,7 @@ def episode_record(
         "case": episode.case,
         "repeat": episode.repeat,
         "seed": episode.seed,
+        "twin": episode.twin,
         "metrics": metrics,
         "steps": steps,
         "wall_time_s": wall_time_s,

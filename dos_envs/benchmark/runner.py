@@ -43,6 +43,9 @@ ALL = "all"
 # hashed seeds (`experts.dataset.collect`), so a dataset almost surely holds none of these scenes.
 VARIANTS = "variants"
 VARIANT_SEED = 5000
+# Which members of each counterfactual pair run (design §3, "Twins"): both (pair scoring, the benchmark's), or
+# one of them alone, e.g. `hazard` for the paper's cases without their twins.
+MEMBERS = {"both": (False, True), "hazard": (False,), "twin": (True,)}
 DEFAULT_EPISODE_TIMEOUT_S = 900.0  # an expert episode takes seconds; a slow learned agent with sensors, minutes
 
 
@@ -71,6 +74,8 @@ class RunSpec:
                         "procedural variants per scenario, to choose settings on without the eval cases")
     variants: int = option(20, f"with --split {VARIANTS}: variants per scenario; variant i is the scene of seed "
                            f"{VARIANT_SEED} + --seed + i")
+    members: str = option("both", "which members of each case's counterfactual pair run: both (a case counts as a "
+                          "success only when it and its hazard-free twin do), hazard (the paper's cases alone) or twin")
     cases: Sequence[int] | None = option(
         None, f"comma-separated cases 0..{dos_envs.NUM_CASES - 1} (overrides --split)"
     )
@@ -98,6 +103,8 @@ class RunSpec:
         self.scenarios = tuple(dos_envs.SCENARIOS if ALL in scenarios else dict.fromkeys(map(_scenario, scenarios)))
         if self.split not in (*SPLITS, VARIANTS):
             raise ValueError(f"unknown split {self.split!r}; valid: {', '.join([*SPLITS, VARIANTS])}")
+        if self.members not in MEMBERS:
+            raise ValueError(f"unknown members {self.members!r}; valid: {', '.join(MEMBERS)}")
         if self.split == VARIANTS:
             self._check_variants()
         self._town_routes = tuple(range(NUM_ROUTES)) if self.cases is None else \
@@ -151,10 +158,14 @@ class RunSpec:
         return self._town_routes if scenario == dos_envs.TOWN else self.cases
 
     def episodes(self) -> list[Episode]:
+        """Every episode of the run, the members of a pair side by side (the town's routes have no twins)."""
+        def twins(scenario: str) -> tuple[bool, ...]:
+            return (False,) if scenario == dos_envs.TOWN else MEMBERS[self.members]
+
         if self.split == VARIANTS:
             first = VARIANT_SEED + self.seed
-            return [Episode(scenario, dos_envs.env_id(scenario), case=None, repeat=0, seed=first + i)
-                    for scenario in self.scenarios for i in range(self.variants)]
+            return [Episode(scenario, dos_envs.env_id(scenario), case=None, repeat=0, seed=first + i, twin=twin)
+                    for scenario in self.scenarios for i in range(self.variants) for twin in twins(scenario)]
         return [
             Episode(
                 scenario=scenario,
@@ -163,10 +174,12 @@ class RunSpec:
                 repeat=repeat,
                 seed=self.seed + repeat,
                 video=f"{scenario}:{case}" in self.video,
+                twin=twin,
             )
             for scenario in self.scenarios
             for case in self.cases_of(scenario)
             for repeat in range(self.repeats)
+            for twin in twins(scenario)
         ]
 
 
@@ -277,6 +290,7 @@ def build_parser() -> argparse.ArgumentParser:
     add("agent_kwargs", "{}", metavar="JSON")
     add("scenarios", ALL, type=_items)
     add("split", fields["split"].default, choices=[*SPLITS, VARIANTS])
+    add("members", fields["members"].default, choices=list(MEMBERS))
     add("variants", fields["variants"].default, type=int)
     add("cases", None, type=_case_list)
     add("repeats", fields["repeats"].default, type=int)

@@ -1,8 +1,11 @@
 """The paper's table from episode records: per scenario and over all, each metric as mean ± std over repeats.
 
-Per repeat, over that repeat's finished episodes: DS, RC, IS are means over routes, SR is the % of successful
-routes; CR (collisions), Red (red-light infractions) and Blocked (blocked episodes) are counts per km driven.
-The std is the population std over repeats (ddof=0), so a single repeat reads ± 0. Error records are left out.
+Per repeat, over that repeat's finished episodes: DS, RC, IS are means over routes (both members of every
+counterfactual pair), CR (collisions), Red (red-light infractions) and Blocked (blocked episodes) are counts
+per km driven. SR is pair scoring (design §3, "Twins"): the % of scenes whose every recorded member succeeded,
+the case and its hazard-free twin; SR_hazard and SR_twin are each member's own SR. The LB1.0 columns score the
+hazard members alone, as the paper does. The std is the population std over repeats (ddof=0), so a single
+repeat reads ± 0. Error records are left out.
 """
 from __future__ import annotations
 
@@ -38,6 +41,25 @@ def _distance(episodes: list[Metrics]) -> float:
     return sum(m["distance_m"] for m in episodes)
 
 
+def _success_rate(episodes: list[Metrics], key: str = "success") -> float:
+    return 100.0 * _mean([float(bool(m[key])) for m in episodes]) if episodes else math.nan
+
+
+def _members(episodes: list[Metrics], twin: bool) -> list[Metrics]:
+    return [m for m in episodes if bool(m.get("twin", False)) == twin]
+
+
+def pair_success_rate(episodes: list[Metrics]) -> float:
+    """The % of scenes (a case, or a procedural variant's seed) all of whose recorded members succeeded: a
+    case whose hazard the agent survives counts only if it also drives the twin without the hazard, where
+    blanket caution is not excused, and the other way round."""
+    scenes: dict[tuple, bool] = {}
+    for m in episodes:
+        key = (m["scenario"], m["case"], m.get("seed"))
+        scenes[key] = scenes.get(key, True) and bool(m["success"])
+    return 100.0 * _mean([float(ok) for ok in scenes.values()]) if scenes else math.nan
+
+
 @dataclass(frozen=True)
 class Column:
     """A table column: how to score one repeat's episodes, and how many decimals to print."""
@@ -54,10 +76,12 @@ COLUMNS: tuple[Column, ...] = (
     Column("CR", lambda eps: per_km(sum(m[k] for m in eps for k in COLLISION_KEYS), _distance(eps)), 2),
     Column("Red", lambda eps: per_km(sum(m["red_light"] for m in eps), _distance(eps)), 2),
     Column("Blocked", lambda eps: per_km(sum(bool(m["blocked"]) for m in eps), _distance(eps)), 2),
-    Column("SR", lambda eps: 100.0 * _mean([float(bool(m["success"])) for m in eps]), 1),
-    # the same episodes under CARLA leaderboard 1.0's rules (no minimum-speed rule), as the paper reports
-    Column("DS_LB1", lambda eps: _mean([m["driving_score_lb1"] for m in eps]), 1),
-    Column("SR_LB1", lambda eps: 100.0 * _mean([float(bool(m["success_lb1"])) for m in eps]), 1),
+    Column("SR", pair_success_rate, 1),
+    Column("SR_hazard", lambda eps: _success_rate(_members(eps, twin=False)), 1),
+    Column("SR_twin", lambda eps: _success_rate(_members(eps, twin=True)), 1),
+    # the hazard members under CARLA leaderboard 1.0's rules (no minimum-speed rule), as the paper reports
+    Column("DS_LB1", lambda eps: _mean([m["driving_score_lb1"] for m in _members(eps, twin=False)] or [math.nan]), 1),
+    Column("SR_LB1", lambda eps: _success_rate(_members(eps, twin=False), "success_lb1"), 1),
 )
 
 
@@ -82,11 +106,12 @@ def table_row(label: str, scenario: str, records: list[dict[str, Any]]) -> Row:
     """The row of the finished episodes among `records`, grouped by repeat."""
     by_repeat: dict[int, list[Metrics]] = {}
     for record in records:
-        if record.get("error") is None:
-            by_repeat.setdefault(record["repeat"], []).append(record["metrics"])
+        if record.get("error") is None:  # the seed tells a procedural variant's pairs apart
+            by_repeat.setdefault(record["repeat"], []).append({**record["metrics"], "seed": record["seed"]})
     stats = {}
     for column in COLUMNS:
         values = [column.score(by_repeat[repeat]) for repeat in sorted(by_repeat)]
+        values = [v for v in values if not math.isnan(v)]
         if values:
             stats[column.name] = Stat(float(np.mean(values)), float(np.std(values)), values)
         else:

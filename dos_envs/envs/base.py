@@ -152,15 +152,21 @@ class DOSEnv(gym.Env):
             raise ValueError(f"reset options must be a dict such as {{'case': 5}} (or None), got {options!r}")
         options = dict(options or {})
         case = options.pop(self.case_option, None)
+        twin = options.pop("twin", False)
         if options:
-            raise ValueError(f"unknown reset option(s) {sorted(options)}; valid: [{self.case_option!r}]")
+            raise ValueError(f"unknown reset option(s) {sorted(options)}; valid: [{self.case_option!r}, 'twin']")
+        if not isinstance(twin, (bool, np.bool_)):
+            raise ValueError(f"reset option 'twin' must be True or False, got {twin!r}")
         if case is not None:
             self.params = self.case_params(case)
         else:
             self.params = self.procedural_params(int(self.np_random.integers(2**31)) if seed is None else seed)
         self.case = None if case is None else int(case)  # a numpy integer would not serialise in the metrics
+        self.twin = bool(twin)
         self.episode = self.build(self.params)
         world = self.episode.world
+        if self.twin:
+            remove_hazards(world)
         world.ego.MAX_SPEED = self.config["max_speed"]  # highway-env's Vehicle enforces it softly
         self.route: Path = world.route
         self.roadmap = world.layout.roadmap
@@ -269,7 +275,7 @@ class DOSEnv(gym.Env):
             self.episode.world.time, blocked=self._done_reason == "blocked", timeout=self._done_reason == "timeout",
             termination=self._done_reason or "running",
         )
-        m.update(scenario=self.scenario, case=self.case)
+        m.update(scenario=self.scenario, case=self.case, twin=self.twin)
         return m
 
     # -- observation ------------------------------------------------------------------------------------
@@ -336,6 +342,17 @@ class DOSEnv(gym.Env):
             return None
         scene = self.episode.world.scene()
         return render_top_down(scene, self.roadmap, self.route, self.sensors.visible(scene), **self.config["render"])
+
+
+def remove_hazards(world: World) -> None:
+    """Make `world` its scene's counterfactual twin: the same scene with its hazard road users taken out.
+
+    Everything else is built as in the original (layout, occluders, background traffic, triggers, seeds), and
+    the hazards keep their actor ids, so no other actor is renumbered: while a hazard is hidden, no sensor,
+    label of a seen actor or perception view can tell the twin from the original (design §3, "Twins"). Actors
+    that react to a hazard (the trucks that brake for #2's pedestrians and #4's runner) simply have nothing to
+    react to."""
+    world.moving = [a for a in world.moving if not a.hazard]
 
 
 def _params_key(params: dict) -> tuple:
