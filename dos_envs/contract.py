@@ -35,6 +35,9 @@ COMFORT_DECEL = 3.0  # [m/s^2]
 # from v^2 / (2 * LINE_EASE_DECEL) + 10 m, rather than braking late at COMFORT_DECEL
 LINE_EASE_DECEL = 1.0
 LATERAL_ACCEL = 2.5  # [m/s^2]
+# [m/s^2] a curve taken with more lateral acceleration than this is driven faster than the road allows (the
+# basic speed law: no faster than is safe); the speed-limit rule judges the turns by it
+SAFE_LATERAL_ACCEL = 4.0
 PEDESTRIAN_LATERAL = 4.5  # [m]
 
 # Action scaling: action[0] = +1 is MAX_ACCELERATION, -1 is MAX_DECELERATION (m/s^2); action[1] = ±1 is

@@ -17,7 +17,7 @@ from dos_envs.common.metrics import Event
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, Ground, LightState
 from dos_envs.common.world import MovingActor, World
-from dos_envs.contract import COMFORT_DECEL, LATERAL_ACCEL, LINE_EASE_DECEL, PEDESTRIAN_LATERAL
+from dos_envs.contract import COMFORT_DECEL, LATERAL_ACCEL, LINE_EASE_DECEL, PEDESTRIAN_LATERAL, SAFE_LATERAL_ACCEL
 
 HORIZON = 4.0  # [s] a vehicle crossing the route this far ahead in time is acted on
 # [m] a vehicle farther than this from where its path crosses the route is not yet on its way across it (a
@@ -167,6 +167,34 @@ class StopSign(Criterion):
         return self._slowest.get(approach, np.inf) <= self.stopped_speed
 
 
+class SpeedLimit(Criterion):
+    """Driving faster than the road allows by more than `tolerance` of it for `min_duration` seconds or
+    longer: one "speeding" event per spell, as traffic law judges it (and nuPlan's speed-limit compliance).
+    The road allows the route's speed limit (its free-flow speed, which the perception view gives as map
+    knowledge) and, in a curve, the speed at SAFE_LATERAL_ACCEL (the basic speed law; `safe_speed_profile`).
+    Without it, an ego at the limiter's top speed outruns hazards timed to traffic at the route's pace, and
+    a full-throttle dash through #3's turn beats a car that meets any lawful launch; with it, the hazards
+    need only meet the speeds a lawful ego can drive."""
+
+    def __init__(self, route: Path, limit: float, tolerance: float = 0.1, min_duration: float = 1.0):
+        self.threshold = (1.0 + tolerance) * safe_speed_profile(route, limit)
+        self.min_duration = min_duration
+        self._over_since: float | None = None
+        self._counted = False  # this spell has its event
+
+    def update(self, tick: Tick, events: list[Event]) -> str | None:
+        s_index = int(np.clip(tick.s, 0, len(self.threshold) - 1))
+        if tick.world.ego.speed <= self.threshold[s_index]:
+            self._over_since, self._counted = None, False
+            return None
+        now = tick.time
+        self._over_since = now if self._over_since is None else self._over_since
+        if not self._counted and now - self._over_since >= self.min_duration - 1e-9:
+            events.append(Event("speeding", now, None))
+            self._counted = True
+        return None
+
+
 class Blocked(Criterion):
     """Standing (below `blocked_speed`) for `blocked_time` seconds ends the route as "blocked"."""
 
@@ -218,7 +246,7 @@ class MinimumSpeed(Criterion):
     less reference (the ego was held through most of it) is not judged on its own but joins the next one."""
 
     def __init__(self, world: World, route: Path, start_s: float, free_speed: float, stop_sign: StopSign,
-                 segment: float = 20.0, ratio: float = 0.85, launch_accel: float = 1.5, grace: float = 3.0):
+                 segment: float = 20.0, ratio: float = 0.85, launch_accel: float = 1.5, grace: float = 1.0):
         self.route, self.free_speed, self.stop_sign = route, free_speed, stop_sign
         self.segment_length, self.ratio, self.launch_accel, self.grace = segment, ratio, launch_accel, grace
         self.reach = free_speed**2 / (2 * COMFORT_DECEL) + 10.0  # where a careful driver starts acting
@@ -286,6 +314,14 @@ class MinimumSpeed(Criterion):
         # the pedestrians and leaders that can hold the ego are within reach of it (and within 20 m of the route)
         present = world.present_near(max(self.reach, 2.0 * max(v, self.v_ref) + 5.0) + 20.0)
         return self._pedestrian_near(present, tick.front) or self._leader(world, present, ego_s, v)
+        s, lat = self.route.project(np.array([a.position for a in vehicles]))
+        for a, s_a, lat_a in zip(vehicles, s, lat):
+            braking = (previous.get(a.id, a.speed) - a.speed) / world.dt > NEIGHBOUR_BRAKE
+            along = math.cos(a.heading - self.route.heading_at(float(s_a))) > 0.7
+            beside = 1.5 < abs(lat_a) < 6.0 and -world.ego.LENGTH - a.size[0] / 2 < s_a - ego_s < self.reach
+            if along and beside and (braking or a.speed < 0.5):
+                return True
+        return False
 
     def _pedestrian_near(self, present: list[MovingActor], front: float) -> bool:
         """A pedestrian in or beside the roadway (within PEDESTRIAN_LATERAL of the route) ahead within reach."""
@@ -308,13 +344,24 @@ class MinimumSpeed(Criterion):
         return bool(in_lane.any())
 
 
-def free_flow_profile(route: Path, free_speed: float, step: float = 1.0) -> np.ndarray:
-    """The free-flow speed at every metre of the route: `free_speed`, lowered for curves (lateral
-    acceleration `LATERAL_ACCEL`) and braked for in advance at `COMFORT_DECEL`."""
+def _curve_speed(route: Path, free_speed: float, lateral_accel: float, step: float = 1.0) -> np.ndarray:
+    """`free_speed` at every `step` metres of the route, lowered in curves to the speed at `lateral_accel`."""
     s = np.arange(0.0, route.length + step, step)
     _, heading = route.poses(s)
     turn = np.abs(np.angle(np.exp(1j * np.diff(heading, append=heading[-1])))) / step
-    v = np.minimum(free_speed, np.sqrt(LATERAL_ACCEL / np.maximum(turn, 1e-4)))
+    return np.minimum(free_speed, np.sqrt(lateral_accel / np.maximum(turn, 1e-4)))
+
+
+def safe_speed_profile(route: Path, limit: float) -> np.ndarray:
+    """The fastest lawful speed at every metre of the route: its speed limit, lowered in curves to the speed
+    at SAFE_LATERAL_ACCEL."""
+    return _curve_speed(route, limit, SAFE_LATERAL_ACCEL)
+
+
+def free_flow_profile(route: Path, free_speed: float, step: float = 1.0) -> np.ndarray:
+    """The free-flow speed at every metre of the route: `free_speed`, lowered for curves (lateral
+    acceleration `LATERAL_ACCEL`) and braked for in advance at `COMFORT_DECEL`."""
+    v = _curve_speed(route, free_speed, LATERAL_ACCEL, step)
     for k in range(len(v) - 2, -1, -1):  # brake ahead of the curves
         v[k] = min(v[k], np.sqrt(v[k + 1] ** 2 + 2 * COMFORT_DECEL * step))
     return v
@@ -377,5 +424,6 @@ def build_criteria(world: World, route: Path, start_s: float, free_speed: float,
     stop_sign = StopSign()
     min_speed = MinimumSpeed(world, route, start_s, free_speed, stop_sign, **config["min_speed"])
     rules = [progress, Collisions(config["collision_terminates"]), Blocked(config["blocked_speed"], config["blocked_time"]),
-             RouteDeviation(config["max_route_deviation"]), RedLight(), stop_sign, min_speed]
+             RouteDeviation(config["max_route_deviation"]), RedLight(), stop_sign, min_speed,
+             SpeedLimit(route, free_speed, **config["speed_limit"])]
     return Criteria(progress, rules)

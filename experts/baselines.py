@@ -122,10 +122,11 @@ class SocialAgent(VisibleRulesAgent):
     """`visible` plus people-as-sensors: a visible vehicle ahead or beside that brakes hard (or stands)
     with no visible cause in front of it implies a hidden hazard there. It is modelled as an obstacle
     across the road just in front of that vehicle, held while the vehicle brakes or stands and
-    `hold_s` seconds after. Braking is the observed loss of speed between two sightings, so a parked car
+    `hold_s` seconds after (a reaction time: once the vehicle goes on, so does a careful driver beside it;
+    waiting longer is a wait the minimum-speed rule's one-second grace does not excuse). Braking is the observed loss of speed between two sightings, so a parked car
     (seen standing, never slowing) raises no alarm without any ground-truth `parked` flag."""
 
-    def __init__(self, brake_threshold: float = 2.5, hold_s: float = 3.0, react_after_s: float = 0.0, **kw):
+    def __init__(self, brake_threshold: float = 2.5, hold_s: float = 1.0, react_after_s: float = 0.0, **kw):
         super().__init__(**kw)
         # react_after_s: an alarm is acted on once it is this old (0: at once); how late a learned agent may
         # read the braking and still pass (README, "A motion cue")

@@ -178,13 +178,15 @@ class CreepPastStandingTrucksProbe(VisibleRulesAgent):
         return own
 
 
-class LimiterSpeedProbe(VisibleRulesAgent):
-    """`visible` that cruises at the ego's top speed (`top_speed`, the limiter's) wherever the curves allow,
-    instead of the route's speed: it outruns a hazard that is timed to traffic at the route's pace."""
+class FastCruiseProbe(VisibleRulesAgent):
+    """`visible` that cruises faster than the route's pace wherever the curves allow: at `top_speed` m/s (the
+    limiter's 15) or, given `limit_factor`, at that multiple of the route's speed limit (1.08: just within the
+    speed-limit rule's tolerance). It outruns a hazard timed to traffic at the route's pace, if any is."""
 
-    def __init__(self, top_speed: float = 15.0, **kw):
+    def __init__(self, top_speed: float = 15.0, limit_factor: float | None = None, **kw):
         super().__init__(**kw)
-        self.top_speed = top_speed
+        self.top_speed, self.limit_factor = top_speed, limit_factor
 
     def plan(self, view: PerceptionView) -> tuple[float, float]:
-        return super().plan(dataclasses.replace(view, free_speed=self.top_speed))
+        cruise = self.top_speed if self.limit_factor is None else self.limit_factor * view.free_speed
+        return super().plan(dataclasses.replace(view, free_speed=cruise))

@@ -43,7 +43,8 @@ AGENTS: dict[str, str | tuple[str, dict[str, Any]]] = {
     "probe-slow-beside-trucks": ("experts.probes:SlowNearOccludersProbe",
                                  {"slow": 6.0, "line": 0.0, "min_length": 8.0, "standing": False}),
     "probe-creep-past-trucks": "experts.probes:CreepPastStandingTrucksProbe",
-    "probe-limiter-speed": "experts.probes:LimiterSpeedProbe",
+    "probe-limiter-speed": "experts.probes:FastCruiseProbe",
+    "probe-lawful-top-speed": ("experts.probes:FastCruiseProbe", {"limit_factor": 1.08}),
     "ppo-kinematics": ("dos_envs.benchmark.agents:SB3Agent", {"path": str(SHIPPED_PPO), "algorithm": "PPO"}),
 }
 

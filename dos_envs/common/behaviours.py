@@ -67,13 +67,27 @@ class EgoArrival(NamedTuple):
 
 
 @dataclass
+class CruiseArrival:
+    """The ego's predicted arrival at route s `conflict_s` (for `SyncArrival`) when nothing holds it: its speed
+    now, and its acceleration while it speeds up (`arrival_time`); a standing ego is far off."""
+
+    conflict_s: float
+
+    def __call__(self, world: "World") -> EgoArrival:
+        v = world.ego.speed
+        if v < 0.5:
+            return EgoArrival(30.0, hesitating=True)
+        return EgoArrival(arrival_time(self.conflict_s - world.ego_s, v, max(world.ego_accel, 0.0), max(v, 1.0)))
+
+
+@dataclass
 class SyncArrival(Behaviour):
     """Paces the actor to reach its path s `conflict_s` when the ego reaches the conflict, by the ego's
     predicted arrival `predict(world)`, within [min_speed, max_speed] (scenario_runner's SyncArrival, bounded
     by what a car can do). It adapts for as long as it is hidden: it speeds up for an ego that comes early and
     slows for a late one, so an ego that eases off in its turn and then speeds up again still meets it. Within
     `commit_distance` of the conflict (before it can come into the ego's view past the occluder) it commits to
-    its speed and from then on moves at constant velocity, as any driver would predict it. Once it has slowed
+    the speed it wants then and from then on moves at constant velocity, as any driver would predict it. Once it has slowed
     for an ego that waits of its own accord, it never speeds up again: an agent that saw it and waits for it
     to pass is not run down by a car that rushes when the ego goes."""
 
@@ -89,12 +103,11 @@ class SyncArrival(Behaviour):
         if self.committed is not None:
             return self.committed
         distance = self.conflict_s - (actor.s + actor.size[0] / 2)
-        if distance <= self.commit_distance:
-            self.committed = actor.target_speed
-            return self.committed
         arrival = self.predict(world)
         wanted = distance / arrival.eta if arrival.eta > 1e-3 else self.max_speed
         wanted = float(np.clip(wanted, self.min_speed, self.max_speed))
         if arrival.hesitating:
             self.cap = min(self.cap, wanted)
+        if distance <= self.commit_distance:
+            self.committed = min(wanted, self.cap)
         return min(wanted, self.cap)

@@ -5,7 +5,8 @@ route's metrics, so a saved event list can be re-scored offline with exactly the
 come out of one event list:
 
 - **DOS** (the benchmark's, reported as DS / IS / SR): CARLA leaderboard 1.0's penalties plus the minimum-
-  speed infraction of leaderboard 2.0 (penalty `0.7 + 0.3 x ratio` per slow segment), and a route counts as
+  speed infraction of leaderboard 2.0 (penalty `0.7 + 0.3 x ratio` per slow segment) and a speed-limit
+  infraction (as nuPlan scores speed-limit compliance; penalty 0.8 per spell over the limit), and a route counts as
   a success only when it is completed in time with no infraction of any kind, off-route driving included
   (as Bench2Drive counts success).
 - **LB1.0** (`*_lb1` keys, for comparison with the paper): the same events without the minimum-speed ones,
@@ -23,6 +24,7 @@ PENALTIES: dict[str, float] = {
     "red_light": 0.70,
     "stop_sign": 0.80,
     "min_speed": 0.70,
+    "speeding": 0.80,
 }
 LB1_TYPES = ("collision_pedestrian", "collision_vehicle", "collision_layout", "red_light", "stop_sign")
 COLLISIONS = ("collision_pedestrian", "collision_vehicle", "collision_layout")
@@ -95,7 +97,7 @@ def score_episode(
     counts = {t: sum(e.type == t for e in counted) for t in PENALTIES}
     in_time = rc >= 100.0 - 1e-6 and not timeout
     success_lb1 = in_time and all(counts[t] == 0 for t in LB1_TYPES)
-    success = success_lb1 and counts["min_speed"] == 0 and off_route_m < OFF_ROUTE_TOLERANCE_M
+    success = success_lb1 and counts["min_speed"] == 0 and counts["speeding"] == 0 and off_route_m < OFF_ROUTE_TOLERANCE_M
     return {
         "route_completion": rc,
         "infraction_score": scores["dos"],
@@ -114,6 +116,7 @@ def score_episode(
         "red_light": counts["red_light"],
         "stop_sign": counts["stop_sign"],
         "min_speed": counts["min_speed"],
+        "speeding": counts["speeding"],
         "blocked": bool(blocked),
         "timeout": bool(timeout),
         "termination": termination,

@@ -56,7 +56,7 @@ ENV_SCHEMA = Section({
     "max_acceleration": Positive(MAX_ACCELERATION, 50.0),  # [m/s^2] at action[0] = +1
     "max_deceleration": Positive(MAX_DECELERATION, 50.0),  # [m/s^2] at action[0] = -1
     "max_steering": Number(MAX_STEERING, 0.0, 1.5, open_low=True),  # [rad] front wheel angle at action[1] = ±1
-    "max_speed": Positive(15.0, 50.0),  # [m/s] the ego's speed limiter (54 km/h, urban); no scenario is escaped by speeding
+    "max_speed": Positive(15.0, 50.0),  # [m/s] the ego's speed limiter (54 km/h, urban); the route's own limit is lower
     "collision_terminates": Flag(False),  # CARLA continues the route after a collision
     "blocked_speed": Positive(0.1, 5.0),  # [m/s] below this the ego counts as standing
     "blocked_time": Positive(25.0, 3600.0),  # [s] standing this long ends the route as blocked
@@ -67,9 +67,12 @@ ENV_SCHEMA = Section({
     "command_distance": Positive(25.0, 1000.0),  # [m] the turn command is given this far before the junction
     # the minimum-speed rule (dos_envs.criteria.MinimumSpeed): segment length, the ratio of the reference pace
     # below which a segment is an infraction, how fast the reference pace rises after the ego was held, and
-    # how long after a hold the ego may still take to go on [s]
+    # how long after a hold the ego may still take to go on [s]: a reaction time, too short to hide a deliberate wait
     "min_speed": Section({"segment": Positive(20.0, 10000.0), "ratio": Number(0.85, 0.0, 1.0),
-                          "launch_accel": Positive(1.5, 20.0), "grace": Number(3.0, 0.0, 60.0)}),
+                          "launch_accel": Positive(1.5, 20.0), "grace": Number(1.0, 0.0, 60.0)}),
+    # the speed-limit rule (dos_envs.criteria.SpeedLimit): over the route's free-flow speed by more than
+    # `tolerance` of it for `min_duration` seconds is a "speeding" infraction
+    "speed_limit": Section({"tolerance": Number(0.1, 0.0, 10.0), "min_duration": Number(1.0, 0.0, 60.0)}),
     "render": Section({"size": Integer(480, 16, 4096), "meters": Positive(64.0, 10000.0)}),
     # what the agent observes (dos_envs.observations) and the training reward's weights (dos_envs.rewards)
     "observation": OBSERVATION_SCHEMA,

@@ -12,9 +12,10 @@ car; one that remembers the car waits for it. The truck's length is set per case
 ego's waiting place its shadow ends where the car must already be hidden when the ego may go.
 
 The car meets the ego however it drives (`SyncArrival`): in the shadow it paces itself, between 5 and
-16 m/s, to reach the conflict when the ego's predicted arrival says the ego will (`PredictArrival`), so a hard
-launch, a crawl or a wait at the line still meets it, while an agent that remembers it and waits until it
-has passed is safe. In the stop-sign cases the ego arrives moving and must stop at the line (a rolling stop
+20 m/s, to reach the conflict when the ego's predicted arrival says the ego will (`PredictArrival`), so any
+lawful launch up to full throttle meets it, while an agent that remembers it and waits until it has passed is
+safe. A faster dash through the turn is speeding (`dos_envs.criteria.SpeedLimit`); a crawl or a wait at the
+line that lets the car pass costs the counterfactual twin its minimum speed (design §3, "Twins"). In the stop-sign cases the ego arrives moving and must stop at the line (a rolling stop
 is an infraction).
 """
 from __future__ import annotations
@@ -30,8 +31,16 @@ from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic
 from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG
 
-LAUNCH_ACCEL, TURN_SPEED = 2.0, 8.0  # [m/s^2], [m/s] the predicted launch of an ego that has not moved yet
-HAZARD_SPEED_RANGE = (5.0, 16.0)  # [m/s] what the synchronised car may slow to or speed up to
+# [m/s^2], [m/s] the predicted launch of an ego that has not moved yet: between a careful launch (2 m/s^2)
+# and full throttle (4 m/s^2), so that the car can slow for the one and catch up with the other
+LAUNCH_ACCEL, TURN_SPEED = 3.0, 8.0
+# [m/s^2], [m/s] an ego speeding up harder than this is predicted to go on to the higher speed: a full-throttle
+# launch does not ease off at the turn's comfortable speed (and the speed-limit rule judges it beyond that)
+FULL_THROTTLE, FULL_THROTTLE_SPEED = 3.0, 10.0
+# [m/s], [m/s^2] what the synchronised car may slow to or speed up to, and how hard it may speed up: enough to
+# meet any lawful launch, down to a wait at the line that the twin's minimum-speed rule does not excuse
+HAZARD_SPEED_RANGE = (5.0, 20.0)
+HAZARD_MAX_ACCEL = 6.0
 # [m] the car is synchronised with the ego's centre this far past the conflict point: it meets the ego's side
 # as the ego crosses its lane, so an ego that only sees it emerge from the shadow cannot stop short of it
 MEET_OFFSET = 3.5
@@ -65,7 +74,8 @@ class PredictArrival:
             reach_line = 2.0 * to_line / v if v > 0.5 else 0.0  # braking evenly to the line
             return EgoArrival(max(self.go_at - world.time, reach_line) + self.launch_time())
         accel = max(world.ego_accel, 0.0) if v > 0.5 else LAUNCH_ACCEL
-        eta = arrival_time(self.conflict_s - world.ego_s, v, accel, max(TURN_SPEED, v))
+        top = FULL_THROTTLE_SPEED if accel > FULL_THROTTLE else TURN_SPEED
+        eta = arrival_time(self.conflict_s - world.ego_s, v, accel, max(top, v))
         return EgoArrival(eta, hesitating=v < 0.5 and world.time > self.go_at + 1.0)
 
 
@@ -83,7 +93,7 @@ class LeftTurnEnv(DOSEnv):
             "walk_speed": float(rng.uniform(1.2, 1.5)),
             "hazard_speed": float(rng.uniform(10.0, 12.0)),  # 36-43 km/h when the ego goes at once
             "shadow_margin": float(rng.uniform(0.3, 0.8)),  # [s] the car is this deep in the shadow when the ego may go
-            "truck_front": float(rng.uniform(1.5, 2.5)),  # [m] its front's y in the box (centre 0), clear of the ego's turn
+            "truck_front": float(rng.uniform(2.0, 3.0)),  # [m] its front's y in the box (centre 0), clear of the ego's turn
             "truck_dx": float(rng.uniform(-0.6, -0.3)),  # [m] east of its lane centre: it hugs the through lane
             "beside": int(rng.integers(0, 3)),  # vehicles waiting beside the ego to go straight
             "traffic_seed": int(rng.integers(2**31)),
@@ -121,7 +131,7 @@ class LeftTurnEnv(DOSEnv):
         world.add_moving(kind=ActorKind.CAR, path=through, s=hazard_s, speed=0.0, size=CAR_SIZE,
                          target_speed=p["hazard_speed"], hazard=True, yields=False, obeys_lights=False,
                          launch_speed=p["hazard_speed"], start=appear, appears_on=appear,
-                         max_accel=4.0, behaviour=SyncArrival(conflict[1], arrival, *HAZARD_SPEED_RANGE))
+                         max_accel=HAZARD_MAX_ACCEL, behaviour=SyncArrival(conflict[1], arrival, *HAZARD_SPEED_RANGE))
         # the occluder: a truck pulled into the box from the opposite left-turn lane, waiting for a gap. Its
         # rear sets where its shadow ends on the through lane (seen from the ego's camera at the stop line):
         # there the car must be `shadow_margin` seconds before the ego may go, so the car is seen farther out.

@@ -3,17 +3,24 @@ the ego, next to the trucks, never sees it.
 
 Constant occlusion with an interaction clue. The ego goes straight through on green in the right lane;
 a platoon of trucks paces it in the left lane. The runner comes out of a side entrance on the left arm
-(unseen until then) at speed, on a trigger matched so that it meets an ego that keeps going.
+(unseen until then) at speed, on a trigger matched to the ego's arrival, and paces itself while the trucks
+hide it (`SyncArrival`, between RUNNER_SPEED_RANGE) to reach the ego's lane as the ego's front does, so that
+an ego that eases off or speeds up within the speed limit after the trigger still meets it.
 """
 from __future__ import annotations
 
 import numpy as np
 
+from dos_envs.common.behaviours import CruiseArrival, SyncArrival
 from dos_envs.common.layout import intersection
 from dos_envs.common.scene import ActorKind
 from dos_envs.common.world import CAR_SIZE, TrafficSignal, Trigger, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic, add_pacing_trucks
+
+
+RUNNER_SPEED_RANGE = (6.0, 18.0)  # [m/s] what the runner may slow to or speed up to while it is hidden
+RUNNER_MAX_ACCEL = 6.0  # [m/s^2]
 
 
 class RedLightRunnerEnv(DOSEnv):
@@ -54,9 +61,12 @@ class RedLightRunnerEnv(DOSEnv):
         entry_s = layout.lane("w_far", "w_in", 0).length - p["runner_entry"]
         travel = (conflict[1] - entry_s) / p["runner_speed"]
         trigger = Trigger(conflict[0] - CAR_SIZE[0] / 2, travel + p["trigger_slack"], distance=4.0)
+        # it is synchronised with the ego's centre a little before the conflict: it meets the ego's front
+        meet = CruiseArrival(conflict[0] - CAR_SIZE[0] / 4)
         world.add_moving(kind=ActorKind.CAR, path=runner_path, s=entry_s, speed=0.0, size=CAR_SIZE,
                          target_speed=p["runner_speed"], hazard=True, yields=False, obeys_lights=False,
-                         launch_speed=p["runner_speed"], start=trigger, appears_on=trigger)
+                         launch_speed=p["runner_speed"], start=trigger, appears_on=trigger, max_accel=RUNNER_MAX_ACCEL,
+                         behaviour=SyncArrival(conflict[1], meet, *RUNNER_SPEED_RANGE, commit_distance=12.0))
         # cross traffic waiting at its red light (east arm) and oncoming traffic on the opposite arm
         east = layout.path(("e_far", "e_in", 1), ("e_in", "w_out", 1))
         add_lane_traffic(world, east, p["cross_waiting"], 8.0, rng, first_s=east.length * 0.5, gap_range=(3.0, 6.0))

@@ -23,7 +23,7 @@ from dos_envs.common.scene import ActorKind, LightState
 from dos_envs.common.town import (AVENUE_LANES, DETOUR_CLEARANCE, LANE_CHANGE, LANE_WIDTH, PARKING_WIDTH, BlockLanes,
                                   Detour, Node, Town, neighbour, junction_name)
 from dos_envs.common.world import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, Trigger, World
-from dos_envs.envs.left_turn import HAZARD_SPEED_RANGE, LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED
+from dos_envs.envs.left_turn import HAZARD_MAX_ACCEL, HAZARD_SPEED_RANGE, LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED
 from dos_envs.envs.traffic import add_pacing_trucks, park_vehicles
 
 
@@ -383,7 +383,8 @@ class OncomingBehindTruck(JunctionScenario):
         car_s = max(conflict[1] - speed * self.appear_time, 0.0)
         world.add_moving(kind=ActorKind.CAR, path=through, s=car_s, speed=0.0, size=CAR_SIZE, target_speed=speed,
                          hazard=True, yields=False, obeys_lights=False, launch_speed=speed, start=appear,
-                         appears_on=appear, max_accel=4.0, behaviour=SyncArrival(conflict[1], arrival, *HAZARD_SPEED_RANGE),
+                         appears_on=appear, max_accel=HAZARD_MAX_ACCEL,
+                         behaviour=SyncArrival(conflict[1], arrival, *HAZARD_SPEED_RANGE),
                          leaves_at_end=True)
         # the truck: from its stop line into the box at its green, where it waits, hugging the through lane
         turn = layout.path((f"{name}{oncoming}_far", f"{name}{oncoming}_in", 0), (f"{name}{oncoming}_in", f"{name}{LEFT_OF[oncoming]}_out", 0),
