@@ -1,19 +1,41 @@
 """Report, for all 100 DOS cases, whether each hazard is really hidden before it enters the ego's path.
 
     python benchmarks/occlusion_report.py [--agent expert] [--cases 0-24]
+    python benchmarks/occlusion_report.py --checkpoint checkpoints/cpu.pt    # the rig a checkpoint drives with
+    python benchmarks/occlusion_report.py --sensors '{"front": {"width": 160, "height": 64}}'
 
 Prints per scenario the share of cases whose hazard is hidden from every sensor for >= 1 s of the 3 s
-before it enters the ego's path, and the share where it was seen earlier (intermittent occlusion).
+before it enters the ego's path, and the share where it was seen earlier (intermittent occlusion). "Seen" is
+decided by the sensor rig asked for (default: the env's default rig), the same ray caster whose flags gate
+an agent's perception view; the images themselves are not rendered.
 """
 from __future__ import annotations
 
 import argparse
+import json
 
 import gymnasium as gym
 
 import dos_envs
 from dos_envs.analysis.occlusion import measure
 from dos_envs.benchmark.agents import resolve_agent
+
+
+def sensor_rig(args: argparse.Namespace) -> dict:
+    """The sensor config overrides of the rig to report on: a checkpoint's, --sensors, or {} (the default)."""
+    if args.checkpoint and args.sensors:
+        raise SystemExit("give --checkpoint or --sensors, not both")
+    if args.checkpoint:
+        from reasonnet_agent.checkpoint import read_checkpoint
+
+        return read_checkpoint(args.checkpoint)["sensors"]
+    try:
+        rig = json.loads(args.sensors or "{}")
+    except json.JSONDecodeError as err:
+        raise SystemExit(f"--sensors is not JSON: {err}") from None
+    if not isinstance(rig, dict):
+        raise SystemExit(f"--sensors must be a JSON object of sensor config overrides, got {rig!r}")
+    return rig
 
 
 def main() -> None:
@@ -23,12 +45,20 @@ def main() -> None:
                              "to what it sees, so the geometry is that of an agent with no reason to react yet")
     parser.add_argument("--cases", default="0-24", help="case range a-b (default: 0-24)")
     parser.add_argument("--verbose", action="store_true", help="one line per case")
+    parser.add_argument("--sensors", help="JSON object of sensor config overrides (dos_envs.sensors.config) of the "
+                        "rig that decides what is seen; default: the default rig")
+    parser.add_argument("--checkpoint", help="a ReasonNet checkpoint: report on the sensor rig it drives with")
     args = parser.parse_args()
     lo, hi = (int(x) for x in args.cases.split("-"))
+    rig = sensor_rig(args)
+    print(f"rig: {'default' if not rig else json.dumps(rig, sort_keys=True)}")
     print(f"{'scenario':<18} {'hidden>=1s of 3s':>17} {'seen earlier':>13} {'entered path':>13}")
     for name, (env_id, number, _) in dos_envs.SCENARIOS.items():
-        agent = resolve_agent(args.agent).build()
-        env = gym.make(env_id, config={**agent.env_config})
+        recipe = resolve_agent(args.agent)
+        agent = recipe.build()
+        # the rig's visibility flags without its images: a compact observation renders nothing
+        config = {**recipe.env_config, "sensors": rig, "observation": {"type": "kinematics"}}
+        env = gym.make(env_id, config=config)
         records = [measure(env, agent, case=k) for k in range(lo, hi + 1)]
         n = len(records)
         if args.verbose:

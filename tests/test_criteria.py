@@ -54,10 +54,10 @@ def test_a_path_that_crosses_the_route_twice_has_two_crossings():
     assert route.maybe_near(np.array([[50.0, 5.0], [50.0, 40.0]]), 10.0).tolist() == [True, False]
 
 
-def _run(agent: str, env_id: str, case: int) -> dict:
-    recipe = resolve_agent(agent)
+def _run(agent: str, env_id: str, case: int, twin: bool = False, **kwargs) -> dict:
+    recipe = resolve_agent(agent, kwargs)
     env = gym.make(env_id, config=recipe.env_config)
-    return rollout(env, recipe.build(), case=case).info["metrics"]
+    return rollout(env, recipe.build(), case=case, twin=twin).info["metrics"]
 
 
 def test_a_rolling_stop_at_a_stop_sign_is_an_infraction():
@@ -105,14 +105,37 @@ def test_the_expert_waits_for_the_left_turn_car_rather_than_racing_it():
     assert all(_run("expert", "dos/LeftTurn-v0", case)["success"] for case in (17, 22, 24))
 
 
-def test_a_crawl_through_the_left_turn_meets_the_car_and_a_memory_waits_for_it():
-    """#3's truck hides the car until even an ego creeping at 4 m/s is almost in its lane, while `tracking`,
-    which keeps the car it saw (at the speeds it may have slowed to), lets it pass."""
-    cases = (6, 7, 8)
-    crawl = [_run("probe-slow-near-occluders", "dos/LeftTurn-v0", case) for case in cases]
-    memory = [_run("tracking", "dos/LeftTurn-v0", case) for case in cases]
-    assert all(m["collisions_vehicle"] > 0 for m in crawl)
-    assert all(m["success"] for m in memory)
+def test_a_crawl_through_the_left_turn_fails_its_pair_and_a_memory_passes_both():
+    """#3: creeping past the truck either meets the car or, in the twin without the car, is a minimum-speed
+    infraction that no hazard excuses; `tracking`, which keeps the car it saw, waits for it in the original and
+    drives the twin at pace."""
+    for case in (6, 7, 8):
+        crawl = [_run("probe-creep-past-trucks", "dos/LeftTurn-v0", case, twin) for twin in (False, True)]
+        assert not (crawl[0]["success"] and crawl[1]["success"])
+        assert crawl[1]["min_speed"] >= 1
+        assert all(_run("tracking", "dos/LeftTurn-v0", case, twin)["success"] for twin in (False, True))
+
+
+def test_a_wait_after_the_green_is_not_excused_in_the_twin():
+    """Standing at the line 3 s after the light turned green lets #3's car pass in the original, but the
+    minimum-speed rule's grace is a reaction time (1 s), so the twin, with nothing to wait for, fails."""
+    twins = [_run("probe-wait-after-green", "dos/LeftTurn-v0", case, twin=True) for case in (5, 6, 7)]
+    assert all(m["min_speed"] >= 1 for m in twins)
+    assert all(_run("expert", "dos/LeftTurn-v0", case, twin=True)["success"] for case in (5, 6, 7))
+
+
+def test_a_full_throttle_launch_meets_the_car_and_a_faster_dash_is_speeding():
+    """#3's car meets a blind launch at full throttle up to the turn's lawful speed; a dash to 10 m/s through
+    the turn is faster than the road allows (the speed-limit rule's curve speed)."""
+    lawful = [_run("probe-blind-launch", "dos/LeftTurn-v0", case, launch_speed=8.0) for case in (5, 6, 7)]
+    assert all(m["collisions_vehicle"] > 0 and m["speeding"] == 0 for m in lawful)
+    assert all(_run("probe-blind-launch", "dos/LeftTurn-v0", case)["speeding"] >= 1 for case in (5, 6, 7))
+
+
+def test_the_limiter_speed_is_speeding_everywhere():
+    for env_id in ("dos/SuddenBrake-v0", "dos/RedLightRunner-v0"):
+        m = _run("probe-limiter-speed", env_id, 5, twin=True)
+        assert m["speeding"] >= 1 and not m["success"] and m["success_lb1"]
 
 
 def test_a_purely_reactive_ego_sees_the_hurrying_pedestrians_too_late():

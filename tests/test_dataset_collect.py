@@ -243,3 +243,13 @@ def test_a_non_privileged_demonstrator_brakes_only_after_a_cue_its_sensors_saw(t
     brakes = np.flatnonzero(z["expert_action"][:, 0] < -0.05)
     assert first_cue is not None and len(brakes) > 0
     assert brakes[0] >= first_cue
+
+
+def test_twins_are_collected_beside_their_originals_with_the_same_seeds():
+    specs = episode_specs(Args(scenarios="parked_cars", episodes=2, cases="0", twins=True))
+    originals, twins = [s for s in specs if not s.twin], [s for s in specs if s.twin]
+    assert len(originals) == len(twins) == 3
+    assert [t.name for t in twins] == [o.name + "-twin" for o in originals]
+    assert all(t.seeds(7) == o.seeds(7) for o, t in zip(originals, twins))  # the same scene and the same noise
+    with pytest.raises(ValueError, match="no counterfactual twins"):
+        episode_specs(Args(scenarios="town", episodes=1, twins=True))

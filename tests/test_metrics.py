@@ -16,8 +16,9 @@ def score(events, progress=ROUTE, off_route=0.0, **kwargs):
 
 
 def test_penalty_table_matches_leaderboard():
+    # leaderboard 1.0's penalties, leaderboard 2.0's minimum speed, and DOS's speed limit
     assert PENALTIES == {"collision_pedestrian": 0.50, "collision_vehicle": 0.60, "collision_layout": 0.65,
-                         "red_light": 0.70, "stop_sign": 0.80, "min_speed": 0.70}
+                         "red_light": 0.70, "stop_sign": 0.80, "min_speed": 0.70, "speeding": 0.80}
     assert REPEAT_WINDOW_S == 5.0
 
 
@@ -127,6 +128,12 @@ def test_success_rules():
     # off-route driving fails a DOS success (any infraction does, as in Bench2Drive), not an LB1.0 one
     m = score([], off_route=10.0)
     assert m["success"] is False and m["success_lb1"] is True
+
+
+def test_speeding_fails_a_dos_success_but_not_an_lb1_one():
+    m = score([Event("speeding", 4.0)])
+    assert m["speeding"] == 1 and m["infraction_score"] == pytest.approx(0.8)
+    assert m["success"] is False and m["success_lb1"] is True and m["driving_score_lb1"] == pytest.approx(100.0)
 
 
 def test_min_speed_penalty_grows_with_the_shortfall_and_lb1_ignores_it():

@@ -55,8 +55,7 @@ def pair_success_rate(episodes: list[Metrics]) -> float:
     blanket caution is not excused, and the other way round."""
     scenes: dict[tuple, bool] = {}
     for m in episodes:
-        key = (m["scenario"], m["case"], m.get("seed"))
-        scenes[key] = scenes.get(key, True) and bool(m["success"])
+        scenes[m["scene"]] = scenes.get(m["scene"], True) and bool(m["success"])
     return 100.0 * _mean([float(ok) for ok in scenes.values()]) if scenes else math.nan
 
 
@@ -106,8 +105,9 @@ def table_row(label: str, scenario: str, records: list[dict[str, Any]]) -> Row:
     """The row of the finished episodes among `records`, grouped by repeat."""
     by_repeat: dict[int, list[Metrics]] = {}
     for record in records:
-        if record.get("error") is None:  # the seed tells a procedural variant's pairs apart
-            by_repeat.setdefault(record["repeat"], []).append({**record["metrics"], "seed": record["seed"]})
+        if record.get("error") is None:  # a pair's members share their scene (a case, or a variant's seed)
+            scene = (record.get("scenario"), record.get("case"), record.get("seed"))
+            by_repeat.setdefault(record["repeat"], []).append({**record["metrics"], "scene": scene})
     stats = {}
     for column in COLUMNS:
         values = [column.score(by_repeat[repeat]) for repeat in sorted(by_repeat)]

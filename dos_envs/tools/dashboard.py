@@ -1,6 +1,7 @@
 """`dos-dashboard`: what the ego sees, what is really there and what the agent made of it, for one step.
 
     dos-dashboard --scenario parked_cars --case 5                 # PNG at the moment of occlusion
+    dos-dashboard --scenario parked_cars --case 5 --twin          # its twin, at the same step
     dos-dashboard --scenario left_turn --case 7 --step 60 --out lt.png
     dos-dashboard --scenario red_light_runner --case 5 --video    # GIF of the episode (every 3rd step)
     dos-dashboard --agent reasonnet --scenario parked_cars --case 5 --video --steps 60:130
@@ -39,6 +40,8 @@ from dos_envs.sensors.dashboard import dashboard_image
 class Args:
     scenario: str = option("parked_cars", "parked_cars, sudden_brake, left_turn, red_light_runner (or ParkedCars, dos/ParkedCars-v0)")
     case: int = option(5, "0..24")
+    twin: bool = option(False, "the case's counterfactual twin (the same scene without its hazard); with --step auto, "
+                        "at the step the original's hazard was last hidden")
     step: str = option("auto", 'a 10 Hz step index, or "auto" (the hazard\'s last hidden frame before it enters the path)')
     agent: str = option("visible", "the driver of the episode (a registered agent name)")
     agent_kwargs: str = option("{}", "JSON object of agent constructor arguments")
@@ -48,7 +51,7 @@ class Args:
     steps: str = option("", "GIF: the steps A:B only (default: the whole episode)")
 
 
-def record_episode(env: gym.Env, agent: Agent, case: int):
+def record_episode(env: gym.Env, agent: Agent, case: int, twin: bool = False):
     """Drive one episode; return its scenes, visibility flags, the agent's panels at each step and the step the
     hazard entered the path (the env's ground truth at every step; the agent gets only what it declares)."""
     scenes, visible, panels, entered = [], [], [], None
@@ -64,7 +67,7 @@ def record_episode(env: gym.Env, agent: Agent, case: int):
         if entered is None and hazard_in_path(p):
             entered = step.index
 
-    rollout(env, agent, case=case, on_step=observe)
+    rollout(env, agent, case=case, twin=twin, on_step=observe)
     return scenes, visible, panels, entered
 
 
@@ -122,10 +125,13 @@ def main(argv: list[str] | None = None) -> None:
         fail(err)
     agent = recipe.build()
     env = gym.make(dos_envs.env_id(args.scenario), config=recipe.env_config)
-    scenes, visible, agent_panels, entered = record_episode(env, agent, args.case)
+    scenes, visible, agent_panels, entered = record_episode(env, agent, args.case, args.twin)
+    if args.twin and args.step == "auto" and not args.video:  # the twin has no hazard: find the moment in the original
+        original = record_episode(env, agent, args.case)
+        args.step = str(min(occlusion_step(original[0], original[1], original[3]), len(scenes) - 1))
     sensors = SensorSuite()  # the paper rig, whatever the driver needed
     suffix = "gif" if args.video else "png"
-    out = Path(args.out or f"dashboard_{args.scenario}_{args.case}.{suffix}")
+    out = Path(args.out or f"dashboard_{args.scenario}_{args.case}{'_twin' if args.twin else ''}.{suffix}")
     try:
         if args.video:
             steps = _step_range(args.steps, len(scenes))[::args.video_every]

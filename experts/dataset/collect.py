@@ -68,6 +68,9 @@ class Args:
     episodes: int = field(default=10, metadata={"help": "procedural episodes per scenario (0 or more)"})
     cases: str = field(default="", metadata={"help": "'train' (cases 0-4) or a comma list of train cases"})
     case_repeats: int = field(default=1, metadata={"help": "episodes per train case (each with its own noise)"})
+    twins: bool = field(default=False, metadata={
+        "help": "also collect each episode's counterfactual twin: the same scene, seed and noise without the "
+                "hazard, so that frames alike before the occlusion carry different actions after it"})
     seed: int = field(default=0, metadata={"help": "base seed all episode seeds derive from"})
     workers: int = field(default=1, metadata={"help": "parallel episode workers"})
     backend: str = field(default="local", metadata={"help": f"one of {BACKENDS}"})
@@ -93,17 +96,19 @@ CONTENT_SETTINGS = ("seed", "noise_rate", "noise_duration", "noise_steer", "nois
 
 @dataclass(frozen=True)
 class EpisodeSpec:
-    """One episode: a procedural variant `number` of `scenario`, or `repeat` of train case `number`."""
+    """One episode: a procedural variant `number` of `scenario`, or `repeat` of train case `number`; its
+    counterfactual twin (no hazard) when `twin`, with the original's seeds."""
 
     scenario: str
     source: str
     number: int
     repeat: int = 0
+    twin: bool = False
 
     @property
     def name(self) -> str:
         tag = f"p{self.number:06d}" if self.source == "procedural" else f"c{self.number:02d}-r{self.repeat:04d}"
-        return f"{self.scenario}-{tag}"
+        return f"{self.scenario}-{tag}{'-twin' if self.twin else ''}"
 
     @property
     def relpath(self) -> str:
@@ -164,6 +169,10 @@ def episode_specs(args: Args) -> list[EpisodeSpec]:
                             "routes (--episodes, through the training towns) instead")
     specs = [EpisodeSpec(n, "procedural", i) for n in names for i in range(args.episodes)]
     specs += [EpisodeSpec(n, "case", c, r) for n in names for c in cases for r in range(args.case_repeats)]
+    if args.twins:
+        if TOWN in names:
+            raise ArgumentError("--twins: DOS-Town's routes have no counterfactual twins")
+        specs += [dataclasses.replace(spec, twin=True) for spec in specs]
     return specs
 
 
@@ -208,7 +217,7 @@ def run_episode(job: Job) -> dict[str, Any]:
         recorder.add(step.info["privileged"], step.action, step.executed, noise.active)
 
     result = rollout(env, expert_cls(), case=spec.number if spec.source == "case" else None, seed=env_seed,
-                     max_steps=s["max_steps"], control=noise, on_step=record)
+                     twin=spec.twin, max_steps=s["max_steps"], control=noise, on_step=record)
     arrays = recorder.finish(env.unwrapped.roadmap)
     env.close()
     meta = {**dataclasses.asdict(spec), "name": spec.name, "case": spec.number if spec.source == "case" else None,
