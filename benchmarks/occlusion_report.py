@@ -51,7 +51,8 @@ def main() -> None:
     args = parser.parse_args()
     lo, hi = (int(x) for x in args.cases.split("-"))
     rig = sensor_rig(args)
-    print(f"rig: {'default' if not rig else json.dumps(rig, sort_keys=True)}")
+    source = f"the rig of {args.checkpoint}" if args.checkpoint else f"--sensors {args.sensors}" if args.sensors else "default"
+    print(f"rig: {source}")
     print(f"{'scenario':<18} {'hidden>=1s of 3s':>17} {'seen earlier':>13} {'entered path':>13}")
     for name, (env_id, number, _) in dos_envs.SCENARIOS.items():
         recipe = resolve_agent(args.agent)

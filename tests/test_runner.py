@@ -7,6 +7,7 @@ environment variables, which spawned processes inherit.
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -41,7 +42,8 @@ CRASHING_AGENT = f"{__name__}:CrashingAgent"
 
 
 class FakeDOSEnv(gym.Env):
-    """A straight route of `route_length_m`; odd cases have one vehicle collision (IS 0.6, no success)."""
+    """A straight route of `route_length_m`; odd cases have one vehicle collision (IS 0.6, no success), and
+    so do the twins (reset option `twin`) of cases divisible by 3."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     DT = 0.1
@@ -63,8 +65,9 @@ class FakeDOSEnv(gym.Env):
         super().reset(seed=seed)
         # a procedural variant (no case option) plays the case of its seed's parity: odd seeds collide
         self.case = (options or {}).get("case", None if seed is None else seed % 2)
+        self.twin = bool((options or {}).get("twin", False))
         self.position, self.speed, self.steps = 0.0, 0.0, 0
-        _log_event(f"reset {self.case}")
+        _log_event(f"reset {self.case}{' twin' if self.twin else ''}")
         return self._obs(), {}
 
     def step(self, action: np.ndarray):
@@ -91,10 +94,11 @@ class FakeDOSEnv(gym.Env):
 
     def _metrics(self, timeout: bool) -> dict[str, Any]:
         route_length = self.config["route_length_m"]
-        collided = self.case % 2 == 1
+        collided = self.case % 3 == 0 if self.twin else self.case % 2 == 1  # a twin fails other cases
         completion = 100.0 * min(1.0, self.position / route_length)
         infraction_score = 0.6 if collided else 1.0
         return {
+            "twin": self.twin,
             "route_completion": completion,
             "infraction_score": infraction_score,
             "driving_score": completion * infraction_score,
@@ -180,7 +184,7 @@ def _record(out: Path, scenario: str, case: int, repeat: int = 0) -> dict[str, A
 
 def test_run_writes_records_summary_and_video(events: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    spec = RunSpec(
+    spec = RunSpec(members="hazard", 
         agent="constant-speed", scenarios="all", cases=[0, 1], repeats=2, seed=10, workers=2, out=out,
         video=["parked_cars:1"],
     )
@@ -215,9 +219,29 @@ def test_run_writes_records_summary_and_video(events: Path, tmp_path: Path) -> N
         assert gif.n_frames == _record(out, "parked_cars", 1)["steps"] + 1  # the reset frame, then one per step
 
 
+def test_every_case_runs_with_its_twin_and_counts_only_as_a_pair(events: Path, tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    spec = dict(agent="constant-speed", scenarios="parked_cars", cases=[0, 1, 2, 3], workers=2, out=out)
+    summary = run_benchmark(RunSpec(**spec))
+    names = sorted(path.name for path in (out / "episodes" / "parked_cars").glob("*.json"))
+    assert names == [f"case{c}{t}_rep0.json" for c in range(4) for t in ("", "_twin")]
+    record = json.loads((out / "episodes" / "parked_cars" / "case3_twin_rep0.json").read_text())
+    assert (record["case"], record["twin"]) == (3, True)
+    assert sorted(_resets(events)) == sorted(f"reset {c}{t}" for c in range(4) for t in ("", " twin"))
+    row = summary.rows[0]
+    # hazard members succeed on 0 and 2, twins on 1 and 2: only case 2 is a success as a pair
+    assert row.episodes == 8
+    assert (row.stats["SR"].mean, row.stats["SR_hazard"].mean, row.stats["SR_twin"].mean) == (25.0, 50.0, 50.0)
+    assert row.stats["SR_LB1"].mean == 50.0  # the paper's columns: the hazard members
+    assert run_benchmark(RunSpec(**spec)).ran == 0  # a rerun resumes both members
+    twins_only = run_benchmark(RunSpec(**{**spec, "out": tmp_path / "twins"}, members="twin"))
+    assert twins_only.rows[0].episodes == 4 and twins_only.rows[0].stats["SR"].mean == 50.0
+    assert math.isnan(twins_only.rows[0].stats["SR_hazard"].mean)
+
+
 def test_the_variants_split_runs_procedural_variants_recorded_by_seed(events: Path, tmp_path: Path) -> None:
     out = tmp_path / "out"
-    summary = run_benchmark(RunSpec(agent="constant-speed", scenarios="parked_cars", split="variants", variants=3,
+    summary = run_benchmark(RunSpec(members="hazard", agent="constant-speed", scenarios="parked_cars", split="variants", variants=3,
                                     seed=2, workers=1, out=out))
     names = sorted(path.name for path in (out / "episodes" / "parked_cars").glob("*.json"))
     assert names == ["seed5002_rep0.json", "seed5003_rep0.json", "seed5004_rep0.json"]
@@ -225,20 +249,20 @@ def test_the_variants_split_runs_procedural_variants_recorded_by_seed(events: Pa
     assert (record["case"], record["seed"], record["metrics"]["success"]) == (None, 5003, False)
     assert sorted(_resets(events)) == ["reset 0", "reset 0", "reset 1"]  # reset with no case option each time
     assert summary.rows[-1].episodes == 3 and summary.rows[-1].stats["SR"].mean == pytest.approx(200 / 3)
-    assert run_benchmark(RunSpec(agent="constant-speed", scenarios="parked_cars", split="variants", variants=3,
+    assert run_benchmark(RunSpec(members="hazard", agent="constant-speed", scenarios="parked_cars", split="variants", variants=3,
                                  seed=2, workers=1, out=out)).ran == 0  # a rerun resumes
 
 
 def test_rerun_skips_recorded_episodes(events: Path, tmp_path: Path) -> None:
     spec = dict(agent="constant-speed", scenarios="parked_cars", cases=[2, 3], workers=1, out=tmp_path / "out")
-    run_benchmark(RunSpec(**spec))
+    run_benchmark(RunSpec(members="hazard", **spec))
     assert len(_resets(events)) == 2
 
-    again = run_benchmark(RunSpec(**spec))
+    again = run_benchmark(RunSpec(members="hazard", **spec))
     assert len(_resets(events)) == 2
     assert (again.ran, again.skipped) == (0, 2) and again.rows[0].episodes == 2
 
-    more = run_benchmark(RunSpec(**spec, repeats=2))  # only the new repeat runs
+    more = run_benchmark(RunSpec(members="hazard", **spec, repeats=2))  # only the new repeat runs
     assert sorted(_resets(events)[2:]) == ["reset 2", "reset 3"]
     assert (more.ran, more.skipped, more.rows[-1].episodes) == (2, 2, 4)
 
@@ -246,12 +270,12 @@ def test_rerun_skips_recorded_episodes(events: Path, tmp_path: Path) -> None:
 def test_a_record_made_by_other_code_is_run_again(events: Path, tmp_path: Path) -> None:
     """A changed scenario, rule or agent makes earlier records another benchmark's results."""
     spec = dict(agent="constant-speed", scenarios="parked_cars", cases=[2], workers=1, out=tmp_path / "out")
-    run_benchmark(RunSpec(**spec))
+    run_benchmark(RunSpec(members="hazard", **spec))
     path = tmp_path / "out" / "episodes" / "parked_cars" / "case2_rep0.json"
     record = json.loads(path.read_text())
     assert record["code"] == code_version()
     path.write_text(json.dumps({**record, "code": "0" * 16}))
-    again = run_benchmark(RunSpec(**spec))
+    again = run_benchmark(RunSpec(members="hazard", **spec))
     assert (again.ran, again.skipped) == (1, 0) and len(_resets(events)) == 2
 
 
@@ -261,19 +285,20 @@ def test_a_record_made_from_another_file_at_the_same_path_is_run_again(events: P
     weights.write_bytes(b"first training run")
     spec = dict(agent=f"{__name__}:FileAgent", agent_kwargs={"path": str(weights)}, scenarios="parked_cars",
                 cases=[2], workers=1, out=tmp_path / "out")
-    run_benchmark(RunSpec(**spec))
+    run_benchmark(RunSpec(members="hazard", **spec))
     assert _record(tmp_path / "out", "parked_cars", 2)["artifacts"] == {str(weights): file_sha256(weights)}
-    assert run_benchmark(RunSpec(**spec)).ran == 0
+    assert run_benchmark(RunSpec(members="hazard", **spec)).ran == 0
     weights.write_bytes(b"second training run")
-    assert run_benchmark(RunSpec(**spec)).ran == 1 and len(_resets(events)) == 2
+    assert run_benchmark(RunSpec(members="hazard", **spec)).ran == 1 and len(_resets(events)) == 2
     weights.unlink()
     with pytest.raises(AgentError, match="cannot read FileAgent's file"):
-        run_benchmark(RunSpec(**spec))
+        run_benchmark(RunSpec(members="hazard", **spec))
 
 
 def test_crashing_agent_is_recorded_and_retried(events: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     out = tmp_path / "out"
-    argv = ["--agent", CRASHING_AGENT, "--scenarios", "parked_cars", "--cases", "4,5,6", "--workers", "2"]
+    argv = ["--agent", CRASHING_AGENT, "--scenarios", "parked_cars", "--cases", "4,5,6", "--workers", "2",
+            "--members", "hazard"]
     argv += ["--out", str(out)]
     monkeypatch.setenv(CRASH, "raise:5")
     assert main(argv) == 1
@@ -293,7 +318,7 @@ def test_crashing_agent_is_recorded_and_retried(events: Path, tmp_path: Path, mo
 
 def test_dying_worker_is_charged_to_its_episode(events: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(CRASH, "exit:1")
-    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1, 2], workers=1, out=tmp_path / "out")
+    spec = RunSpec(members="hazard", agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1, 2], workers=1, out=tmp_path / "out")
     summary = run_benchmark(spec)
     assert [error["episode"] for error in summary.errors] == ["parked_cars/case1_rep0"]
     assert "died (exit code 3)" in _record(tmp_path / "out", "parked_cars", 1)["error"]
@@ -325,11 +350,11 @@ def test_ray_backend_writes_the_local_backends_records(
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     monkeypatch.setenv(CRASH, "raise:1,exit:2")  # case 1: the agent raises; case 2: its worker process dies
     spec = dict(agent=CRASHING_AGENT, scenarios="all", cases=[0, 1, 2], workers=2)
-    local = run_benchmark(RunSpec(**spec, out=tmp_path / "local"))
+    local = run_benchmark(RunSpec(members="hazard", **spec, out=tmp_path / "local"))
     if ray.is_initialized():
         ray.shutdown()
     try:
-        on_ray = run_benchmark(RunSpec(**spec, backend="ray", out=tmp_path / "ray"))
+        on_ray = run_benchmark(RunSpec(members="hazard", **spec, backend="ray", out=tmp_path / "ray"))
         assert ray.is_initialized() and ray.cluster_resources()["CPU"] == 2  # a local instance of `workers` CPUs
     finally:
         ray.shutdown()
@@ -350,7 +375,7 @@ def test_ray_backend_writes_the_local_backends_records(
     assert [row.episodes for row in on_ray.rows] == [row.episodes for row in local.rows] == [1, 1, 2]
 
     monkeypatch.delenv(CRASH)  # fixed: a rerun (here on the local backend) runs only the errored episodes again
-    resumed = run_benchmark(RunSpec(**spec, out=tmp_path / "ray"))
+    resumed = run_benchmark(RunSpec(members="hazard", **spec, out=tmp_path / "ray"))
     assert (resumed.ran, resumed.skipped, resumed.errors) == (4, 2, [])
 
 
@@ -374,9 +399,9 @@ def test_ray_address_needs_the_ray_backend(events: Path, capsys: pytest.CaptureF
 
 
 def test_refuses_an_out_dir_of_another_agent(events: Path, tmp_path: Path) -> None:
-    run_benchmark(RunSpec(agent="constant-speed", scenarios="parked_cars", cases=[0], workers=1, out=tmp_path))
+    run_benchmark(RunSpec(members="hazard", agent="constant-speed", scenarios="parked_cars", cases=[0], workers=1, out=tmp_path))
     with pytest.raises(RunError, match="holds episodes of agent 'constant-speed'"):
-        run_benchmark(RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0], workers=1, out=tmp_path))
+        run_benchmark(RunSpec(members="hazard", agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0], workers=1, out=tmp_path))
 
 
 @pytest.mark.parametrize(
@@ -423,7 +448,7 @@ def test_hung_agent_episode_becomes_an_error_naming_the_limit(events: Path, tmp_
                                                               monkeypatch: pytest.MonkeyPatch) -> None:
     # The limit is generous for the fake env's episodes (0.1 s) even on a loaded machine: only case 1 hangs.
     monkeypatch.setenv(CRASH, "hang:1")
-    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1, 2], workers=1, episode_timeout=10,
+    spec = RunSpec(members="hazard", agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1, 2], workers=1, episode_timeout=10,
                    out=tmp_path / "out")
     summary = run_benchmark(spec)
     assert [error["episode"] for error in summary.errors] == ["parked_cars/case1_rep0"]
@@ -440,7 +465,7 @@ def test_hung_agent_episode_on_ray_becomes_an_error_naming_the_limit(events: Pat
     monkeypatch.setenv("PYTHONPATH", os.pathsep.join(filter(None, [tests_dir, os.environ.get("PYTHONPATH")])))
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     monkeypatch.setenv(CRASH, "hang:1")
-    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1], workers=2, episode_timeout=5,
+    spec = RunSpec(members="hazard", agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1], workers=2, episode_timeout=5,
                    backend="ray", out=tmp_path / "out")
     if ray.is_initialized():
         ray.shutdown()
@@ -455,7 +480,7 @@ def test_hung_agent_episode_on_ray_becomes_an_error_naming_the_limit(events: Pat
 def test_agent_deaf_to_the_alarm_is_killed_a_little_after_the_limit(events: Path, tmp_path: Path,
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setenv(CRASH, "deaf:0")
-    spec = RunSpec(agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1], workers=1, episode_timeout=6,
+    spec = RunSpec(members="hazard", agent=CRASHING_AGENT, scenarios="parked_cars", cases=[0, 1], workers=1, episode_timeout=6,
                    out=tmp_path / "out")
     started = time.monotonic()
     summary = run_benchmark(spec)
@@ -521,28 +546,28 @@ def test_out_held_by_a_live_run_is_refused_and_a_dead_runs_lock_does_not_block(e
     spec = dict(agent="constant-speed", scenarios="parked_cars", cases=[0], workers=1, out=out)
     try:
         with pytest.raises(RunError, match=rf"{out} is in use by another run \(pid {holder.pid}: "):
-            run_benchmark(RunSpec(**spec))
+            run_benchmark(RunSpec(members="hazard", **spec))
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait()
     assert not _resets(events)
-    assert run_benchmark(RunSpec(**spec)).ran == 1  # the killed holder's lock went with it
+    assert run_benchmark(RunSpec(members="hazard", **spec)).ran == 1  # the killed holder's lock went with it
 
 
 def test_record_that_is_a_json_list_is_run_again(events: Path, tmp_path: Path) -> None:
     spec = dict(agent="constant-speed", scenarios="parked_cars", cases=[0, 1], workers=1, out=tmp_path / "out")
-    run_benchmark(RunSpec(**spec))
+    run_benchmark(RunSpec(members="hazard", **spec))
     path = tmp_path / "out" / "episodes" / "parked_cars" / "case0_rep0.json"
     path.write_text("[1, 2, 3]\n")
-    again = run_benchmark(RunSpec(**spec))
+    again = run_benchmark(RunSpec(members="hazard", **spec))
     assert (again.ran, again.skipped, again.errors) == (1, 1, [])
     assert _record(tmp_path / "out", "parked_cars", 0)["agent"] == "constant-speed"
 
 
 def test_scenarios_are_accepted_by_env_id_and_its_name() -> None:
-    spec = RunSpec(scenarios="ParkedCars,dos/LeftTurn-v0,dos_envs:dos/SuddenBrake-v0,red_light_runner",
+    spec = RunSpec(members="hazard", scenarios="ParkedCars,dos/LeftTurn-v0,dos_envs:dos/SuddenBrake-v0,red_light_runner",
                    cases=[5], video="ParkedCars:5,dos/LeftTurn-v0:5")
     assert spec.scenarios == ("parked_cars", "left_turn", "sudden_brake", "red_light_runner")
     assert spec.video == ("parked_cars:5", "left_turn:5")
     with pytest.raises(ValueError, match="unknown scenario 'Parked'"):
-        RunSpec(scenarios="Parked")
+        RunSpec(members="hazard", scenarios="Parked")
