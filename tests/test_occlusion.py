@@ -29,10 +29,13 @@ def test_hazard_is_hidden_before_it_enters_the_path(scenario, case):
     _assert_hidden_before_entry(scenario, case)
 
 
-@pytest.mark.parametrize("case", (8, 19, 23))
+@pytest.mark.parametrize("case", (8, 19))
 def test_the_left_turn_car_meets_an_ego_that_eases_off_in_its_turn_and_speeds_up_again(case):
     """In these #3 cases `visible` eases off early in its turn, then speeds up: the car, adapting for as long
-    as it is hidden, still meets it (a car that committed once the ego seemed to keep its pace fell behind)."""
+    as it is hidden, still meets it (a car that committed once the ego seemed to keep its pace fell behind).
+    Case 23 was a third: since the car is placed for a harder launch (design §2), it comes into view in the
+    box while `visible` stands at its stop sign, which then waits for it (the one #3 case of 25 whose car
+    never enters `visible`'s path, `benchmarks/occlusion_report.py`)."""
     _assert_hidden_before_entry("left_turn", case)
 
 

@@ -40,8 +40,9 @@ def _env(**extra: str) -> dict[str, str]:
 
 
 def _bench(argv: list[str], **env: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-c", BENCH_DRIVER, *argv], cwd=REPO, env=_env(**env),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    """dos-bench on the fake env, the cases alone (process handling does not depend on twins)."""
+    return subprocess.Popen([sys.executable, "-c", BENCH_DRIVER, *argv, "--members", "hazard"], cwd=REPO,
+                            env=_env(**env), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
 def _collect(argv: list[str]) -> subprocess.Popen:

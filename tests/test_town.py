@@ -157,7 +157,7 @@ def test_bad_route_options_name_the_problem():
     env = make()
     with pytest.raises(ValueError, match=r"route must be an integer in 0\.\.9"):
         env.reset(options={"route": NUM_ROUTES})
-    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['case'\]; valid: \['route'\]"):
+    with pytest.raises(ValueError, match=r"unknown reset option\(s\) \['case'\]; valid: \['route', 'twin'\]"):
         env.reset(options={"case": 1})
 
 
