@@ -314,14 +314,6 @@ class MinimumSpeed(Criterion):
         # the pedestrians and leaders that can hold the ego are within reach of it (and within 20 m of the route)
         present = world.present_near(max(self.reach, 2.0 * max(v, self.v_ref) + 5.0) + 20.0)
         return self._pedestrian_near(present, tick.front) or self._leader(world, present, ego_s, v)
-        s, lat = self.route.project(np.array([a.position for a in vehicles]))
-        for a, s_a, lat_a in zip(vehicles, s, lat):
-            braking = (previous.get(a.id, a.speed) - a.speed) / world.dt > NEIGHBOUR_BRAKE
-            along = math.cos(a.heading - self.route.heading_at(float(s_a))) > 0.7
-            beside = 1.5 < abs(lat_a) < 6.0 and -world.ego.LENGTH - a.size[0] / 2 < s_a - ego_s < self.reach
-            if along and beside and (braking or a.speed < 0.5):
-                return True
-        return False
 
     def _pedestrian_near(self, present: list[MovingActor], front: float) -> bool:
         """A pedestrian in or beside the roadway (within PEDESTRIAN_LATERAL of the route) ahead within reach."""

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dos_envs.common.metrics import Event
+from dos_envs.common.metrics import PENALTIES, Event
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, LightState
 from dos_envs.common.schema import Number, Section
@@ -41,13 +41,13 @@ from dos_envs.contract import COMFORT_DECEL, EGO_LENGTH, EGO_WIDTH, PEDESTRIAN_L
 
 PASS_SPEED = 4.0  # [m/s] past a pedestrian at the roadway (the expert's pace there)
 MIN_DESIRED = 1.0  # [m/s] the speed term's scale where the desired speed is lower (at a stop line)
-INFRACTIONS = ("collision_pedestrian", "collision_vehicle", "collision_layout", "red_light", "stop_sign", "min_speed",
-               "speeding")
+INFRACTIONS = tuple(PENALTIES)  # one reward term per infraction type the benchmark scores
 _W = lambda default: Number(default, -1e6, 1e6)  # noqa: E731
 REWARD_SCHEMA = Section({
     "progress": _W(1.0), "speed": _W(1.0), "lateral": _W(0.5), "heading": _W(0.5), "action_change": _W(0.05),
     "collision_pedestrian": _W(10.0), "collision_vehicle": _W(10.0), "collision_layout": _W(5.0),
-    "red_light": _W(5.0), "stop_sign": _W(3.0), "min_speed": _W(2.0), "speeding": _W(2.0), "off_route": _W(0.2), "blocked": _W(5.0),
+    "red_light": _W(5.0), "stop_sign": _W(3.0), "min_speed": _W(2.0), "speeding": _W(2.0), "off_route": _W(0.2),
+    "blocked": _W(5.0),
 })
 TERMS: tuple[str, ...] = tuple(REWARD_SCHEMA.fields)
 

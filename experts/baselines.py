@@ -123,7 +123,8 @@ class SocialAgent(VisibleRulesAgent):
     with no visible cause in front of it implies a hidden hazard there. It is modelled as an obstacle
     across the road just in front of that vehicle, held while the vehicle brakes or stands and
     `hold_s` seconds after (a reaction time: once the vehicle goes on, so does a careful driver beside it;
-    waiting longer is a wait the minimum-speed rule's one-second grace does not excuse). Braking is the observed loss of speed between two sightings, so a parked car
+    waiting longer is a wait the minimum-speed rule's one-second grace does not excuse). Braking is the
+    observed loss of speed between two sightings, so a parked car
     (seen standing, never slowing) raises no alarm without any ground-truth `parked` flag."""
 
     def __init__(self, brake_threshold: float = 2.5, hold_s: float = 1.0, react_after_s: float = 0.0, **kw):

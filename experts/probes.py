@@ -2,7 +2,7 @@
 
 They are kept as registered agents (`dos-bench --agent probe-...`) so that anyone can check that the
 benchmark does not reward the trick: under the DOS scoring each must fail most cases of every scenario
-(README, "Benchmark integrity"). Each is a small override of the rule planner (`experts.expert.RuleAgent`),
+(README, "Results on DOS"). Each is a small override of the rule planner (`experts.expert.RuleAgent`),
 on the same perception view as `visible`. The kinds of trick: blanket caution (a speed cap), caution keyed to
 a scene feature that comes with the hazard (large vehicles, parked vans, a truck standing in the box, stop
 lines), timing (a wait at every line, a wait after every green, a hard or a blind launch) and speed (the

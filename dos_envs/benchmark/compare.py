@@ -1,4 +1,4 @@
-"""Several agents side by side, under the DOS scoring and CARLA leaderboard 1.0's (README, "Benchmark integrity").
+"""Several agents side by side, under the DOS scoring and CARLA leaderboard 1.0's (README, "Results on DOS").
 
     python -m dos_envs.benchmark.compare                       # the baselines and probes, the 80 eval pairs
     python -m dos_envs.benchmark.compare --agents expert,visible --split variants --variants 20 --seed 300

@@ -54,11 +54,6 @@ class Episode:
         return f"{which}{'_twin' if self.twin else ''}_rep{self.repeat}"
 
     @property
-    def pair(self) -> tuple:
-        """What the two members of a counterfactual pair share: the scene and the repeat."""
-        return (self.scenario, self.case, self.seed, self.repeat)
-
-    @property
     def name(self) -> str:
         return f"{self.scenario}/{self.stem}"
 

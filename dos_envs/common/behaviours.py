@@ -87,7 +87,8 @@ class SyncArrival(Behaviour):
     by what a car can do). It adapts for as long as it is hidden: it speeds up for an ego that comes early and
     slows for a late one, so an ego that eases off in its turn and then speeds up again still meets it. Within
     `commit_distance` of the conflict (before it can come into the ego's view past the occluder) it commits to
-    the speed it wants then and from then on moves at constant velocity, as any driver would predict it. Once it has slowed
+    the speed it wants then and from then on moves at constant velocity, as any driver would predict it.
+    Once it has slowed
     for an ego that waits of its own accord, it never speeds up again: an agent that saw it and waits for it
     to pass is not run down by a car that rushes when the ego goes."""
 

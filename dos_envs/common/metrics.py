@@ -97,7 +97,8 @@ def score_episode(
     counts = {t: sum(e.type == t for e in counted) for t in PENALTIES}
     in_time = rc >= 100.0 - 1e-6 and not timeout
     success_lb1 = in_time and all(counts[t] == 0 for t in LB1_TYPES)
-    success = success_lb1 and counts["min_speed"] == 0 and counts["speeding"] == 0 and off_route_m < OFF_ROUTE_TOLERANCE_M
+    success = (success_lb1 and counts["min_speed"] == 0 and counts["speeding"] == 0
+               and off_route_m < OFF_ROUTE_TOLERANCE_M)
     return {
         "route_completion": rc,
         "infraction_score": scores["dos"],

@@ -15,8 +15,8 @@ The car meets the ego however it drives (`SyncArrival`): in the shadow it paces 
 20 m/s, to reach the conflict when the ego's predicted arrival says the ego will (`PredictArrival`), so any
 lawful launch up to full throttle meets it, while an agent that remembers it and waits until it has passed is
 safe. A faster dash through the turn is speeding (`dos_envs.criteria.SpeedLimit`); a crawl or a wait at the
-line that lets the car pass costs the counterfactual twin its minimum speed (design §3, "Twins"). In the stop-sign cases the ego arrives moving and must stop at the line (a rolling stop
-is an infraction).
+line that lets the car pass costs the counterfactual twin its minimum speed (design §3, "Twins"). In the
+stop-sign cases the ego arrives moving and must stop at the line (a rolling stop is an infraction).
 """
 from __future__ import annotations
 
@@ -93,7 +93,8 @@ class LeftTurnEnv(DOSEnv):
             "walk_speed": float(rng.uniform(1.2, 1.5)),
             "hazard_speed": float(rng.uniform(10.0, 12.0)),  # 36-43 km/h when the ego goes at once
             "shadow_margin": float(rng.uniform(0.3, 0.8)),  # [s] the car is this deep in the shadow when the ego may go
-            "truck_front": float(rng.uniform(2.0, 3.0)),  # [m] its front's y in the box (centre 0), clear of the ego's turn
+            # [m] its front's y in the box (centre 0), clear of the ego's turn
+            "truck_front": float(rng.uniform(2.0, 3.0)),
             "truck_dx": float(rng.uniform(-0.6, -0.3)),  # [m] east of its lane centre: it hugs the through lane
             "beside": int(rng.integers(0, 3)),  # vehicles waiting beside the ego to go straight
             "traffic_seed": int(rng.integers(2**31)),
