@@ -81,6 +81,8 @@ def test_twin_gives_identical_observations_while_the_hazard_is_hidden(scenario, 
         hidden = not visible if scenario in ("parked_cars", "left_turn") else not present
         if visible and was_seen is True and scenario in ("parked_cars", "left_turn") and seen_then_hidden:
             break  # it is in view again: from here the two members may differ
+        if present and scenario in ("sudden_brake", "red_light_runner"):
+            break  # the trucks brake for it: from here on the clue differs, also once it has left the world
         was_seen = was_seen or visible
         if hidden:
             _assert_same(obs, obs_t, f"step {compared} sensors")

@@ -49,12 +49,15 @@ def add_pacing_trucks(world: World, lane: Path, first_s: float, count: int, spee
     `first_s`. They stay between the ego and the hazard and brake for it through the ordinary yielding rule.
     Each truck paces the ego (`PaceEgo`), holding its place in the formation whatever the ego's speed, so
     neither slowing down nor speeding up takes the ego out of their shadow; the spacing starts at IDM's
-    equilibrium gap for `speed`, and IDM keeps them apart if the ego's pace changes. `ego_front` is the
-    ego front's route s the formation is set from (default: now); trucks that come into the world on
-    `appears_on` set it from where the ego will be then; `leaves_at_end` as `MovingActor`'s.
+    equilibrium gap for `speed` with a 2 m minimum gap, and IDM keeps them apart if the ego's pace changes.
+    The trucks themselves drive with a 0.5 m minimum gap: they stop right at the hazard, as a queue does at a
+    crosswalk, so the hazard stays in their shadow until the ego is close (with 2 m, a truck's front stopped
+    about 4 m short of #2's pedestrians, and the sight line past it showed them 10-11 m out).
+    `ego_front` is the ego front's route s the formation is set from (default: now); trucks that come into
+    the world on `appears_on` set it from where the ego will be then; `leaves_at_end` as `MovingActor`'s.
     """
-    headway, min_gap = 0.5, 2.0
-    gap = 1.5 * (min_gap + headway * speed)
+    headway, formation_min_gap, min_gap = 0.5, 2.0, 0.5
+    gap = 1.5 * (formation_min_gap + headway * speed)
     s = first_s + TRUCK_SIZE[0] / 2
     shift = float(world.route.project(lane.position(s)[None])[0][0]) - s  # lane s -> route s
     ego_front = world.ego_s + world.ego.LENGTH / 2 if ego_front is None else ego_front
