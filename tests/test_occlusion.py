@@ -1,6 +1,6 @@
 """Occlusion really happens: each hazard is hidden from every sensor for >= 1 s of the 3 s before it enters
 the ego's path; #1/#3 hazards were seen earlier (intermittent), #2/#4 hazards never (constant).
-A sample of cases here; `benchmarks/occlusion_report.py` reports all 100."""
+A sample of cases here; `diagnostics/occlusion_report.py` reports all 100."""
 from __future__ import annotations
 
 import gymnasium as gym
@@ -35,7 +35,7 @@ def test_the_left_turn_car_meets_an_ego_that_eases_off_in_its_turn_and_speeds_up
     as it is hidden, still meets it (a car that committed once the ego seemed to keep its pace fell behind).
     Case 23 was a third: since the car is placed for a harder launch (design §2), it comes into view in the
     box while `visible` stands at its stop sign, which then waits for it (the one #3 case of 25 whose car
-    never enters `visible`'s path, `benchmarks/occlusion_report.py`)."""
+    never enters `visible`'s path, `diagnostics/occlusion_report.py`)."""
     _assert_hidden_before_entry("left_turn", case)
 
 

@@ -1,4 +1,4 @@
-# ~40 ms/frame streaming inference on 2 CPU cores (benchmarks/model_speed.py); too slow to train there.
+# ~40 ms/frame streaming inference on 2 CPU cores (diagnostics/model_speed.py); too slow to train there.
 feature_stride: 2
 dim: 64
 key_dim: 16

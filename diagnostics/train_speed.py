@@ -1,7 +1,7 @@
 """Training speed on this machine: frames/s per model config and stage, and the loaders' frames/s beside it.
 
-    python benchmarks/train_speed.py                       # tiny, cpu, small; synthetic batches, 2 threads
-    python benchmarks/train_speed.py --root data/          # also the stage-1 loader (sensors re-rendered)
+    python diagnostics/train_speed.py                       # tiny, cpu, small; synthetic batches, 2 threads
+    python diagnostics/train_speed.py --root data/          # also the stage-1 loader (sensors re-rendered)
                                                            # and, if a feature cache exists, the stage-2 loader
 
 A training step is what `dos-train` does: forward, the full loss, backward, gradient clip, AdamW step.

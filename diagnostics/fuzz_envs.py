@@ -1,8 +1,8 @@
 """Fuzz the four DOS envs with hostile action policies and check the env contract on every step and episode.
 
-    python benchmarks/fuzz_envs.py --episodes 10000 --out fuzz.jsonl             # sensors off (fast)
-    python benchmarks/fuzz_envs.py --episodes 300 --sensors --out fuzz_sensors.jsonl
-    python benchmarks/fuzz_envs.py --out fuzz.jsonl --report                      # counts of a (partial) run
+    python diagnostics/fuzz_envs.py --episodes 10000 --out fuzz.jsonl             # sensors off (fast)
+    python diagnostics/fuzz_envs.py --episodes 300 --sensors --out fuzz_sensors.jsonl
+    python diagnostics/fuzz_envs.py --out fuzz.jsonl --report                      # counts of a (partial) run
 
 Episode i is a pure function of i (and --seed): its scenario, policy and source rotate with i so that any
 prefix of the run covers every scenario x policy pair, with fixed cases (all 25) and procedural seeds.

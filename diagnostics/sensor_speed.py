@@ -1,6 +1,6 @@
 """Sensor speed on a synthetic urban scene (a 4-way intersection, ~30 actors): ms per observation.
 
-Run: `python benchmarks/sensor_speed.py [--actors 30] [--repeats 50] [--real]`. Each sensor is timed in a suite of its
+Run: `python diagnostics/sensor_speed.py [--actors 30] [--repeats 50] [--real]`. Each sensor is timed in a suite of its
 own (so its time includes casting its own rays); then the full paper rig (5 cameras + LiDAR + visibility) and
 the visibility-only query. The ego drives through the intersection so the scene changes between frames.
 `--real` also times the full rig on 80 recorded steps of ParkedCars, SuddenBrake and RedLightRunner (case 5).

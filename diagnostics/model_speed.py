@@ -1,7 +1,7 @@
 """ReasonNet speed on this machine: parameter counts and streaming ms/frame (training: train_speed.py).
 
-    python benchmarks/model_speed.py                 # tiny and small, 2 threads
-    python benchmarks/model_speed.py --configs paper --frames 3
+    python diagnostics/model_speed.py                 # tiny and small, 2 threads
+    python diagnostics/model_speed.py --configs paper --frames 3
 
 Inputs are synthetic tensors with the env's default observation shapes (front 224^2, other cameras
 128^2, 16384 LiDAR points).

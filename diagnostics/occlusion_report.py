@@ -1,8 +1,8 @@
 """Report, for all 100 DOS cases, whether each hazard is really hidden before it enters the ego's path.
 
-    python benchmarks/occlusion_report.py [--agent expert] [--cases 0-24]
-    python benchmarks/occlusion_report.py --checkpoint checkpoints/cpu.pt    # the rig a checkpoint drives with
-    python benchmarks/occlusion_report.py --sensors '{"front": {"width": 160, "height": 64}}'
+    python diagnostics/occlusion_report.py [--agent expert] [--cases 0-24]
+    python diagnostics/occlusion_report.py --checkpoint checkpoints/cpu.pt    # the rig a checkpoint drives with
+    python diagnostics/occlusion_report.py --sensors '{"front": {"width": 160, "height": 64}}'
 
 Prints per scenario the share of cases whose hazard is hidden from every sensor for >= 1 s of the 3 s
 before it enters the ego's path, and the share where it was seen earlier (intermittent occlusion). "Seen" is

@@ -1,6 +1,6 @@
 """Collector speed and size: frames/s per worker, bytes/frame, and what the paper's 2M frames would take.
 
-Run: `python benchmarks/collect_speed.py [--scenarios all] [--episodes 2] [--workers 1]
+Run: `python diagnostics/collect_speed.py [--scenarios all] [--episodes 2] [--workers 1]
 [--expert experts.expert:PrivilegedExpert]`. Collects into a temporary root with the collector itself
 (noise, labels, atomic shards: everything a real collection does), then extrapolates to `--target-frames`
 on `--cores` cores assuming one worker per core. Also times the labels alone, to show their share.

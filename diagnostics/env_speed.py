@@ -1,12 +1,12 @@
 """DOS environment speed: simulated seconds per wall-clock (and CPU) second on one core.
 
-Run: `python benchmarks/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor-cases 5 6] [--sections 1 2 3 4]`.
+Run: `python diagnostics/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor-cases 5 6] [--sections 1 2 3 4]`.
 
 1. Sensors off, each scenario driven by the PrivilegedExpert (it needs no sensors), next to stock highway-env
    `intersection-v1` with random actions (sim time = steps / policy_frequency). "env" rates count only the time
    spent in reset()/step(); "+expert" adds the expert's planning.
 2. Sensors on (the paper rig, default config), same expert, plus milliseconds per step of each sensor alone
-   (a one-sensor SensorSuite replayed on scenes recorded from the episodes, as benchmarks/sensor_speed.py does)
+   (a one-sensor SensorSuite replayed on scenes recorded from the episodes, as diagnostics/sensor_speed.py does)
    and of the full suite's `observe_with_visibility` as called by the env.
 
 3. Per observation type (`observation: {"type": ...}`, sensors rendered only for "sensors"): the same expert

@@ -1,7 +1,7 @@
 """SHA-256 of whole expert episodes, to show that a refactoring changed no trajectory, event or reward.
 
-    python benchmarks/trace_hashes.py                        # cases 5 and 14 of every scenario, both members; town route 3
-    python benchmarks/trace_hashes.py --cases 5 6 7 --town-routes 0 3
+    python diagnostics/trace_hashes.py                        # cases 5 and 14 of every scenario, both members; town route 3
+    python diagnostics/trace_hashes.py --cases 5 6 7 --town-routes 0 3
 
 Each episode is driven the way `dos-bench` drives it: the `expert` agent's recipe and env config, the global
 RNGs seeded with the repeat's seed, and `dos_envs.rollout.rollout`. A wrapper between the env and the rollout
