@@ -17,7 +17,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from dos_envs import labels  # noqa: E402
-from dos_envs.common.cli import parse_args  # noqa: E402
+from dos_envs.plumbing.cli import parse_args  # noqa: E402
 from experts.dataset.collect import Args as CollectArgs, collect  # noqa: E402
 from experts.dataset.shard import Shard  # noqa: E402
 

@@ -35,7 +35,7 @@ import numpy as np
 from dos_envs.common.metrics import PENALTIES, Event
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, LightState
-from dos_envs.common.schema import Number, Section
+from dos_envs.plumbing.schema import Number, Section
 from dos_envs.common.world import World
 from dos_envs.contract import COMFORT_DECEL, EGO_LENGTH, EGO_WIDTH, PEDESTRIAN_LATERAL
 

@@ -33,7 +33,7 @@ import torch
 import dos_envs
 from dos_envs.benchmark.runner import RunSpec, run_benchmark
 from dos_envs.benchmark.summary import Summary
-from dos_envs.common.cli import option, parse_args
+from dos_envs.plumbing.cli import option, parse_args
 
 from .checkpoint import read_checkpoint
 from .train import TrainConfig, evaluate, load_train_config

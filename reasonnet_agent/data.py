@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
-from dos_envs.common.files import file_sha256
+from dos_envs.plumbing.files import file_sha256
 from dos_envs.common.scene import LightState
 from dos_envs.contract import CAMERA_NAMES
 from experts.dataset.index import INDEX_NAME, read_index

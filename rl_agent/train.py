@@ -33,7 +33,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from dos_envs.common.cli import json_object, parse_args
+from dos_envs.plumbing.cli import json_object, parse_args
 
 ALGORITHMS = ("PPO", "A2C", "SAC", "TD3")
 

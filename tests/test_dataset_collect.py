@@ -14,8 +14,8 @@ from pathlib import Path
 
 import pytest
 
-from dos_envs.common.files import file_sha256
-from dos_envs.common.process import lock_folder
+from dos_envs.plumbing.files import file_sha256
+from dos_envs.plumbing.process import lock_folder
 from experts.dataset.collect import Args, collect, episode_specs
 from experts.dataset.collect import main as collect_main
 from experts.dataset.index import INDEX_NAME, read_index

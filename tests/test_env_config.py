@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dos_envs import scenario_name
-from dos_envs.common.schema import Flag, Number, Section
+from dos_envs.plumbing.schema import Flag, Number, Section
 from dos_envs.envs.base import ENV_SCHEMA, resolve_env_config
 
 OFF = {"sensors": {"enabled": False}}

@@ -28,8 +28,8 @@ from dos_envs.benchmark.agents import AgentError
 from dos_envs.benchmark.pool import _Queue
 from dos_envs.benchmark.records import Episode, RunError, code_version
 from dos_envs.benchmark.runner import main
-from dos_envs.common.files import file_sha256
-from dos_envs.common.parallel import imap_unordered
+from dos_envs.plumbing.files import file_sha256
+from dos_envs.plumbing.parallel import imap_unordered
 from experts.baselines import ConstantSpeedAgent
 
 EVENT_LOG = "DOS_TEST_EVENT_LOG"  # file the fake env appends "make" / "reset <case>" lines to
@@ -532,7 +532,7 @@ def test_read_only_out_is_refused_in_one_line(events: Path, tmp_path: Path, caps
 
 def _hold_lock(folder: Path) -> subprocess.Popen:
     """A process holding `folder`'s lock until it is killed."""
-    code = ("import sys, time; from dos_envs.common.process import lock_folder\n"
+    code = ("import sys, time; from dos_envs.plumbing.process import lock_folder\n"
             "with lock_folder(sys.argv[1]):\n    print('locked', flush=True); time.sleep(3600)")
     holder = subprocess.Popen([sys.executable, "-c", code, str(folder)], stdout=subprocess.PIPE, text=True)
     assert holder.stdout.readline().strip() == "locked"

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from dos_envs.agent import Agent
-from dos_envs.common.files import file_sha256
+from dos_envs.plumbing.files import file_sha256
 
 SHIPPED_PPO = Path(__file__).resolve().parents[2] / "checkpoints" / "ppo_kinematics.zip"  # dos-rl's shipped model
 

@@ -6,7 +6,7 @@ worker gets one episode at a time, so a worker that dies (segfault, `os._exit`, 
 exactly the episode it was running, and the run goes on with a fresh worker; and each worker is handed
 episodes of the scenario its env already belongs to, so envs are reused instead of rebuilt.
 
-Ray: each episode is one Ray task (through `dos_envs.common.parallel.imap_unordered`) that builds the agent
+Ray: each episode is one Ray task (through `dos_envs.plumbing.parallel.imap_unordered`) that builds the agent
 and env, runs and records the episode with the same `EpisodeRunner` as a local worker, and closes them. A task
 whose worker dies (`ray.exceptions.WorkerCrashedError`, out of memory, ...) is not retried: it is recorded as
 an error of its episode, as a dead local worker is. Records are written where the task runs, so on a
@@ -26,8 +26,8 @@ from multiprocessing.process import BaseProcess
 from dos_envs.benchmark.agents import AgentRecipe
 from dos_envs.benchmark.episode import EpisodeRunner, timeout_message
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, episode_record
-from dos_envs.common.parallel import BACKENDS, imap_unordered
-from dos_envs.common.process import die_with_parent
+from dos_envs.plumbing.parallel import BACKENDS, imap_unordered
+from dos_envs.plumbing.process import die_with_parent
 
 # spawn: a fresh interpreter per worker, safe with torch and threads, and the same on every OS.
 START_METHOD = "spawn"

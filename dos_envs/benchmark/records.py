@@ -21,7 +21,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from dos_envs.common.process import FolderError, exclusive_folder
+from dos_envs.plumbing.process import FolderError, exclusive_folder
 
 if TYPE_CHECKING:
     from .agents import AgentRecipe

@@ -28,9 +28,9 @@ from dos_envs.benchmark.agents import AGENTS, AgentError, AgentRecipe, resolve_a
 from dos_envs.benchmark.pool import run_episodes
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
 from dos_envs.benchmark.summary import Summary, table_row
-from dos_envs.common.cli import json_object, option
-from dos_envs.common.parallel import BACKENDS
-from dos_envs.common.process import run_command
+from dos_envs.plumbing.cli import json_object, option
+from dos_envs.plumbing.parallel import BACKENDS
+from dos_envs.plumbing.process import run_command
 
 SPLITS: dict[str, tuple[int, ...]] = {
     "train": tuple(dos_envs.TRAIN_CASES),

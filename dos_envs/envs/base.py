@@ -17,7 +17,7 @@ from dos_envs.common.metrics import Event, score_episode
 from dos_envs.common.path import Path
 from dos_envs.common.render import render_top_down
 from dos_envs.common.scene import LightState
-from dos_envs.common.schema import Flag, Integer, Number, Positive, Section
+from dos_envs.plumbing.schema import Flag, Integer, Number, Positive, Section
 from dos_envs.common.world import World
 from dos_envs.contract import (COMMANDS, LIGHT_LABEL_RANGE, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING,
                                NUM_CASES, STOP_SIGN_LABEL_RANGE, action_to_controls)
@@ -45,7 +45,7 @@ class Episode:
     scenarios: tuple["Instance", ...] = ()
 
 
-# The env config: every key's default, type and range (see dos_envs.common.schema). Ranges are wide but
+# The env config: every key's default, type and range (see dos_envs.plumbing.schema). Ranges are wide but
 # physical: a zero or negative limit would end every episode at its first step, speeds beyond the
 # observation space's 50 m/s could not be observed, and so on.
 ENV_SCHEMA = Section({

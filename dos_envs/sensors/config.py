@@ -3,13 +3,13 @@
 A config is a dict with one sub-dict per sensor. Users override only what they need, e.g.
 `{"front": {"width": 112, "height": 112}, "lidar": {"enabled": False}}`. Every unknown key or out-of-range
 value raises `ValueError` naming the dotted key and its valid range, at construction time (one schema,
-`SENSOR_SCHEMA`, built from the fields of `dos_envs.common.schema`).
+`SENSOR_SCHEMA`, built from the fields of `dos_envs.plumbing.schema`).
 """
 from __future__ import annotations
 
 from typing import Any
 
-from dos_envs.common.schema import Flag, Integer, Number, Section, Vector
+from dos_envs.plumbing.schema import Flag, Integer, Number, Section, Vector
 from dos_envs.contract import CAMERA_NAMES, LIDAR_NAME
 SENSOR_NAMES: tuple[str, ...] = (*CAMERA_NAMES, LIDAR_NAME)
 

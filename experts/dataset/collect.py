@@ -44,10 +44,10 @@ import numpy as np
 from tqdm import tqdm
 
 from dos_envs import EVAL_CASES, SCENARIOS, TOWN, TRAIN_CASES, env_id, scenario_name, scenario_number
-from dos_envs.common.parallel import BACKENDS, imap_unordered
-from dos_envs.common.process import FolderError, exclusive_folder, run_command
+from dos_envs.plumbing.parallel import BACKENDS, imap_unordered
+from dos_envs.plumbing.process import FolderError, exclusive_folder, run_command
 from dos_envs.rollout import Step, rollout
-from dos_envs.common.cli import json_object, parse_args
+from dos_envs.plumbing.cli import json_object, parse_args
 from experts.dataset.index import SHARD_DIR, append_entry, reconcile, summarize
 from experts.dataset.recorder import EpisodeRecorder
 from experts.dataset.shard import SHARD_SUFFIX, remove_stale_tmp, write_shard

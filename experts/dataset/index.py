@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from dos_envs.common.files import file_sha256
+from dos_envs.plumbing.files import file_sha256
 from experts.dataset.shard import SHARD_SUFFIX, Shard, ShardError, verify_shard
 
 INDEX_NAME = "index.jsonl"

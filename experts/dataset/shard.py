@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from dos_envs.common.files import file_sha256
+from dos_envs.plumbing.files import file_sha256
 from dos_envs.common.scene import Actors, RoadMap, Scene
 
 SHARD_SUFFIX = ".npz"

@@ -9,7 +9,7 @@ from typing import Any
 
 from dos_envs.common.scene import LightState
 from dos_envs.contract import COMMANDS as COMMAND_NAMES
-from dos_envs.common.cli import parse_args
+from dos_envs.plumbing.cli import parse_args
 from experts.dataset.index import read_index
 
 COMMANDS = dict(enumerate(COMMAND_NAMES))

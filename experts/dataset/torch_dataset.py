@@ -25,7 +25,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from dos_envs.common.files import file_sha256
+from dos_envs.plumbing.files import file_sha256
 from dos_envs.common.scene import RoadMap, Scene
 from experts.dataset.index import read_index
 from experts.dataset.shard import Shard, ShardError

@@ -17,7 +17,7 @@ Ray that covers a dead worker (`ray.exceptions.WorkerCrashedError`, `OutOfMemory
 raising (`RayTaskError`). `max_retries` is Ray's number of retries of a task whose worker died (None: Ray's
 default); pass 0 to charge a crash to its job at once.
 
-Local workers die with the calling process (`dos_envs.common.process.die_with_parent`), however it ends;
+Local workers die with the calling process (`dos_envs.plumbing.process.die_with_parent`), however it ends;
 Ray workers with their raylet.
 """
 from __future__ import annotations
@@ -29,7 +29,7 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import TypeVar
 
-from dos_envs.common.process import die_with_parent
+from dos_envs.plumbing.process import die_with_parent
 
 T = TypeVar("T")
 R = TypeVar("R")
