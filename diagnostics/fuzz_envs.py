@@ -31,7 +31,7 @@ import gymnasium as gym
 import numpy as np
 
 import dos_envs
-from dos_envs.common.metrics import Event, score_episode
+from dos_envs.scoring.metrics import Event, score_episode
 
 POLICIES = ("uniform", "bang-bang", "full-lock", "reversing", "huge")
 SCENARIOS = tuple(dos_envs.SCENARIOS)

@@ -28,7 +28,7 @@ LIDAR_NAME = "lidar"
 MEASUREMENT_KEYS: tuple[str, ...] = ("speed", "command", "target_point")
 
 # How a careful driver drives, shared by the expert that plans with it and the minimum-speed rule that judges
-# by it (dos_envs.criteria): planned braking, comfortable cornering, and how close to the route's centre line
+# by it (dos_envs.scoring.criteria): planned braking, comfortable cornering, and how close to the route's centre line
 # a pedestrian stands in or at the roadway.
 COMFORT_DECEL = 3.0  # [m/s^2]
 # [m/s^2] toward a stop line it must stop at (a red light, a stop sign), a careful driver eases off early,

@@ -44,7 +44,7 @@ class Args:
 
     scenarios: str = field(default="all", metadata={"help": "comma-separated scenarios or env IDs, or all"})
     observation: str = field(default="kinematics", metadata={"help": "observation type: kinematics, bev or sensors"})
-    reward: str = field(default="{}", metadata={"help": "JSON object of reward weights over the defaults (dos_envs.rewards)"})
+    reward: str = field(default="{}", metadata={"help": "JSON object of reward weights over the defaults (dos_envs.scoring.rewards)"})
     env_config: str = field(default="{}", metadata={"help": "JSON object of further env config overrides"})
     algorithm: str = field(default="PPO", metadata={"help": f"one of {', '.join(ALGORITHMS)}"})
     timesteps: int = field(default=600_000, metadata={"help": "environment steps to train for in all"})

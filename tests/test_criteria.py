@@ -1,4 +1,4 @@
-"""The benchmark's rules (dos_envs.criteria) and the scenarios' adaptation to the ego (design §2-3).
+"""The benchmark's rules (dos_envs.scoring.criteria) and the scenarios' adaptation to the ego (design §2-3).
 
 Unit tests drive the criteria with hand-made steps; the scenario tests drive real episodes with the probe
 agents (experts.probes), which the benchmark must not reward."""
@@ -10,9 +10,9 @@ import pytest
 
 import dos_envs
 from dos_envs.benchmark.agents import AGENTS, resolve_agent
-from dos_envs.common.metrics import Event
+from dos_envs.scoring.metrics import Event
 from dos_envs.common.path import Path
-from dos_envs.criteria import RouteProgress, Tick
+from dos_envs.scoring.criteria import RouteProgress, Tick
 from dos_envs.rollout import rollout
 
 
@@ -42,7 +42,7 @@ def test_a_path_that_crosses_the_route_twice_has_two_crossings():
     for it at each (it used to know only the first)."""
     from types import SimpleNamespace
 
-    from dos_envs.criteria import _crossings
+    from dos_envs.scoring.criteria import _crossings
 
     route = Path(np.array([[0.0, 0.0], [100.0, 0.0]]))
     # north across the route at x = 20, east 50 m beside it, south across it at x = 70

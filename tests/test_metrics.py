@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import dos_envs  # noqa: F401  (registers the IDs)
-from dos_envs.common.metrics import PENALTIES, REPEAT_WINDOW_S, Event, count_infractions, penalty, score_episode
+from dos_envs.scoring.metrics import PENALTIES, REPEAT_WINDOW_S, Event, count_infractions, penalty, score_episode
 
 ROUTE = 150.0
 

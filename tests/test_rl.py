@@ -16,7 +16,7 @@ from dos_envs.agent import agent_info
 from dos_envs.benchmark.agents import resolve_agent
 from dos_envs.labels import OBJECT_KINDS
 from dos_envs.observations import ACTOR_FEATURES, OBSERVATION_TYPES
-from dos_envs.rewards import TERMS
+from dos_envs.scoring.rewards import TERMS
 from experts.expert import PrivilegedExpert
 
 COMPACT = ("kinematics", "bev")
@@ -127,7 +127,7 @@ def test_reward_terms_sum_to_the_reward_and_infractions_cost(env_id, agent):
 
 
 def test_speed_term_pays_the_desired_pace_and_nothing_for_waiting_without_a_reason():
-    from dos_envs.rewards import Reward
+    from dos_envs.scoring.rewards import Reward
 
     assert Reward.speed_term(9.0, 9.0) == 1.0
     assert Reward.speed_term(0.0, 9.0) == 0.0 == Reward.speed_term(0.0, 4.0)  # however slow the wanted pace

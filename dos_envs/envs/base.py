@@ -13,7 +13,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from dos_envs.common.metrics import Event, score_episode
+from dos_envs.scoring.metrics import Event, score_episode
 from dos_envs.common.path import Path
 from dos_envs.common.render import render_top_down
 from dos_envs.common.scene import LightState
@@ -21,9 +21,9 @@ from dos_envs.plumbing.schema import Flag, Integer, Number, Positive, Section
 from dos_envs.common.world import World
 from dos_envs.contract import (COMMANDS, LIGHT_LABEL_RANGE, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING,
                                NUM_CASES, STOP_SIGN_LABEL_RANGE, action_to_controls)
-from dos_envs.criteria import MinimumSpeed, StopSign, Tick, build_criteria
+from dos_envs.scoring.criteria import MinimumSpeed, StopSign, Tick, build_criteria
 from dos_envs.observations import OBSERVATION_SCHEMA, make_observation
-from dos_envs.rewards import REWARD_SCHEMA, Reward, RewardStep
+from dos_envs.scoring.rewards import REWARD_SCHEMA, Reward, RewardStep
 from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.config import SENSOR_NAMES, SENSOR_SCHEMA
 from dos_envs.views import PrivilegedView
@@ -65,16 +65,16 @@ ENV_SCHEMA = Section({
     "max_route_deviation": Positive(12.0, 1000.0),  # [m] beyond this the route ends ("far off route")
     "target_lookahead": Positive(15.0, 100.0),  # [m] the target point lies this far ahead along the route
     "command_distance": Positive(25.0, 1000.0),  # [m] the turn command is given this far before the junction
-    # the minimum-speed rule (dos_envs.criteria.MinimumSpeed): segment length, the ratio of the reference pace
+    # the minimum-speed rule (dos_envs.scoring.criteria.MinimumSpeed): segment length, the ratio of the reference pace
     # below which a segment is an infraction, how fast the reference pace rises after the ego was held, and
     # how long after a hold the ego may still take to go on [s]: a reaction time, too short to hide a deliberate wait
     "min_speed": Section({"segment": Positive(20.0, 10000.0), "ratio": Number(0.85, 0.0, 1.0),
                           "launch_accel": Positive(1.5, 20.0), "grace": Number(1.0, 0.0, 60.0)}),
-    # the speed-limit rule (dos_envs.criteria.SpeedLimit): over the route's free-flow speed by more than
+    # the speed-limit rule (dos_envs.scoring.criteria.SpeedLimit): over the route's free-flow speed by more than
     # `tolerance` of it for `min_duration` seconds is a "speeding" infraction
     "speed_limit": Section({"tolerance": Number(0.1, 0.0, 10.0), "min_duration": Number(1.0, 0.0, 60.0)}),
     "render": Section({"size": Integer(480, 16, 4096), "meters": Positive(64.0, 10000.0)}),
-    # what the agent observes (dos_envs.observations) and the training reward's weights (dos_envs.rewards)
+    # what the agent observes (dos_envs.observations) and the training reward's weights (dos_envs.scoring.rewards)
     "observation": OBSERVATION_SCHEMA,
     "reward": REWARD_SCHEMA,
 })
@@ -235,7 +235,7 @@ class DOSEnv(gym.Env):
         return obs, reward, terminated, truncated, info
 
     def _reward(self, before: tuple[int, float, float], action: np.ndarray) -> tuple[float, dict[str, float]]:
-        """The training reward of the step just taken (dos_envs.rewards); the benchmark ignores it."""
+        """The training reward of the step just taken (dos_envs.scoring.rewards); the benchmark ignores it."""
         n_events, progress_m, off_route_m = before
         progress = self.criteria.progress
         stop_d, approach = self._next_stop()
@@ -251,7 +251,7 @@ class DOSEnv(gym.Env):
 
     # -- bookkeeping per simulation step ----------------------------------------------------------------
     def _update_progress(self, prev_position: np.ndarray) -> bool:
-        """Judge one simulation step by every criterion (dos_envs.criteria); True when the route ends."""
+        """Judge one simulation step by every criterion (dos_envs.scoring.criteria); True when the route ends."""
         world, cfg = self.episode.world, self.config
         ego = world.ego
         s_arr, lat_arr = self.route.project(ego.position[None])

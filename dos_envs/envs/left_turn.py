@@ -14,7 +14,7 @@ ego's waiting place its shadow ends where the car must already be hidden when th
 The car meets the ego however it drives (`SyncArrival`): in the shadow it paces itself, between 5 and
 20 m/s, to reach the conflict when the ego's predicted arrival says the ego will (`PredictArrival`), so any
 lawful launch up to full throttle meets it, while an agent that remembers it and waits until it has passed is
-safe. A faster dash through the turn is speeding (`dos_envs.criteria.SpeedLimit`); a crawl or a wait at the
+safe. A faster dash through the turn is speeding (`dos_envs.scoring.criteria.SpeedLimit`); a crawl or a wait at the
 line that lets the car pass costs the counterfactual twin its minimum speed (design §3, "Twins"). In the
 stop-sign cases the ego arrives moving and must stop at the line (a rolling stop is an infraction).
 """

@@ -1,6 +1,6 @@
 """The training reward, configured under the env config's `reward` key: one weight per term.
 
-The benchmark does not use it: DS / RC / IS / SR stay its measure (`dos_envs.common.metrics`). The reward is
+The benchmark does not use it: DS / RC / IS / SR stay its measure (`dos_envs.scoring.metrics`). The reward is
 for RL, and like CARLA-Roach's it may read ground truth (the hidden actors, the true light state): it only
 shapes training, the policy still sees only its observation. Each policy step the reward is
 `sum(weight * term)` over the terms below, and `info["reward_terms"]` holds every `weight * term`, so they
@@ -11,7 +11,7 @@ sum to the step's reward. A term's raw value:
 - `speed`: `1 - |v - v_desired| / max(v_desired, 1 m/s)`, clipped to [-1, 1] (after Roach's speed reward, but
   scaled by the desired speed: standing where the ego should move costs the whole term, so waiting for
   nothing never pays), with `v_desired` the route's free-flow
-  pace at the ego (lowered for curves, `dos_envs.criteria.free_flow_profile`), capped so that the ego could
+  pace at the ego (lowered for curves, `dos_envs.scoring.criteria.free_flow_profile`), capped so that the ego could
   still stop comfortably (COMFORT_DECEL) behind the nearest actor in its path and at a stop line it must
   stop at (red or catchable yellow light, a stop sign not yet stood at), and at PASS_SPEED while a
   pedestrian stands within PEDESTRIAN_LATERAL of the route ahead. Every actor counts, hidden ones too.
@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dos_envs.common.metrics import PENALTIES, Event
+from dos_envs.scoring.metrics import PENALTIES, Event
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, LightState
 from dos_envs.plumbing.schema import Number, Section
@@ -75,7 +75,7 @@ class Reward:
     def __init__(self, weights: dict[str, float], route: Path, free_speed: float, profile: np.ndarray,
                  off_route_distance: float, policy_dt: float) -> None:
         self.weights, self.route, self.free_speed = weights, route, free_speed
-        self.profile = profile  # the free-flow pace at every route metre (dos_envs.criteria.free_flow_profile)
+        self.profile = profile  # the free-flow pace at every route metre (dos_envs.scoring.criteria.free_flow_profile)
         self.off_route_distance, self.policy_dt = off_route_distance, policy_dt
 
     def __call__(self, step: RewardStep) -> tuple[float, dict[str, float]]:

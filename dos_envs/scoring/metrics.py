@@ -1,6 +1,6 @@
 """Route scoring, computed from an episode's event list (design §3).
 
-The environment records raw events while it runs (`dos_envs.criteria`); `score_episode` turns them into the
+The environment records raw events while it runs (`dos_envs.scoring.criteria`); `score_episode` turns them into the
 route's metrics, so a saved event list can be re-scored offline with exactly the same rules. Two scorings
 come out of one event list:
 

@@ -3,7 +3,7 @@
 In the manner of scenario_runner's atomic criteria: the env builds one `Tick` per simulation step (where
 the ego is, what it crossed) and hands it to every criterion; a criterion appends `Event`s for the
 infractions it sees and may end the route (its `update` returns the termination reason). Adding a rule is
-adding a class to `build_criteria`. Scoring the events is `dos_envs.common.metrics.score_episode`'s job.
+adding a class to `build_criteria`. Scoring the events is `dos_envs.scoring.metrics.score_episode`'s job.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from typing import TypeVar
 
 import numpy as np
 
-from dos_envs.common.metrics import Event
+from dos_envs.scoring.metrics import Event
 from dos_envs.common.path import Path
 from dos_envs.common.scene import ActorKind, Ground, LightState
 from dos_envs.common.world import MovingActor, World
@@ -242,7 +242,7 @@ class MinimumSpeed(Criterion):
     COMFORT_DECEL, plus 10 m) — and for `grace` seconds after a hold, the time a careful driver takes to make
     sure the hazard has passed before it goes on. When a segment ends (or the route ends) with at least
     `segment / 4` metres of reference in it, a ratio below `ratio` is a "min_speed" infraction with that ratio
-    as its value; its penalty grows with the shortfall (`dos_envs.common.metrics.penalty`). A segment with
+    as its value; its penalty grows with the shortfall (`dos_envs.scoring.metrics.penalty`). A segment with
     less reference (the ego was held through most of it) is not judged on its own but joins the next one."""
 
     def __init__(self, world: World, route: Path, start_s: float, free_speed: float, stop_sign: StopSign,
