@@ -57,7 +57,7 @@ def feed(h: "hashlib._Hash", value: Any) -> None:
             if not callable(getattr(value, f.name)):
                 feed(h, f.name)
                 feed(h, getattr(value, f.name))
-    elif hasattr(value, "points"):  # dos_envs.common.path.Path
+    elif hasattr(value, "points"):  # dos_envs.simulation.path.Path
         feed(h, np.asarray(value.points))
     else:
         raise TypeError(f"cannot hash a {type(value).__name__}")

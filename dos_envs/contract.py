@@ -14,7 +14,7 @@ TRAIN_CASES = tuple(range(0, 5))
 EVAL_CASES = tuple(range(5, NUM_CASES))
 
 COMMANDS: tuple[str, ...] = ("follow", "left", "right", "straight")  # observation "command" = index here
-NUM_LIGHT_STATES = 4  # dos_envs.common.scene.LightState: none / red / yellow / green
+NUM_LIGHT_STATES = 4  # dos_envs.simulation.scene.LightState: none / red / yellow / green
 
 EGO_SIZE: tuple[float, float, float] = (4.6, 1.9, 1.5)  # length, width, height (m); a sedan
 EGO_LENGTH, EGO_WIDTH = EGO_SIZE[0], EGO_SIZE[1]

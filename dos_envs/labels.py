@@ -30,8 +30,8 @@ from collections.abc import Sequence
 import numba
 import numpy as np
 
-from dos_envs.common.geometry import box_corners, polygon_mask
-from dos_envs.common.scene import ActorKind, Actors, Scene
+from dos_envs.simulation.geometry import box_corners, polygon_mask
+from dos_envs.simulation.scene import ActorKind, Actors, Scene
 
 BEV_SIZE = 50
 RES = 1.0

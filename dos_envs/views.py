@@ -28,10 +28,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dos_envs.common.scene import LightState, Scene, fields_equal
+from dos_envs.simulation.scene import LightState, Scene, fields_equal
 
 if TYPE_CHECKING:  # Path imports highway-env; the views only pass it through
-    from dos_envs.common.path import Path
+    from dos_envs.simulation.path import Path
 
 
 class _View:

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from dos_envs.agent import Agent
-from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
+from dos_envs.simulation.scene import Actors, ActorKind, LightState, Scene
 from dos_envs.views import PerceptionView
 from experts.expert import RuleAgent, pass_slowly
 

@@ -26,7 +26,7 @@ import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
 from dos_envs.plumbing.files import file_sha256
-from dos_envs.common.scene import LightState
+from dos_envs.simulation.scene import LightState
 from dos_envs.contract import CAMERA_NAMES
 from experts.dataset.index import INDEX_NAME, read_index
 from experts.dataset.torch_dataset import ClipDataset, SensorRenderer

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dos_envs.common.scene import LightState
+from dos_envs.simulation.scene import LightState
 
 from .bev_grid import ego_to_cell
 from .config import ReasonNetConfig

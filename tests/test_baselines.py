@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dos_envs.common.path import Path
-from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.scene import Actors, ActorKind, LightState, Scene
 from dos_envs.views import PerceptionView, PrivilegedView
 from experts.baselines import SocialAgent, TrackingAgent, VisibleRulesAgent
 

@@ -221,7 +221,7 @@ def test_a_non_privileged_demonstrator_brakes_only_after_a_cue_its_sensors_saw(t
     starts slowing 1.8 s before that in this case."""
     import numpy as np
 
-    from dos_envs.common.scene import ActorKind
+    from dos_envs.simulation.scene import ActorKind
 
     index = collect(Args(out=str(tmp_path), scenarios="red_light_runner", episodes=0, cases="0",
                          noise_rate=0.0, expert="experts.baselines:TrackingSocialAgent"))

@@ -14,7 +14,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import dos_envs
 from dos_envs import ENV_IDS, EVAL_CASES, SCENARIOS, TRAIN_CASES
-from dos_envs.common.scene import ActorKind, LightState
+from dos_envs.simulation.scene import ActorKind, LightState
 from experts.expert import PrivilegedExpert
 
 OFF = {"sensors": {"enabled": False}}

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dos_envs.common.path import Path
-from dos_envs.common.scene import ActorKind, Actors, Scene
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.scene import ActorKind, Actors, Scene
 from experts.expert import RuleAgent
 
 SPEED = 10.0

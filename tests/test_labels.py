@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dos_envs.common.scene import ActorKind, Actors, Scene
+from dos_envs.simulation.scene import ActorKind, Actors, Scene
 from dos_envs.labels import (
     BEV_SIZE,
     FUTURE_STEPS,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dos_envs.common.scene import Actors, ActorKind, Ground, LightState, RoadMap, Scene
+from dos_envs.simulation.scene import Actors, ActorKind, Ground, LightState, RoadMap, Scene
 from dos_envs.sensors import CAMERA_NAMES, SensorSuite
 from dos_envs.sensors.palette import ACTOR_COLOURS, GROUND_REFLECTIVITY, Look
 
@@ -232,7 +232,7 @@ def _ego_to_world(scene: Scene, points: np.ndarray) -> np.ndarray:
 
 def test_broad_phase_cast_matches_brute_force_edge_intersections():
     """The angular broad phase must never drop a (ray, box) pair, including spans across +-pi."""
-    from dos_envs.common.geometry import box_corners
+    from dos_envs.simulation.geometry import box_corners
     from dos_envs.sensors.raycast import HorizontalRays, boxes_in_ego_frame
 
     rng = np.random.default_rng(1)

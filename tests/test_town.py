@@ -1,4 +1,4 @@
-"""DOS-Town (dos_envs.envs.town, dos_envs.common.town): the API, the town's roads, routes, determinism and the
+"""DOS-Town (dos_envs.envs.town, dos_envs.simulation.town): the API, the town's roads, routes, determinism and the
 expert on a whole route. All ten routes driven by the expert: `-m slow`."""
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import dos_envs
-from dos_envs.common.geometry import box_corners
-from dos_envs.common.layout import OPPOSITE
-from dos_envs.common.town import (AVENUE_LANES, BLOCK, COLS, LANE_WIDTH, ROWS, Curb, Detour, Drive, Town, junction_name,
+from dos_envs.simulation.geometry import box_corners
+from dos_envs.simulation.layout import OPPOSITE
+from dos_envs.simulation.town import (AVENUE_LANES, BLOCK, COLS, LANE_WIDTH, ROWS, Curb, Detour, Drive, Town, junction_name,
                                   leave_arm, neighbour)
 from dos_envs.envs.town import NUM_ROUTES, ROUTE_LENGTH, TRAINING_TOWNS
 from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, JUNCTION_SCENARIOS

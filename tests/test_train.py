@@ -335,7 +335,7 @@ def test_balancing_the_lights_at_rest_gives_as_many_green_frames_at_rest_as_red_
     at rest and repeats them up to 20, and leaves every other clip as it was."""
     import numpy as np
 
-    from dos_envs.common.scene import LightState
+    from dos_envs.simulation.scene import LightState
 
     class Shard:
         arrays = {"light_state": np.array([LightState.RED] * 60 + [LightState.GREEN] * 36),

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dos_envs.common.scene import LightState
-from dos_envs.common.world import TrafficSignal, Trigger
+from dos_envs.simulation.scene import LightState
+from dos_envs.simulation.world import TrafficSignal, Trigger
 
 G, Y, R = LightState.GREEN, LightState.YELLOW, LightState.RED
 
@@ -62,7 +62,7 @@ def test_trigger_on_the_ego_fires_on_time_or_distance():
 
 def test_the_compiled_contact_test_is_the_separating_axis_test():
     """`box_overlaps` (the ego's contacts, one box against few) decides as `boxes_overlap` of `box_corners`."""
-    from dos_envs.common.geometry import box_corners, box_overlaps, boxes_overlap
+    from dos_envs.simulation.geometry import box_corners, box_overlaps, boxes_overlap
 
     rng = np.random.default_rng(3)
     n = 20000

@@ -14,11 +14,11 @@ import numpy as np
 from gymnasium import spaces
 
 from dos_envs.scoring.metrics import Event, score_episode
-from dos_envs.common.path import Path
-from dos_envs.common.render import render_top_down
-from dos_envs.common.scene import LightState
+from dos_envs.simulation.path import Path
+from dos_envs.sensors.top_down import render_top_down
+from dos_envs.simulation.scene import LightState
 from dos_envs.plumbing.schema import Flag, Integer, Number, Positive, Section
-from dos_envs.common.world import World
+from dos_envs.simulation.world import World
 from dos_envs.contract import (COMMANDS, LIGHT_LABEL_RANGE, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING,
                                NUM_CASES, STOP_SIGN_LABEL_RANGE, action_to_controls)
 from dos_envs.scoring.criteria import MinimumSpeed, StopSign, Tick, build_criteria

@@ -22,11 +22,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from dos_envs.common.behaviours import EgoArrival, SyncArrival, arrival_time
-from dos_envs.common.layout import intersection
-from dos_envs.common.path import Path
-from dos_envs.common.scene import ActorKind
-from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, TrafficSignal, Trigger, World
+from dos_envs.simulation.behaviours import EgoArrival, SyncArrival, arrival_time
+from dos_envs.simulation.layout import intersection
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.scene import ActorKind
+from dos_envs.simulation.world import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, TrafficSignal, Trigger, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic
 from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG

@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from dos_envs.common.layout import SIDEWALK_WIDTH, street
-from dos_envs.common.path import Path
-from dos_envs.common.scene import ActorKind
-from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, VAN_SIZE, Trigger, World
+from dos_envs.simulation.layout import SIDEWALK_WIDTH, street
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.scene import ActorKind
+from dos_envs.simulation.world import CAR_SIZE, PEDESTRIAN_SIZE, VAN_SIZE, Trigger, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic, park_vehicles
 

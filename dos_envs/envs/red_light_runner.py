@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from dos_envs.common.behaviours import CruiseArrival, SyncArrival
-from dos_envs.common.layout import intersection
-from dos_envs.common.scene import ActorKind
-from dos_envs.common.world import CAR_SIZE, TrafficSignal, Trigger, World
+from dos_envs.simulation.behaviours import CruiseArrival, SyncArrival
+from dos_envs.simulation.layout import intersection
+from dos_envs.simulation.scene import ActorKind
+from dos_envs.simulation.world import CAR_SIZE, TrafficSignal, Trigger, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic, add_pacing_trucks
 

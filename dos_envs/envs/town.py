@@ -3,7 +3,7 @@
 `dos/Town-v0`. `reset(options={"route": k})`, k in 0..9, drives the benchmark's route k through town 0;
 without a route the seed draws a procedural route through one of the training towns (seeds 1..TRAINING_TOWNS).
 Routes are 1-2 km with turns of every kind at signalised and all-way-stop junctions
-(`dos_envs.common.town`), among background traffic on routes of its own that obeys the same rules as the
+(`dos_envs.simulation.town`), among background traffic on routes of its own that obeys the same rules as the
 DOS scenarios' actors and leaves the town where its route ends, cars parked along a share of the curbs and
 pedestrians on the sidewalks. Every block after the first where one fits holds a scenario instance, and
 some junctions one of the junction kinds (`dos_envs.envs.town_scenarios`). The observation, the views, the labels and
@@ -17,10 +17,10 @@ from dataclasses import replace
 import numpy as np
 
 from dos_envs import TOWN, TOWN_NUMBER
-from dos_envs.common.scene import ActorKind
-from dos_envs.common.town import BLOCK, Drive, Town
-from dos_envs.common.path import Path
-from dos_envs.common.world import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, World
+from dos_envs.simulation.scene import ActorKind
+from dos_envs.simulation.town import BLOCK, Drive, Town
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.world import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, JUNCTION_SCENARIOS, Block, BlockScenario, Crossing, Instance
 from dos_envs.envs.traffic import park_vehicles

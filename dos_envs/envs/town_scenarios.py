@@ -3,7 +3,7 @@ benchmarks, each a small class that places its actors on one block or junction o
 hazard on a `Trigger` matched to the ego's arrival, as the DOS scenarios do (design §10). Adding an event is
 adding a class to `BLOCK_SCENARIOS` or `JUNCTION_SCENARIOS`.
 
-A block instance works in the street frame of the ego's right curb (`dos_envs.common.town.Curb`): x along the
+A block instance works in the street frame of the ego's right curb (`dos_envs.simulation.town.Curb`): x along the
 ego's travel from the junction it leaves, the ego's lane centre at y = `Block.lane_y(x)`, the parking lane's
 at `curb.y`; the same frame as the #1 street's, so the geometry reads the same. The instances that need a
 lane beside the ego's (#2's trucks, the obstacle's way round) go on the avenues.
@@ -15,14 +15,14 @@ from typing import ClassVar
 
 import numpy as np
 
-from dos_envs.common.behaviours import EgoArrival, SyncArrival, arrival_time
-from dos_envs.common.geometry import Frame
-from dos_envs.common.layout import LEFT_OF, OPPOSITE
-from dos_envs.common.path import Path
-from dos_envs.common.scene import ActorKind, LightState
-from dos_envs.common.town import (AVENUE_LANES, DETOUR_CLEARANCE, LANE_CHANGE, LANE_WIDTH, PARKING_WIDTH, BlockLanes,
+from dos_envs.simulation.behaviours import EgoArrival, SyncArrival, arrival_time
+from dos_envs.simulation.geometry import Frame
+from dos_envs.simulation.layout import LEFT_OF, OPPOSITE
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.scene import ActorKind, LightState
+from dos_envs.simulation.town import (AVENUE_LANES, DETOUR_CLEARANCE, LANE_CHANGE, LANE_WIDTH, PARKING_WIDTH, BlockLanes,
                                   Detour, Node, Town, neighbour, junction_name)
-from dos_envs.common.world import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, Trigger, World
+from dos_envs.simulation.world import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, Trigger, World
 from dos_envs.envs.left_turn import HAZARD_MAX_ACCEL, HAZARD_SPEED_RANGE, LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED
 from dos_envs.envs.traffic import add_pacing_trucks, park_vehicles
 

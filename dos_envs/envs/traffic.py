@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from dos_envs.common.behaviours import PaceEgo
-from dos_envs.common.geometry import Frame
-from dos_envs.common.path import Path
-from dos_envs.common.scene import ActorKind
-from dos_envs.common.world import CAR_SIZE, TRUCK_SIZE, Trigger, World
+from dos_envs.simulation.behaviours import PaceEgo
+from dos_envs.simulation.geometry import Frame
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.scene import ActorKind
+from dos_envs.simulation.world import CAR_SIZE, TRUCK_SIZE, Trigger, World
 
 
 def park_vehicles(world: World, rng: np.random.Generator, y: float, x_start: float, x_end: float,

@@ -10,7 +10,7 @@ from enum import IntEnum
 
 import numpy as np
 
-from dos_envs.common.scene import Actors, ActorKind, Ground, LightState
+from dos_envs.simulation.scene import Actors, ActorKind, Ground, LightState
 
 
 class Look(IntEnum):

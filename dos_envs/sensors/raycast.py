@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dos_envs.common.scene import RoadMap, Scene
+from dos_envs.simulation.scene import RoadMap, Scene
 
 _TINY = 1e-12
 

@@ -11,7 +11,7 @@ from typing import Any, Union
 import numpy as np
 from gymnasium import spaces
 
-from dos_envs.common.scene import RoadMap, Scene
+from dos_envs.simulation.scene import RoadMap, Scene
 from dos_envs.sensors.camera import Camera
 from dos_envs.sensors.config import CAMERA_NAMES, LIDAR_NAME, resolve_config
 from dos_envs.sensors.lidar import Lidar

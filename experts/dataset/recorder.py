@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from dos_envs import labels
-from dos_envs.common.scene import RoadMap, Scene
+from dos_envs.simulation.scene import RoadMap, Scene
 from dos_envs.views import PrivilegedView
 from experts.dataset.shard import pack_roadmap, pack_scenes
 

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from dos_envs.plumbing.files import file_sha256
-from dos_envs.common.scene import Actors, RoadMap, Scene
+from dos_envs.simulation.scene import Actors, RoadMap, Scene
 
 SHARD_SUFFIX = ".npz"
 TMP_SUFFIX = ".tmp"

@@ -7,7 +7,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from dos_envs.common.scene import LightState
+from dos_envs.simulation.scene import LightState
 from dos_envs.contract import COMMANDS as COMMAND_NAMES
 from dos_envs.plumbing.cli import parse_args
 from experts.dataset.index import read_index

@@ -26,7 +26,7 @@ import torch
 from torch.utils.data import Dataset
 
 from dos_envs.plumbing.files import file_sha256
-from dos_envs.common.scene import RoadMap, Scene
+from dos_envs.simulation.scene import RoadMap, Scene
 from experts.dataset.index import read_index
 from experts.dataset.shard import Shard, ShardError
 

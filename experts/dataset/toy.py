@@ -15,7 +15,7 @@ import gymnasium as gym
 import numpy as np
 
 from dos_envs.agent import Agent
-from dos_envs.common.scene import ActorKind, Actors, Ground, LightState, RoadMap, Scene
+from dos_envs.simulation.scene import ActorKind, Actors, Ground, LightState, RoadMap, Scene
 
 DT = 0.1
 

@@ -13,9 +13,9 @@ import numpy as np
 from highway_env.road.lane import AbstractLane, CircularLane, PolyLaneFixedWidth, StraightLane
 from highway_env.road.road import RoadNetwork
 
-from dos_envs.common.geometry import Frame
-from dos_envs.common.path import Path
-from dos_envs.common.scene import Ground, RoadMap
+from dos_envs.simulation.geometry import Frame
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.scene import Ground, RoadMap
 
 MARK_WIDTH = 0.15  # painted line width [m]
 SIDEWALK_WIDTH = 3.0

@@ -1,14 +1,16 @@
 """Top-down RGB view centred on the ego (north up): ground semantics, route, actors, light states.
 
 Hidden actors (not visible to any ego sensor) are drawn with a white outline so videos show the occlusion.
+It is the env's `render()` and the dashboard's map panel; it lives with the sensors because it draws in the
+cameras' palette (`dos_envs.sensors.palette`) and marks what their visibility flags say is hidden.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from dos_envs.common.geometry import box_corners, polygon_mask
-from dos_envs.common.path import Path
-from dos_envs.common.scene import ActorKind, LightState, RoadMap, Scene
+from dos_envs.simulation.geometry import box_corners, polygon_mask
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.scene import ActorKind, LightState, RoadMap, Scene
 from dos_envs.sensors.palette import ACTOR_COLOURS, GROUND_COLOURS, Look
 
 EGO_COLOUR = np.array((255, 140, 0), np.uint8)  # the paper's figures draw the ego in orange

@@ -161,7 +161,7 @@ class RoadMap:
 
     def paint_polygon(self, polygon: np.ndarray, ground: int) -> None:
         """Fill a convex or concave polygon (K, 2) in world coordinates with a ground class."""
-        from dos_envs.common.geometry import polygon_mask
+        from dos_envs.simulation.geometry import polygon_mask
 
         mask, (i0, j0) = polygon_mask(polygon, self.x_min, self.y_min, self.resolution, self.grid.shape)
         if mask is not None:

@@ -18,11 +18,11 @@ import numpy as np
 from highway_env.road.road import Road
 from highway_env.vehicle.kinematics import Vehicle
 
-from dos_envs.common.behaviours import Behaviour, arrival_time
-from dos_envs.common.geometry import box_overlaps
-from dos_envs.common.layout import Layout
-from dos_envs.common.path import Path, PathBundle, bundle_pose
-from dos_envs.common.scene import Actors, ActorKind, LightState, Scene
+from dos_envs.simulation.behaviours import Behaviour, arrival_time
+from dos_envs.simulation.geometry import box_overlaps
+from dos_envs.simulation.layout import Layout
+from dos_envs.simulation.path import Path, PathBundle, bundle_pose
+from dos_envs.simulation.scene import Actors, ActorKind, LightState, Scene
 from dos_envs.contract import EGO_SIZE
 
 # Actor sizes: (length, width, height) [m]
@@ -112,7 +112,7 @@ class MovingActor:
     min_gap: float = 2.0
     crashed: bool = False
     stopped_at_sign: set = field(default_factory=set)
-    behaviour: Behaviour | None = None  # sets target_speed every step (dos_envs.common.behaviours)
+    behaviour: Behaviour | None = None  # sets target_speed every step (dos_envs.simulation.behaviours)
     leaves_at_end: bool = False  # leaves the world once past its path's end (town traffic driving out of view)
     blind_until_s: float = -np.inf  # [m] before this path s it yields to nobody (a car pulling out into traffic)
 

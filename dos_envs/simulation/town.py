@@ -21,11 +21,11 @@ from functools import lru_cache
 
 import numpy as np
 
-from dos_envs.common.layout import (ARMS, CROSSWALK_DEPTH, LEFT_OF, OPPOSITE, RIGHT_OF, SIDEWALK_WIDTH, Junction,
+from dos_envs.simulation.layout import (ARMS, CROSSWALK_DEPTH, LEFT_OF, OPPOSITE, RIGHT_OF, SIDEWALK_WIDTH, Junction,
                                     Layout, junction_layout)
-from dos_envs.common.geometry import Frame
-from dos_envs.common.path import SAMPLE_STEP, Path
-from dos_envs.common.world import TrafficSignal
+from dos_envs.simulation.geometry import Frame
+from dos_envs.simulation.path import SAMPLE_STEP, Path
+from dos_envs.simulation.world import TrafficSignal
 
 ROWS, COLS = 4, 5
 BLOCK = 180.0  # [m] between junction centres

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, NamedTuple
 import numpy as np
 
 if TYPE_CHECKING:  # world imports this module's classes only as annotations
-    from dos_envs.common.world import MovingActor, World
+    from dos_envs.simulation.world import MovingActor, World
 
 
 def arrival_time(distance: float, speed: float, accel: float, top_speed: float = np.inf) -> float:
