@@ -2,10 +2,10 @@
 
 Import these names rather than re-declaring them: the case split, the navigation commands (their index is
 the observation's `command`), the ego's size (the simulated car, the expert's planning box and the model's
-consistency-loss footprint), the camera names (observation keys) and the light-state classes; and the two
-views of the world an agent is handed, `PrivilegedView` and `PerceptionView` (defined in `dos_envs.views`,
-re-exported here on first access).
-This module imports nothing heavy, so the model side can use it without loading the simulator.
+consistency-loss footprint), the camera names (observation keys) and the light-state classes. The two
+views of the world an agent is handed, `PrivilegedView` and `PerceptionView`, are `dos_envs.views`'s.
+This module imports nothing of the package (numpy only inside `controls_to_action`): the model side uses it
+without loading the simulator, and every layer, the simulation included, may import it (tests/test_imports.py).
 """
 from __future__ import annotations
 
@@ -62,14 +62,3 @@ def controls_to_action(accel: float, steer: float, max_acceleration: float = MAX
     a = accel / (max_acceleration if accel >= 0 else max_deceleration)
     return np.clip(np.array([a, steer / max_steering], dtype=np.float32), -1.0, 1.0)
 
-
-_VIEWS = ("PrivilegedView", "PerceptionView")
-
-
-def __getattr__(name: str):
-    """`PrivilegedView` and `PerceptionView` from `dos_envs.views`, imported only when asked for (they need numpy)."""
-    if name in _VIEWS:
-        from dos_envs import views
-
-        return getattr(views, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
