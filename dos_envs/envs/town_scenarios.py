@@ -23,7 +23,7 @@ from dos_envs.simulation.scene import ActorKind, LightState
 from dos_envs.simulation.town import (AVENUE_LANES, DETOUR_CLEARANCE, LANE_CHANGE, LANE_WIDTH, PARKING_WIDTH, BlockLanes,
                                   Detour, Node, Town, neighbour, junction_name)
 from dos_envs.simulation.world import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, Trigger, World
-from dos_envs.envs.left_turn import HAZARD_MAX_ACCEL, HAZARD_SPEED_RANGE, LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED
+from dos_envs.envs.left_turn_timing import HAZARD_MAX_ACCEL, HAZARD_SPEED_RANGE, LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED
 from dos_envs.envs.traffic import add_pacing_trucks, park_vehicles
 
 
