@@ -346,7 +346,7 @@ def town(opt: Options, dos_step_ms: float | None) -> None:
     print(f"  {'sensors':<18s}{'eps':>4s}{'SR':>5s}{'sim s':>7s}{'wall ms':>8s}   {'env wall':>8s}{'env cpu':>8s}   actors")
     env = gym.make(dos_envs.TOWN_ENV_ID, config={"sensors": {"enabled": False}})
     env.reset(options={"route": opt.town_routes[0]})
-    actors = len(env.unwrapped.episode.world.moving) + len(env.unwrapped.episode.world.static)
+    actors = len(env.unwrapped.episode.world.actors.moving) + len(env.unwrapped.episode.world.actors.static)
     off_ms = None
     for label, config, steps in (("off", {"sensors": {"enabled": False}}, None), ("on (paper rig)", {}, opt.town_sensor_steps)):
         env_c, _, eps, ok, _, _ = run_expert(dos_envs.TOWN_ENV_ID, config, opt.town_routes, 1, max_steps=steps)

@@ -85,7 +85,7 @@ def test_the_platoon_keeps_pace_with_a_slow_ego():
 
     def watch(step) -> bool:
         world = env.unwrapped.episode.world
-        truck = min((a for a in world.moving if a.behaviour is not None), key=lambda a: a.s)
+        truck = min((a for a in world.actors.moving if a.behaviour is not None), key=lambda a: a.s)
         offsets.append(truck.s - truck.size[0] / 2 - (world.ego_s + world.ego.LENGTH / 2))
         return world.time > 10.0
 

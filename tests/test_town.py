@@ -168,8 +168,8 @@ def test_signals_and_stop_signs_stand_at_the_town_s_junctions():
     world = env.episode.world
     for node in town.nodes:
         for approach in town.approaches(node):
-            assert (approach in world.stop_sign_approaches) != town.signalised[node]
-            assert (world.light_id(approach) is not None) == town.signalised[node]
+            assert (approach in world.signals.stop_sign_approaches) != town.signalised[node]
+            assert (world.actors.light_id(approach) is not None) == town.signalised[node]
 
 
 def _drive_expert(route: int) -> tuple[dict, tuple]:
@@ -209,7 +209,7 @@ def _corridor_clearance(env_id: str, case: int) -> float:
     env = gym.make(env_id, config=OFF)
     env.reset(options={env.unwrapped.case_option: case})
     world = env.unwrapped.episode.world
-    parked = [a for a in world.static if a.parked]
+    parked = [a for a in world.actors.static if a.parked]
     corners = box_corners(np.array([a.position for a in parked]), np.array([a.heading for a in parked]),
                           np.array([a.size[0] for a in parked]), np.array([a.size[1] for a in parked])).reshape(-1, 2)
     graph = world.layout.network.graph

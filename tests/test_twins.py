@@ -14,7 +14,7 @@ from experts.baselines import VisibleRulesAgent
 
 
 def _hazards(env: gym.Env) -> list:
-    return [a for a in env.unwrapped.episode.world.moving if a.hazard]
+    return [a for a in env.unwrapped.episode.world.actors.moving if a.hazard]
 
 
 @pytest.mark.parametrize("scenario", list(dos_envs.SCENARIOS))
@@ -25,13 +25,13 @@ def test_twin_is_the_scene_without_its_hazard(scenario, seed):
     env.reset(seed=seed, options=options)
     world = env.unwrapped.episode.world
     hazards = {a.id for a in _hazards(env)}
-    others = [(a.id, a.kind, tuple(a.position)) for a in world.moving if not a.hazard]
-    static = [(a.id, tuple(a.position)) for a in world.static]
+    others = [(a.id, a.kind, tuple(a.position)) for a in world.actors.moving if not a.hazard]
+    static = [(a.id, tuple(a.position)) for a in world.actors.static]
     env.reset(seed=seed, options={**options, "twin": True})
     twin = env.unwrapped.episode.world
     assert hazards and not _hazards(env)
-    assert [(a.id, a.kind, tuple(a.position)) for a in twin.moving] == others  # nobody renumbered or moved
-    assert [(a.id, tuple(a.position)) for a in twin.static] == static
+    assert [(a.id, a.kind, tuple(a.position)) for a in twin.actors.moving] == others  # nobody renumbered or moved
+    assert [(a.id, tuple(a.position)) for a in twin.actors.static] == static
 
 
 def test_twin_option_is_checked():

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from dos_envs.simulation.scene import LightState
-from dos_envs.simulation.world import TrafficSignal, Trigger
+from dos_envs.simulation.signals import TrafficSignal
+from dos_envs.simulation.triggers import Trigger
 
 G, Y, R = LightState.GREEN, LightState.YELLOW, LightState.RED
 

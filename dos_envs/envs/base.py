@@ -313,7 +313,7 @@ class DOSEnv(gym.Env):
         command, target, to_junction = self._navigation(scene)
         stop_d, approach = self._next_stop()
         light = world.light_state(approach) if approach is not None else LightState.NONE
-        stop_sign = approach in world.stop_sign_approaches and approach is not None
+        stop_sign = approach in world.signals.stop_sign_approaches and approach is not None
         privileged = PrivilegedView(
             scene=scene,
             ego_speed=float(world.ego.speed),
@@ -324,7 +324,7 @@ class DOSEnv(gym.Env):
             junction_distance=to_junction,
             stop_line_distance=stop_d,
             light_state=int(light) if stop_d < LIGHT_LABEL_RANGE else int(LightState.NONE),
-            light_id=world.light_id(approach) if approach is not None else None,
+            light_id=world.actors.light_id(approach) if approach is not None else None,
             stop_sign=bool(stop_sign and stop_d < STOP_SIGN_LABEL_RANGE),
             free_speed=self.episode.free_speed,
             # the sensors' flags when they rendered, else a ray cast of the default rig on first access
@@ -355,7 +355,7 @@ def remove_hazards(world: World) -> None:
     label of a seen actor or perception view can tell the twin from the original (design §3, "Twins"). Actors
     that react to a hazard (the trucks that brake for #2's pedestrians and #4's runner) simply have nothing to
     react to."""
-    world.moving = [a for a in world.moving if not a.hazard]
+    world.actors.moving = [a for a in world.actors.moving if not a.hazard]
 
 
 def _params_key(params: dict) -> tuple:

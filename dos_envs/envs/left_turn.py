@@ -22,11 +22,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from dos_envs.simulation.behaviours import EgoArrival, SyncArrival, arrival_time
+from dos_envs.simulation.behaviours import EgoArrival, SyncArrival
+from dos_envs.simulation.triggers import arrival_time
 from dos_envs.simulation.layout import intersection
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind
-from dos_envs.simulation.world import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, TrafficSignal, Trigger, World
+from dos_envs.simulation.actors import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE
+from dos_envs.simulation.signals import TrafficSignal
+from dos_envs.simulation.triggers import Trigger
+from dos_envs.simulation.world import World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.left_turn_timing import (FULL_THROTTLE, FULL_THROTTLE_SPEED, HAZARD_MAX_ACCEL, HAZARD_SPEED_RANGE,
                                            LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED)
@@ -118,10 +122,10 @@ class LeftTurnEnv(DOSEnv):
         appear_at = max(0.0, crossing_time - conflict[1] / p["hazard_speed"])
         hazard_s = conflict[1] - p["hazard_speed"] * (crossing_time - appear_at)
         appear = Trigger.at_time(appear_at)
-        world.add_moving(kind=ActorKind.CAR, path=through, s=hazard_s, speed=0.0, size=CAR_SIZE,
-                         target_speed=p["hazard_speed"], hazard=True, yields=False, obeys_lights=False,
-                         launch_speed=p["hazard_speed"], start=appear, appears_on=appear,
-                         max_accel=HAZARD_MAX_ACCEL, behaviour=SyncArrival(conflict[1], arrival, *HAZARD_SPEED_RANGE))
+        world.actors.add_moving(kind=ActorKind.CAR, path=through, s=hazard_s, speed=0.0, size=CAR_SIZE,
+                                target_speed=p["hazard_speed"], hazard=True, yields=False, obeys_lights=False,
+                                launch_speed=p["hazard_speed"], start=appear, appears_on=appear, max_accel=HAZARD_MAX_ACCEL,
+                                behaviour=SyncArrival(conflict[1], arrival, *HAZARD_SPEED_RANGE))
         # the occluder: a truck pulled into the box from the opposite left-turn lane, waiting for a gap. Its
         # rear sets where its shadow ends on the through lane (seen from the ego's camera at the stop line):
         # there the car must be `shadow_margin` seconds before the ego may go, so the car is seen farther out.
@@ -134,8 +138,8 @@ class LeftTurnEnv(DOSEnv):
         rear_y = camera[1] + (shadow_end_y - camera[1]) * (camera[0] - rear_x) / (camera[0] - car_edge_x)
         truck_size = (float(rear_y - front[1]), *TRUCK_SIZE[1:])  # its length from the geometry
         truck_path = Path.through([front + [0.0, 60.0], front - [0.0, 20.0]])
-        world.add_moving(kind=ActorKind.TRUCK, path=truck_path, s=60.0 - truck_size[0] / 2, speed=0.0, size=truck_size,
-                         target_speed=5.0, start=Trigger.never())
+        world.actors.add_moving(kind=ActorKind.TRUCK, path=truck_path, s=60.0 - truck_size[0] / 2, speed=0.0,
+                                size=truck_size, target_speed=5.0, start=Trigger.never())
         # background: vehicles beside the ego that wait with it, then go straight
         beside = layout.path(("s_far", "s_in", 1), ("s_in", "n_out", 0), ("n_out", "n_far", 1))
         queue = p["beside"] * (CAR_SIZE[0] + 3.0)
@@ -152,6 +156,6 @@ class LeftTurnEnv(DOSEnv):
         x_clear = 0.5 * lw + CAR_SIZE[1] / 2 + 0.8  # past the ego's right side, with a margin
         start = np.array([x_clear - speed * clear_at, y])
         path = Path.through([start, [line.position[0] + line.half_width + 1.5, y]])  # to the sidewalk
-        world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=speed, size=PEDESTRIAN_SIZE,
-                         target_speed=speed)
+        world.actors.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=speed, size=PEDESTRIAN_SIZE,
+                                target_speed=speed)
 

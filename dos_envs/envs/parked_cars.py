@@ -12,7 +12,9 @@ import numpy as np
 from dos_envs.simulation.layout import SIDEWALK_WIDTH, street
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind
-from dos_envs.simulation.world import CAR_SIZE, PEDESTRIAN_SIZE, VAN_SIZE, Trigger, World
+from dos_envs.simulation.actors import CAR_SIZE, PEDESTRIAN_SIZE, VAN_SIZE
+from dos_envs.simulation.triggers import Trigger
+from dos_envs.simulation.world import World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic, park_vehicles
 
@@ -71,8 +73,8 @@ class ParkedCarsEnv(DOSEnv):
         walk_before = max(p["walk_speed"] * in_gap_at - step_in, 1.0)
         far_side = p["lane_width"] + SIDEWALK_WIDTH / 2
         ped_path = Path.through([[xc - walk_before, walk_y], [xc, walk_y], [xc, park_y], [xc, far_side]])
-        world.add_moving(kind=ActorKind.PEDESTRIAN, path=ped_path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
-                         target_speed=p["walk_speed"], hazard=True, wait_s=walk_before + step_in,
-                         launch_speed=p["dash_speed"], start=trigger)
+        world.actors.add_moving(kind=ActorKind.PEDESTRIAN, path=ped_path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
+                                target_speed=p["walk_speed"], hazard=True, wait_s=walk_before + step_in,
+                                launch_speed=p["dash_speed"], start=trigger)
         add_lane_traffic(world, layout.path(("e", "w", 0)), p["oncoming"], p["oncoming_speed"], rng, first_s=10.0)
         return Episode(world, free_speed=p["free_speed"])

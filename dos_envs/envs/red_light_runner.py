@@ -14,7 +14,10 @@ import numpy as np
 from dos_envs.simulation.behaviours import CruiseArrival, SyncArrival
 from dos_envs.simulation.layout import intersection
 from dos_envs.simulation.scene import ActorKind
-from dos_envs.simulation.world import CAR_SIZE, TrafficSignal, Trigger, World
+from dos_envs.simulation.actors import CAR_SIZE
+from dos_envs.simulation.signals import TrafficSignal
+from dos_envs.simulation.triggers import Trigger
+from dos_envs.simulation.world import World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic, add_pacing_trucks
 
@@ -63,10 +66,11 @@ class RedLightRunnerEnv(DOSEnv):
         trigger = Trigger(conflict[0] - CAR_SIZE[0] / 2, travel + p["trigger_slack"], distance=4.0)
         # it is synchronised with the ego's centre a little before the conflict: it meets the ego's front
         meet = CruiseArrival(conflict[0] - CAR_SIZE[0] / 4)
-        world.add_moving(kind=ActorKind.CAR, path=runner_path, s=entry_s, speed=0.0, size=CAR_SIZE,
-                         target_speed=p["runner_speed"], hazard=True, yields=False, obeys_lights=False,
-                         launch_speed=p["runner_speed"], start=trigger, appears_on=trigger, max_accel=RUNNER_MAX_ACCEL,
-                         behaviour=SyncArrival(conflict[1], meet, *RUNNER_SPEED_RANGE, commit_distance=12.0))
+        world.actors.add_moving(kind=ActorKind.CAR, path=runner_path, s=entry_s, speed=0.0, size=CAR_SIZE,
+                                target_speed=p["runner_speed"], hazard=True, yields=False, obeys_lights=False,
+                                launch_speed=p["runner_speed"], start=trigger, appears_on=trigger,
+                                max_accel=RUNNER_MAX_ACCEL,
+                                behaviour=SyncArrival(conflict[1], meet, *RUNNER_SPEED_RANGE, commit_distance=12.0))
         # cross traffic waiting at its red light (east arm) and oncoming traffic on the opposite arm
         east = layout.path(("e_far", "e_in", 1), ("e_in", "w_out", 1))
         add_lane_traffic(world, east, p["cross_waiting"], 8.0, rng, first_s=east.length * 0.5, gap_range=(3.0, 6.0))

@@ -13,7 +13,9 @@ import numpy as np
 from dos_envs.simulation.layout import SIDEWALK_WIDTH, street
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind
-from dos_envs.simulation.world import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, Trigger, World
+from dos_envs.simulation.actors import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE
+from dos_envs.simulation.triggers import Trigger
+from dos_envs.simulation.world import World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.traffic import add_lane_traffic, add_pacing_trucks, park_vehicles
 
@@ -69,7 +71,7 @@ class SuddenBrakeEnv(DOSEnv):
             path = Path.through([[x, doorway], [x, lw + SIDEWALK_WIDTH / 2]])
             out = Trigger(ego_conflict_s - CAR_SIZE[0] / 2 - truck_front,
                           to_truck_lane / p["ped_speed"] + p["trigger_slack"], distance=8.0)
-            world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0, size=size,
-                             target_speed=p["ped_speed"], hazard=True, start=out, appears_on=out)
+            world.actors.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0, size=size,
+                                    target_speed=p["ped_speed"], hazard=True, start=out, appears_on=out)
         add_lane_traffic(world, layout.path(("e", "w", 0)), p["oncoming"], p["oncoming_speed"], rng, first_s=10.0)
         return Episode(world, free_speed=p["free_speed"])

@@ -20,7 +20,8 @@ from dos_envs import TOWN, TOWN_NUMBER
 from dos_envs.simulation.scene import ActorKind
 from dos_envs.simulation.town import BLOCK, Drive, Town
 from dos_envs.simulation.path import Path
-from dos_envs.simulation.world import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, World
+from dos_envs.simulation.actors import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE
+from dos_envs.simulation.world import World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, JUNCTION_SCENARIOS, Block, BlockScenario, Crossing, Instance
 from dos_envs.envs.traffic import park_vehicles
@@ -144,8 +145,8 @@ class TownEnv(DOSEnv):
                     x0, x1 = x1, x0
                 path = Path.through([curb.frame.point([x0, y]), curb.frame.point([x1, y])])
                 speed = float(rng.uniform(1.0, 1.6))
-                world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=speed, size=PEDESTRIAN_SIZE,
-                                 target_speed=speed, leaves_at_end=True)
+                world.actors.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=speed, size=PEDESTRIAN_SIZE,
+                                        target_speed=speed, leaves_at_end=True)
 
     @staticmethod
     def _add_traffic(world: World, town: Town, p: dict, detours: dict) -> None:
@@ -173,5 +174,6 @@ class TownEnv(DOSEnv):
             truck = rng.random() < p["truck_share"]
             size = TRUCK_SIZE if truck else CAR_SIZE
             v = p["free_speed"] * float(rng.uniform(0.85, 1.05))
-            world.add_moving(kind=ActorKind.TRUCK if truck else ActorKind.CAR, path=path, s=s0, speed=v, size=size,
-                             target_speed=v, stop_points=world.stop_points_on(path), leaves_at_end=True)
+            world.actors.add_moving(kind=ActorKind.TRUCK if truck else ActorKind.CAR, path=path, s=s0, speed=v,
+                                    size=size, target_speed=v, stop_points=world.layout.stop_points_on(path),
+                                    leaves_at_end=True)

@@ -15,14 +15,17 @@ from typing import ClassVar
 
 import numpy as np
 
-from dos_envs.simulation.behaviours import EgoArrival, SyncArrival, arrival_time
+from dos_envs.simulation.behaviours import EgoArrival, SyncArrival
+from dos_envs.simulation.triggers import arrival_time
 from dos_envs.simulation.geometry import Frame
 from dos_envs.simulation.layout import LEFT_OF, OPPOSITE
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind, LightState
 from dos_envs.simulation.town import (AVENUE_LANES, DETOUR_CLEARANCE, LANE_CHANGE, LANE_WIDTH, PARKING_WIDTH, BlockLanes,
                                   Detour, Node, Town, neighbour, junction_name)
-from dos_envs.simulation.world import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, Trigger, World
+from dos_envs.simulation.actors import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE
+from dos_envs.simulation.triggers import Trigger
+from dos_envs.simulation.world import World
 from dos_envs.envs.left_turn_timing import HAZARD_MAX_ACCEL, HAZARD_SPEED_RANGE, LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED
 from dos_envs.envs.traffic import add_pacing_trucks, park_vehicles
 
@@ -78,7 +81,7 @@ def clear_curb(world: World, frame: Frame, y: float, x0: float, x1: float) -> No
         x, lat = frame.local(actor.position)
         return x0 <= x <= x1 and abs(lat - y) < PARKING_WIDTH
 
-    world.remove_parked(on_stretch)
+    world.actors.remove_parked(on_stretch)
 
 
 def _route_s(world: World, point: np.ndarray) -> float:
@@ -142,9 +145,9 @@ class PedestrianBetweenVans(BlockScenario):
                              block.point(xc, y), block.point(xc, far_sidewalk)])
         appear = Trigger(trigger.route_s, (walk_before + step_in) / walk + wait + trigger.time, distance=40.0,
                          armed_from=block_s)
-        world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
-                         target_speed=walk, hazard=True, wait_s=walk_before + step_in, launch_speed=dash,
-                         start=trigger, appears_on=appear)
+        world.actors.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
+                                target_speed=walk, hazard=True, wait_s=walk_before + step_in, launch_speed=dash,
+                                start=trigger, appears_on=appear)
         return Instance(self.name, conflict_s, trigger)
 
 
@@ -172,9 +175,9 @@ class CutIn(BlockScenario):
         # it goes when the ego is about two seconds behind it (and never closer than 15 m): a cut-in ahead
         car_s = _route_s(world, block.point(x_car, lane_y))
         trigger = Trigger(car_s, float(rng.uniform(1.8, 2.5)), distance=15.0)
-        world.add_moving(kind=ActorKind.CAR, path=path, s=0.0, speed=0.0, size=CAR_SIZE, target_speed=speed,
-                         hazard=True, launch_speed=2.0, start=trigger, blind_until_s=merge,
-                         stop_points=world.stop_points_on(path), leaves_at_end=True)
+        world.actors.add_moving(kind=ActorKind.CAR, path=path, s=0.0, speed=0.0, size=CAR_SIZE, target_speed=speed,
+                                hazard=True, launch_speed=2.0, start=trigger, blind_until_s=merge,
+                                stop_points=world.layout.stop_points_on(path), leaves_at_end=True)
         return Instance(self.name, car_s, trigger)
 
 
@@ -195,8 +198,8 @@ class MidBlockCrossing(BlockScenario):
         conflict_s = _route_s(world, block.point(xc, lane_y))
         trigger = Trigger(conflict_s - CAR_SIZE[0] / 2, to_lane / walk + float(rng.uniform(-0.3, 0.3)), distance=3.0)
         path = Path.through([block.point(xc, -sidewalk), block.point(xc, sidewalk)])
-        world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
-                         target_speed=walk, hazard=True, start=trigger)
+        world.actors.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0, size=PEDESTRIAN_SIZE,
+                                target_speed=walk, hazard=True, start=trigger)
         return Instance(self.name, conflict_s, trigger)
 
 
@@ -239,9 +242,9 @@ class TrucksBrakeForPedestrians(BlockScenario):
         for k in range(int(rng.integers(1, 3))):
             x = xc + 1.2 * k
             path = Path.through([block.point(x, doorway), block.point(x, curb.sidewalk_y)])
-            world.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0,
-                             size=CHILD_SIZE if child and k == 0 else PEDESTRIAN_SIZE, target_speed=ped_speed,
-                             hazard=True, start=out, appears_on=out, leaves_at_end=True)
+            world.actors.add_moving(kind=ActorKind.PEDESTRIAN, path=path, s=0.0, speed=0.0,
+                                    size=CHILD_SIZE if child and k == 0 else PEDESTRIAN_SIZE, target_speed=ped_speed,
+                                    hazard=True, start=out, appears_on=out, leaves_at_end=True)
         return Instance(self.name, conflict_s, out)
 
 
@@ -266,8 +269,8 @@ class ObstacleInLane(BlockScenario):
         path = Path.through([block.point(detour.x - 10.0, y), block.point(detour.x + 10.0, y)])
         obstacle_s = _route_s(world, block.point(detour.x, y))
         there = Trigger(obstacle_s, time=-1.0, distance=self.reach)
-        world.add_moving(kind=ActorKind.CAR, path=path, s=10.0, speed=0.0, size=size, target_speed=0.0, hazard=True,
-                         start=Trigger.never(), appears_on=there)
+        world.actors.add_moving(kind=ActorKind.CAR, path=path, s=10.0, speed=0.0, size=size, target_speed=0.0,
+                                hazard=True, start=Trigger.never(), appears_on=there)
         return Instance(self.name, obstacle_s, there)
 
 
@@ -310,9 +313,9 @@ class RedLightRunner(JunctionScenario):
         travel = (conflict[1] - entry_s) / speed
         trigger = Trigger(conflict[0] - CAR_SIZE[0] / 2, travel + float(rng.uniform(-0.3, 0.3)), distance=4.0,
                           green_for=name + crossing.enter)
-        world.add_moving(kind=ActorKind.CAR, path=path, s=entry_s, speed=0.0, size=CAR_SIZE, target_speed=speed,
-                         hazard=True, yields=False, obeys_lights=False, appears_on=trigger, launch_speed=speed,
-                         start=trigger, leaves_at_end=True)
+        world.actors.add_moving(kind=ActorKind.CAR, path=path, s=entry_s, speed=0.0, size=CAR_SIZE, target_speed=speed,
+                                hazard=True, yields=False, obeys_lights=False, appears_on=trigger, launch_speed=speed,
+                                start=trigger, leaves_at_end=True)
         return Instance(self.name, conflict[0], trigger)
 
 
@@ -381,20 +384,20 @@ class OncomingBehindTruck(JunctionScenario):
         speed = float(rng.uniform(10.0, 12.0))
         appear = Trigger(conflict[0], self.appear_time, distance=25.0, green_for=name + enter)
         car_s = max(conflict[1] - speed * self.appear_time, 0.0)
-        world.add_moving(kind=ActorKind.CAR, path=through, s=car_s, speed=0.0, size=CAR_SIZE, target_speed=speed,
-                         hazard=True, yields=False, obeys_lights=False, launch_speed=speed, start=appear,
-                         appears_on=appear, max_accel=HAZARD_MAX_ACCEL,
-                         behaviour=SyncArrival(conflict[1], arrival, *HAZARD_SPEED_RANGE),
-                         leaves_at_end=True)
+        world.actors.add_moving(kind=ActorKind.CAR, path=through, s=car_s, speed=0.0, size=CAR_SIZE, target_speed=speed,
+                                hazard=True, yields=False, obeys_lights=False, launch_speed=speed, start=appear,
+                                appears_on=appear, max_accel=HAZARD_MAX_ACCEL,
+                                behaviour=SyncArrival(conflict[1], arrival, *HAZARD_SPEED_RANGE),
+                                leaves_at_end=True)
         # the truck: from its stop line into the box at its green, where it waits, hugging the through lane
         turn = layout.path((f"{name}{oncoming}_far", f"{name}{oncoming}_in", 0), (f"{name}{oncoming}_in", f"{name}{LEFT_OF[oncoming]}_out", 0),
                            (f"{name}{LEFT_OF[oncoming]}_out", f"{name}{LEFT_OF[oncoming]}_far", 0))
         line = layout.lane(f"{name}{oncoming}_far", f"{name}{oncoming}_in", 0).length
         size = (float(rng.uniform(10.0, 12.0)), *TRUCK_SIZE[1:])
         gone = GapComes(conflict[0] + 10.0, time=-1.0, distance=0.0, green_for=name + oncoming)
-        world.add_moving(kind=ActorKind.TRUCK, path=turn, s=line - size[0] / 2 - 0.5, speed=0.0, size=size,
-                         target_speed=4.0, wait_s=line + float(rng.uniform(5.5, 7.0)) - size[0] / 2, start=gone,
-                         stop_points=world.stop_points_on(turn), leaves_at_end=True)
+        world.actors.add_moving(kind=ActorKind.TRUCK, path=turn, s=line - size[0] / 2 - 0.5, speed=0.0, size=size,
+                                target_speed=4.0, wait_s=line + float(rng.uniform(5.5, 7.0)) - size[0] / 2, start=gone,
+                                stop_points=world.layout.stop_points_on(turn), leaves_at_end=True)
         return Instance(self.name, conflict[0], appear)
 
 

@@ -7,7 +7,9 @@ from dos_envs.simulation.behaviours import PaceEgo
 from dos_envs.simulation.geometry import Frame
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind
-from dos_envs.simulation.world import CAR_SIZE, TRUCK_SIZE, Trigger, World
+from dos_envs.simulation.actors import CAR_SIZE, TRUCK_SIZE
+from dos_envs.simulation.triggers import Trigger
+from dos_envs.simulation.world import World
 
 
 def park_vehicles(world: World, rng: np.random.Generator, y: float, x_start: float, x_end: float,
@@ -19,8 +21,8 @@ def park_vehicles(world: World, rng: np.random.Generator, y: float, x_start: flo
     """
     x = x_start + 0.3
     while x + size[0] <= x_end:
-        world.add_static(kind=ActorKind.CAR, position=frame.point([x + size[0] / 2, y + rng.uniform(-0.1, 0.1)]),
-                         heading=frame.angle + float(rng.uniform(-0.02, 0.02)), size=size, parked=True)
+        world.actors.add_static(kind=ActorKind.CAR, position=frame.point([x + size[0] / 2, y + rng.uniform(-0.1, 0.1)]),
+                                heading=frame.angle + float(rng.uniform(-0.02, 0.02)), size=size, parked=True)
         x += size[0] + (rng.uniform(0.6, 1.0) if tight else rng.uniform(0.8, 6.0))
 
 
@@ -37,8 +39,9 @@ def add_lane_traffic(world: World, path: Path, count: int, speed: float, rng: np
         if s > path.length - 5:
             return
         v = speed * rng.uniform(0.9, 1.05)
-        world.add_moving(kind=ActorKind.TRUCK if truck else ActorKind.CAR, path=path, s=s, speed=0.0 if waiting else v, size=size,
-                         target_speed=v, stop_points=world.stop_points_on(path))
+        world.actors.add_moving(kind=ActorKind.TRUCK if truck else ActorKind.CAR, path=path, s=s,
+                                speed=0.0 if waiting else v, size=size, target_speed=v,
+                                stop_points=world.layout.stop_points_on(path))
         s += size[0] / 2 + rng.uniform(*gap_range)
 
 
@@ -63,8 +66,9 @@ def add_pacing_trucks(world: World, lane: Path, first_s: float, count: int, spee
     ego_front = world.ego_s + world.ego.LENGTH / 2 if ego_front is None else ego_front
     for _ in range(count):
         offset = s + shift - TRUCK_SIZE[0] / 2 - ego_front
-        world.add_moving(kind=ActorKind.TRUCK, path=lane, s=s, speed=speed, size=TRUCK_SIZE, target_speed=speed,
-                         max_decel=7.0, headway=headway, min_gap=min_gap, stop_points=world.stop_points_on(lane),
-                         behaviour=PaceEgo(offset, shift, min_speed=0.5 * speed), appears_on=appears_on,
-                         leaves_at_end=leaves_at_end)
+        world.actors.add_moving(kind=ActorKind.TRUCK, path=lane, s=s, speed=speed, size=TRUCK_SIZE, target_speed=speed,
+                                max_decel=7.0, headway=headway, min_gap=min_gap,
+                                stop_points=world.layout.stop_points_on(lane),
+                                behaviour=PaceEgo(offset, shift, min_speed=0.5 * speed), appears_on=appears_on,
+                                leaves_at_end=leaves_at_end)
         s += TRUCK_SIZE[0] + gap + rng.uniform(0.0, 1.0)

@@ -16,7 +16,8 @@ import numpy as np
 from dos_envs.scoring.metrics import Event
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind, Ground, LightState
-from dos_envs.simulation.world import MovingActor, World
+from dos_envs.simulation.actors import MovingActor
+from dos_envs.simulation.world import World
 from dos_envs.contract import COMFORT_DECEL, LATERAL_ACCEL, LINE_EASE_DECEL, PEDESTRIAN_LATERAL, SAFE_LATERAL_ACCEL
 
 HORIZON = 4.0  # [s] a vehicle crossing the route this far ahead in time is acted on
@@ -119,11 +120,11 @@ class Collisions(Criterion):
 
     def update(self, tick: Tick, events: list[Event]) -> str | None:
         world, now = tick.world, tick.time
-        contacts = world.ego_contacts()
+        contacts = world.contacts.with_ego()
         for actor_id, kind, _ in contacts:
             if self._onset(actor_id, now, world.dt):
                 events.append(Event(self.KINDS.get(kind, "collision_layout"), now, actor_id))
-                world.crash(actor_id)
+                world.contacts.crash(actor_id)
         if _on_building(world):
             if self._onset(self.BUILDING, now, world.dt):
                 events.append(Event("collision_layout", now, None))
@@ -141,7 +142,7 @@ class RedLight(Criterion):
     def update(self, tick: Tick, events: list[Event]) -> str | None:
         for _, approach in tick.crossed:
             if tick.world.light_state(approach) == LightState.RED:
-                events.append(Event("red_light", tick.time, tick.world.light_id(approach)))
+                events.append(Event("red_light", tick.time, tick.world.actors.light_id(approach)))
         return None
 
 
@@ -155,11 +156,12 @@ class StopSign(Criterion):
 
     def update(self, tick: Tick, events: list[Event]) -> str | None:
         world = tick.world
+        signs = world.signals.stop_sign_approaches
         for s_line, approach in world.ego_stop_points:
-            if approach in world.stop_sign_approaches and s_line - self.zone < tick.front <= s_line + 1.0:
+            if approach in signs and s_line - self.zone < tick.front <= s_line + 1.0:
                 self._slowest[approach] = min(self._slowest.get(approach, np.inf), world.ego.speed)
         for _, approach in tick.crossed:
-            if approach in world.stop_sign_approaches and self._slowest.get(approach, np.inf) > self.stopped_speed:
+            if approach in signs and self._slowest.get(approach, np.inf) > self.stopped_speed:
                 events.append(Event("stop_sign", tick.time, None))
         return None
 
@@ -256,7 +258,7 @@ class MinimumSpeed(Criterion):
         self.profile = free_flow_profile(route, free_speed)
         self.v_ref = world.ego.speed
         self.segment = _Segment(start_s + segment)
-        self.crossings = [c for a in world.moving for c in _crossings(a, route)]
+        self.crossings = [c for a in world.actors.moving for c in _crossings(a, route)]
 
     def update(self, tick: Tick, events: list[Event]) -> str | None:
         world, dt = tick.world, tick.world.dt
@@ -298,7 +300,7 @@ class MinimumSpeed(Criterion):
                 state = world.light_state(approach)
                 # a stop sign holds until the ego has stood at it, and then while it is still in the sign's zone
                 # (it has stopped, looks, and goes)
-                sign = approach in world.stop_sign_approaches and \
+                sign = approach in world.signals.stop_sign_approaches and \
                     (not self.stop_sign.stopped_at(approach) or d <= self.stop_sign.zone)
                 if sign or state == LightState.RED or (state == LightState.YELLOW and d > v * v / (2 * COMFORT_DECEL)):
                     return True

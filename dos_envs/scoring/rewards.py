@@ -108,7 +108,7 @@ class Reward:
         v = float(self.profile[int(np.clip(ego_s, 0, len(self.profile) - 1))])
         if np.isfinite(step.stop_line_distance) and step.stop_approach is not None:
             state = world.light_state(step.stop_approach)
-            sign = step.stop_approach in world.stop_sign_approaches and not step.stop_sign_served
+            sign = step.stop_approach in world.signals.stop_sign_approaches and not step.stop_sign_served
             d = step.stop_line_distance
             catchable = d > world.ego.speed**2 / (2 * COMFORT_DECEL)
             if sign or state == LightState.RED or (state == LightState.YELLOW and catchable):

@@ -1,4 +1,4 @@
-"""Scripted behaviours that make a scenario meet the ego however it drives (design §4).
+"""Scripted behaviours that make a scenario meet the ego however it drives (design §2).
 
 A behaviour sets a moving actor's cruise speed every simulation step (`MovingActor.behaviour`); the actor's
 IDM control still brakes for whatever is in its way, within its own acceleration limits. Adding a way for an
@@ -8,32 +8,12 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
-if TYPE_CHECKING:  # world imports this module's classes only as annotations
-    from dos_envs.simulation.world import MovingActor, World
-
-
-def arrival_time(distance: float, speed: float, accel: float, top_speed: float = np.inf) -> float:
-    """Seconds to cover `distance` from `speed` at constant `accel` (>= 0) up to `top_speed`; inf when the
-    mover stands and does not accelerate."""
-    if distance <= 0.0:
-        return 0.0
-    speed, accel = max(speed, 0.0), max(accel, 0.0)
-    if accel < 1e-6 or speed >= top_speed:
-        return distance / speed if speed > 1e-3 else np.inf
-    t_top = (top_speed - speed) / accel
-    d_top = speed * t_top + 0.5 * accel * t_top**2
-    if d_top >= distance:
-        return (-speed + np.sqrt(speed**2 + 2 * accel * distance)) / accel
-    return t_top + (distance - d_top) / top_speed
-
-
-class Behaviour:
-    def target_speed(self, world: "World", actor: "MovingActor") -> float:
-        raise NotImplementedError
+from dos_envs.simulation.actors import Behaviour, MovingActor, WorldState
+from dos_envs.simulation.triggers import arrival_time
 
 
 @dataclass
@@ -52,7 +32,7 @@ class PaceEgo(Behaviour):
     gain: float = 0.3  # [1/s] closing speed per metre of formation error
     max_correction: float = 1.5  # [m/s]
 
-    def target_speed(self, world: "World", actor: "MovingActor") -> float:
+    def target_speed(self, world: WorldState, actor: MovingActor) -> float:
         rear = actor.s + self.shift - actor.size[0] / 2
         error = world.ego_s + world.ego.LENGTH / 2 + self.offset - rear
         correction = float(np.clip(self.gain * error, -self.max_correction, self.max_correction))
@@ -73,7 +53,7 @@ class CruiseArrival:
 
     conflict_s: float
 
-    def __call__(self, world: "World") -> EgoArrival:
+    def __call__(self, world: WorldState) -> EgoArrival:
         v = world.ego.speed
         if v < 0.5:
             return EgoArrival(30.0, hesitating=True)
@@ -93,14 +73,14 @@ class SyncArrival(Behaviour):
     to pass is not run down by a car that rushes when the ego goes."""
 
     conflict_s: float
-    predict: Callable[["World"], EgoArrival]
+    predict: Callable[[WorldState], EgoArrival]
     min_speed: float
     max_speed: float
     commit_distance: float = 20.0  # [m]
     committed: float | None = None  # the speed it committed to
     cap: float = np.inf  # the lowest speed it has slowed to for a hesitating ego
 
-    def target_speed(self, world: "World", actor: "MovingActor") -> float:
+    def target_speed(self, world: WorldState, actor: MovingActor) -> float:
         if self.committed is not None:
             return self.committed
         distance = self.conflict_s - (actor.s + actor.size[0] / 2)

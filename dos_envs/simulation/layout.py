@@ -48,6 +48,16 @@ class Layout:
         """A drivable path through consecutive lanes, e.g. path(("s_in", "x", 0), ("x", "n_out", 0))."""
         return Path.from_lanes([self.network.get_lane(idx) for idx in lanes])
 
+    def stop_points_on(self, path: Path) -> list[tuple[float, str]]:
+        """Stop lines a path crosses heading the same way: (path s, approach)."""
+        out = []
+        for approach, line in self.stop_lines.items():
+            s, lat = path.project(line.position[None])
+            if abs(lat[0]) <= line.half_width + 0.5 and 0 < s[0] < path.length:
+                if abs(np.cos(path.heading_at(s[0]) - line.heading)) > 0.9:
+                    out.append((float(s[0]), approach))
+        return sorted(out)
+
 
 def _paint_strip(roadmap: RoadMap, start, end, half_width: float, ground: int) -> None:
     """Paint a straight strip of width 2*half_width from start to end."""

@@ -25,7 +25,7 @@ from dos_envs.simulation.layout import (ARMS, CROSSWALK_DEPTH, LEFT_OF, OPPOSITE
                                     Layout, junction_layout)
 from dos_envs.simulation.geometry import Frame
 from dos_envs.simulation.path import SAMPLE_STEP, Path
-from dos_envs.simulation.world import TrafficSignal
+from dos_envs.simulation.signals import TrafficSignal
 
 ROWS, COLS = 4, 5
 BLOCK = 180.0  # [m] between junction centres
