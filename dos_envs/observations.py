@@ -25,10 +25,10 @@ from __future__ import annotations
 import numpy as np
 from gymnasium import spaces
 
-from dos_envs.simulation.scene import ActorKind, Ground, LightState, RoadMap
-from dos_envs.plumbing.schema import Choice, Integer, Positive, Section
 from dos_envs.contract import COMMANDS, EGO_LENGTH
 from dos_envs.labels import BEV_SIZE, OCCUPANCY_SUBSAMPLES, cell_centres, grid_index, objects, occupancy
+from dos_envs.plumbing.schema import Choice, Integer, Positive, Section
+from dos_envs.simulation.scene import ActorKind, Ground, LightState, RoadMap
 from dos_envs.views import PerceptionView, PrivilegedView
 
 OBSERVATION_TYPES = ("sensors", "kinematics", "bev")

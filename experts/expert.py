@@ -15,11 +15,11 @@ from typing import Any
 import numpy as np
 
 from dos_envs.agent import Agent
+from dos_envs.contract import (COMFORT_DECEL, EGO_LENGTH, EGO_WIDTH, LATERAL_ACCEL, LINE_EASE_DECEL,
+                               MAX_DECELERATION, PEDESTRIAN_LATERAL, controls_to_action)
 from dos_envs.simulation.geometry import box_corners, boxes_overlap
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind, LightState, Scene
-from dos_envs.contract import (COMFORT_DECEL, EGO_LENGTH, EGO_WIDTH, LATERAL_ACCEL, LINE_EASE_DECEL,
-                               MAX_DECELERATION, PEDESTRIAN_LATERAL, controls_to_action)
 from dos_envs.views import PerceptionView, PrivilegedView
 
 HORIZON = np.arange(0.0, 4.01, 0.25)  # roll-out times [s]

@@ -14,8 +14,8 @@ import dataclasses
 
 import numpy as np
 
-from dos_envs.simulation.scene import ActorKind, LightState, Scene
 from dos_envs.contract import COMFORT_DECEL, MAX_ACCELERATION
+from dos_envs.simulation.scene import ActorKind, LightState, Scene
 from dos_envs.views import PerceptionView
 from experts.baselines import VisibleRulesAgent
 

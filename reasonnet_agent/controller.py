@@ -32,10 +32,10 @@ from typing import Any
 import numpy as np
 import torch
 
-from dos_envs.simulation.scene import LightState
 from dos_envs.contract import (EGO_LENGTH, EGO_WIDTH, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING, STOP_SIGN_LABEL_RANGE,
                                controls_to_action)
 from dos_envs.labels import FUTURE_DT
+from dos_envs.simulation.scene import LightState
 
 from .bev_grid import cell_centre, ego_to_sample_grid
 from .config import ReasonNetConfig

@@ -25,9 +25,9 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, Sampler
 
+from dos_envs.contract import CAMERA_NAMES
 from dos_envs.plumbing.files import file_sha256
 from dos_envs.simulation.scene import LightState
-from dos_envs.contract import CAMERA_NAMES
 from experts.dataset.index import INDEX_NAME, read_index
 from experts.dataset.torch_dataset import ClipDataset, SensorRenderer
 

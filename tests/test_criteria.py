@@ -10,10 +10,10 @@ import pytest
 
 import dos_envs
 from dos_envs.benchmark.agents import AGENTS, resolve_agent
+from dos_envs.rollout import rollout
+from dos_envs.scoring.criteria import RouteProgress, Tick
 from dos_envs.scoring.metrics import Event
 from dos_envs.simulation.path import Path
-from dos_envs.scoring.criteria import RouteProgress, Tick
-from dos_envs.rollout import rollout
 
 
 def _tick(s: float, lateral: float, step: float = 1.0) -> Tick:

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from dos_envs.simulation.scene import ActorKind, Actors, RoadMap, Scene
 from dos_envs.labels import build_labels
+from dos_envs.simulation.scene import ActorKind, Actors, RoadMap, Scene
 from experts.dataset.collect import Args, ControlNoise, collect, parse_cases
 from experts.dataset.index import INDEX_NAME, read_index, reconcile
 from experts.dataset.recorder import EpisodeRecorder, clean_horizon

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from dos_envs import scenario_name
-from dos_envs.plumbing.schema import Flag, Number, Section
 from dos_envs.envs.base import ENV_SCHEMA, resolve_env_config
+from dos_envs.plumbing.schema import Flag, Number, Section
 
 OFF = {"sensors": {"enabled": False}}
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dos_envs.simulation.scene import ActorKind, Actors, Scene
 from dos_envs.labels import (
     BEV_SIZE,
     FUTURE_STEPS,
@@ -15,6 +14,7 @@ from dos_envs.labels import (
     grid_index,
     heat_radius,
 )
+from dos_envs.simulation.scene import ActorKind, Actors, Scene
 
 CAR = dict(kind=ActorKind.CAR, length=4.6, width=1.9, height=1.5)
 

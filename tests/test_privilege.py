@@ -17,9 +17,9 @@ from dos_envs.agent import PERCEPTION_KEY, PRIVILEGED_KEY, PUBLIC_INFO_KEYS
 from dos_envs.benchmark.agents import resolve_agent
 from dos_envs.benchmark.episode import EpisodeRunner
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore
-from dos_envs.simulation.scene import Actors, ActorKind, LightState, Scene
 from dos_envs.contract import MEASUREMENT_KEYS
 from dos_envs.rollout import Step, rollout
+from dos_envs.simulation.scene import Actors, ActorKind, LightState, Scene
 from dos_envs.views import PerceptionView, PrivilegedView
 from experts.baselines import VisibleRulesAgent
 

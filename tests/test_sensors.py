@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dos_envs.simulation.scene import Actors, ActorKind, Ground, LightState, RoadMap, Scene
 from dos_envs.sensors import CAMERA_NAMES, SensorSuite
 from dos_envs.sensors.palette import ACTOR_COLOURS, GROUND_REFLECTIVITY, Look
+from dos_envs.simulation.scene import Actors, ActorKind, Ground, LightState, RoadMap, Scene
 
 CAR = dict(kind=ActorKind.CAR, length=4.5, width=1.8, height=1.5)
 TRUCK = dict(kind=ActorKind.TRUCK, length=10.0, width=2.6, height=3.8)

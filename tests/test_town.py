@@ -12,13 +12,13 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import dos_envs
+from dos_envs.envs.town import NUM_ROUTES, ROUTE_LENGTH, TRAINING_TOWNS
+from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, JUNCTION_SCENARIOS
+from dos_envs.rollout import rollout
 from dos_envs.simulation.geometry import box_corners
 from dos_envs.simulation.layout import OPPOSITE
 from dos_envs.simulation.town import (AVENUE_LANES, BLOCK, COLS, LANE_WIDTH, ROWS, Curb, Detour, Drive, Town, junction_name,
                                   leave_arm, neighbour)
-from dos_envs.envs.town import NUM_ROUTES, ROUTE_LENGTH, TRAINING_TOWNS
-from dos_envs.envs.town_scenarios import BLOCK_SCENARIOS, JUNCTION_SCENARIOS
-from dos_envs.rollout import rollout
 from experts.expert import PrivilegedExpert
 
 OFF = {"sensors": {"enabled": False}}

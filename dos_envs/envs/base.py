@@ -13,19 +13,19 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from dos_envs.scoring.metrics import Event, score_episode
-from dos_envs.simulation.path import Path
-from dos_envs.sensors.top_down import render_top_down
-from dos_envs.simulation.scene import LightState
-from dos_envs.plumbing.schema import Flag, Integer, Number, Positive, Section
-from dos_envs.simulation.world import World
 from dos_envs.contract import (COMMANDS, LIGHT_LABEL_RANGE, MAX_ACCELERATION, MAX_DECELERATION, MAX_STEERING,
                                NUM_CASES, STOP_SIGN_LABEL_RANGE, action_to_controls)
-from dos_envs.scoring.criteria import MinimumSpeed, StopSign, Tick, build_criteria
 from dos_envs.observations import OBSERVATION_SCHEMA, make_observation
+from dos_envs.plumbing.schema import Flag, Integer, Number, Positive, Section
+from dos_envs.scoring.criteria import MinimumSpeed, StopSign, Tick, build_criteria
+from dos_envs.scoring.metrics import Event, score_episode
 from dos_envs.scoring.rewards import REWARD_SCHEMA, Reward, RewardStep
 from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.config import SENSOR_NAMES, SENSOR_SCHEMA
+from dos_envs.sensors.top_down import render_top_down
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.scene import LightState
+from dos_envs.simulation.world import World
 from dos_envs.views import PrivilegedView
 
 if TYPE_CHECKING:  # DOS-Town's events; the base class needs nothing of the town at run time

@@ -22,20 +22,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from dos_envs.simulation.behaviours import EgoArrival, SyncArrival
-from dos_envs.simulation.triggers import arrival_time
-from dos_envs.simulation.layout import intersection
-from dos_envs.simulation.path import Path
-from dos_envs.simulation.scene import ActorKind
-from dos_envs.simulation.actors import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE
-from dos_envs.simulation.signals import TrafficSignal
-from dos_envs.simulation.triggers import Trigger
-from dos_envs.simulation.world import World
 from dos_envs.envs.base import DOSEnv, Episode
 from dos_envs.envs.left_turn_timing import (FULL_THROTTLE, FULL_THROTTLE_SPEED, HAZARD_MAX_ACCEL, HAZARD_SPEED_RANGE,
                                            LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED)
 from dos_envs.envs.traffic import add_lane_traffic
 from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG
+from dos_envs.simulation.actors import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE
+from dos_envs.simulation.behaviours import EgoArrival, SyncArrival
+from dos_envs.simulation.layout import intersection
+from dos_envs.simulation.path import Path
+from dos_envs.simulation.scene import ActorKind
+from dos_envs.simulation.signals import TrafficSignal
+from dos_envs.simulation.triggers import arrival_time
+from dos_envs.simulation.triggers import Trigger
+from dos_envs.simulation.world import World
 
 APPROACH = 30.0  # [m] in the stop-sign cases the ego starts this far before its line, moving
 APPROACH_SPEED = 8.0  # [m/s]

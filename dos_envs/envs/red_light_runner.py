@@ -11,15 +11,15 @@ from __future__ import annotations
 
 import numpy as np
 
+from dos_envs.envs.base import DOSEnv, Episode
+from dos_envs.envs.traffic import add_lane_traffic, add_pacing_trucks
+from dos_envs.simulation.actors import CAR_SIZE
 from dos_envs.simulation.behaviours import CruiseArrival, SyncArrival
 from dos_envs.simulation.layout import intersection
 from dos_envs.simulation.scene import ActorKind
-from dos_envs.simulation.actors import CAR_SIZE
 from dos_envs.simulation.signals import TrafficSignal
 from dos_envs.simulation.triggers import Trigger
 from dos_envs.simulation.world import World
-from dos_envs.envs.base import DOSEnv, Episode
-from dos_envs.envs.traffic import add_lane_traffic, add_pacing_trucks
 
 
 RUNNER_SPEED_RANGE = (6.0, 18.0)  # [m/s] what the runner may slow to or speed up to while it is hidden

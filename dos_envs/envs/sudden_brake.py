@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from dos_envs.envs.base import DOSEnv, Episode
+from dos_envs.envs.traffic import add_lane_traffic, add_pacing_trucks, park_vehicles
+from dos_envs.simulation.actors import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE
 from dos_envs.simulation.layout import SIDEWALK_WIDTH, street
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind
-from dos_envs.simulation.actors import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE
 from dos_envs.simulation.triggers import Trigger
 from dos_envs.simulation.world import World
-from dos_envs.envs.base import DOSEnv, Episode
-from dos_envs.envs.traffic import add_lane_traffic, add_pacing_trucks, park_vehicles
 
 
 class SuddenBrakeEnv(DOSEnv):

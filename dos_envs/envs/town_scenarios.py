@@ -15,19 +15,19 @@ from typing import ClassVar
 
 import numpy as np
 
+from dos_envs.envs.left_turn_timing import HAZARD_MAX_ACCEL, HAZARD_SPEED_RANGE, LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED
+from dos_envs.envs.traffic import add_pacing_trucks, park_vehicles
+from dos_envs.simulation.actors import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE
 from dos_envs.simulation.behaviours import EgoArrival, SyncArrival
-from dos_envs.simulation.triggers import arrival_time
 from dos_envs.simulation.geometry import Frame
 from dos_envs.simulation.layout import LEFT_OF, OPPOSITE
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind, LightState
 from dos_envs.simulation.town import (AVENUE_LANES, DETOUR_CLEARANCE, LANE_CHANGE, LANE_WIDTH, PARKING_WIDTH, BlockLanes,
                                   Detour, Node, Town, neighbour, junction_name)
-from dos_envs.simulation.actors import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE
+from dos_envs.simulation.triggers import arrival_time
 from dos_envs.simulation.triggers import Trigger
 from dos_envs.simulation.world import World
-from dos_envs.envs.left_turn_timing import HAZARD_MAX_ACCEL, HAZARD_SPEED_RANGE, LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED
-from dos_envs.envs.traffic import add_pacing_trucks, park_vehicles
 
 
 @dataclass(frozen=True)

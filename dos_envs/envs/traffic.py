@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from dos_envs.simulation.actors import CAR_SIZE, TRUCK_SIZE
 from dos_envs.simulation.behaviours import PaceEgo
 from dos_envs.simulation.geometry import Frame
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind
-from dos_envs.simulation.actors import CAR_SIZE, TRUCK_SIZE
 from dos_envs.simulation.triggers import Trigger
 from dos_envs.simulation.world import World
 

@@ -13,12 +13,12 @@ from typing import TypeVar
 
 import numpy as np
 
+from dos_envs.contract import COMFORT_DECEL, LATERAL_ACCEL, LINE_EASE_DECEL, PEDESTRIAN_LATERAL, SAFE_LATERAL_ACCEL
 from dos_envs.scoring.metrics import Event
+from dos_envs.simulation.actors import MovingActor
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind, Ground, LightState
-from dos_envs.simulation.actors import MovingActor
 from dos_envs.simulation.world import World
-from dos_envs.contract import COMFORT_DECEL, LATERAL_ACCEL, LINE_EASE_DECEL, PEDESTRIAN_LATERAL, SAFE_LATERAL_ACCEL
 
 HORIZON = 4.0  # [s] a vehicle crossing the route this far ahead in time is acted on
 # [m] a vehicle farther than this from where its path crosses the route is not yet on its way across it (a

@@ -32,12 +32,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dos_envs.contract import COMFORT_DECEL, EGO_LENGTH, EGO_WIDTH, PEDESTRIAN_LATERAL
+from dos_envs.plumbing.schema import Number, Section
 from dos_envs.scoring.metrics import PENALTIES, Event
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind, LightState
-from dos_envs.plumbing.schema import Number, Section
 from dos_envs.simulation.world import World
-from dos_envs.contract import COMFORT_DECEL, EGO_LENGTH, EGO_WIDTH, PEDESTRIAN_LATERAL
 
 PASS_SPEED = 4.0  # [m/s] past a pedestrian at the roadway (the expert's pace there)
 MIN_DESIRED = 1.0  # [m/s] the speed term's scale where the desired speed is lower (at a stop line)

@@ -11,10 +11,10 @@ from typing import Any
 
 import numpy as np
 
-from dos_envs.simulation.scene import RoadMap, Scene
 from dos_envs.sensors import palette
 from dos_envs.sensors.palette import ActorLooks
 from dos_envs.sensors.raycast import PixelHits, SlopeGrid, ground_under
+from dos_envs.simulation.scene import RoadMap, Scene
 
 SHADE_LEVELS = 64
 DARKEST = 0.35  # brightness of the farthest, most oblique surfaces

@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from dos_envs.plumbing.schema import Flag, Integer, Number, Section, Vector
 from dos_envs.contract import CAMERA_NAMES, LIDAR_NAME
+from dos_envs.plumbing.schema import Flag, Integer, Number, Section, Vector
 SENSOR_NAMES: tuple[str, ...] = (*CAMERA_NAMES, LIDAR_NAME)
 
 _ROOF_FRONT = (1.3, 0.0, 1.6)  # camera mount relative to the ego centre (x forward, y left, z up from ground)

@@ -10,9 +10,9 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Polygon  # noqa: E402
 
+from dos_envs.sensors.raycast import ground_under  # noqa: E402
 from dos_envs.simulation.geometry import box_corners  # noqa: E402
 from dos_envs.simulation.scene import RoadMap, Scene  # noqa: E402
-from dos_envs.sensors.raycast import ground_under  # noqa: E402
 
 TOP_DOWN_EXTENT = (-25.0, 45.0, -35.0, 35.0)  # ego frame x_min, x_max, y_min, y_max in metres
 

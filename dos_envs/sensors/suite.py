@@ -11,13 +11,13 @@ from typing import Any, Union
 import numpy as np
 from gymnasium import spaces
 
-from dos_envs.simulation.scene import RoadMap, Scene
 from dos_envs.sensors.camera import Camera
 from dos_envs.sensors.config import CAMERA_NAMES, LIDAR_NAME, resolve_config
 from dos_envs.sensors.lidar import Lidar
 from dos_envs.sensors.palette import actor_looks
 from dos_envs.sensors.raycast import HorizontalRays, PixelHits, boxes_in_ego_frame
 from dos_envs.sensors.visibility import RayVisibility
+from dos_envs.simulation.scene import RoadMap, Scene
 
 Sensor = Union[Camera, Lidar]
 

@@ -8,10 +8,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from dos_envs.sensors.palette import ACTOR_COLOURS, GROUND_COLOURS, Look
 from dos_envs.simulation.geometry import box_corners, polygon_mask
 from dos_envs.simulation.path import Path
 from dos_envs.simulation.scene import ActorKind, LightState, RoadMap, Scene
-from dos_envs.sensors.palette import ACTOR_COLOURS, GROUND_COLOURS, Look
 
 EGO_COLOUR = np.array((255, 140, 0), np.uint8)  # the paper's figures draw the ego in orange
 ROUTE_COLOUR = np.array((255, 255, 255), np.uint8)

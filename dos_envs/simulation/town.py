@@ -21,9 +21,9 @@ from functools import lru_cache
 
 import numpy as np
 
+from dos_envs.simulation.geometry import Frame
 from dos_envs.simulation.layout import (ARMS, CROSSWALK_DEPTH, LEFT_OF, OPPOSITE, RIGHT_OF, SIDEWALK_WIDTH, Junction,
                                     Layout, junction_layout)
-from dos_envs.simulation.geometry import Frame
 from dos_envs.simulation.path import SAMPLE_STEP, Path
 from dos_envs.simulation.signals import TrafficSignal
 

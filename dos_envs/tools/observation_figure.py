@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-from dos_envs.plumbing.cli import parse_args
 from dos_envs.observations import BEV_CHANNEL_NAMES, OBSERVATION_SCHEMA, SCALES, BEVObservation, KinematicsObservation
+from dos_envs.plumbing.cli import parse_args
 
 
 @dataclass

@@ -14,10 +14,10 @@ import gymnasium as gym
 import numpy as np
 
 import dos_envs
-from dos_envs.plumbing.cli import parse_args
-from dos_envs.simulation.town import BLOCK, Town
 from dos_envs.envs.town import NUM_ROUTES
+from dos_envs.plumbing.cli import parse_args
 from dos_envs.sensors.palette import GROUND_COLOURS
+from dos_envs.simulation.town import BLOCK, Town
 
 
 @dataclass
