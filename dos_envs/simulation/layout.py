@@ -3,7 +3,7 @@
 A `Layout` holds a highway-env `RoadNetwork` (the lanes vehicles drive on), the rasterised `RoadMap`
 (what sensors see on the ground), stop lines, traffic-light and stop-sign placements and sidewalk
 walkways. Builders: `street` (#1, #2), `intersection` (#3, #4, one `Junction`) and `junction_layout`, any
-number of junctions whose arms meet end to end (DOS-Town's grid, `dos_envs.town`).
+number of junctions whose arms meet end to end (DOS-Town's grid, `dos_envs.simulation.town`).
 """
 from __future__ import annotations
 
