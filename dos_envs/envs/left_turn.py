@@ -27,7 +27,7 @@ from dos_envs.envs.left_turn_timing import (FULL_THROTTLE, FULL_THROTTLE_SPEED, 
                                            LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED)
 from dos_envs.envs.traffic import add_lane_traffic
 from dos_envs.sensors.config import DEFAULT_SENSOR_CONFIG
-from dos_envs.simulation.actors import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE
+from dos_envs.simulation.actors import CAR_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, WorldState
 from dos_envs.simulation.behaviours import EgoArrival, SyncArrival
 from dos_envs.simulation.layout import intersection
 from dos_envs.simulation.path import Path
@@ -55,7 +55,7 @@ class PredictArrival:
         """From rest with the front at the line to the conflict, launching as predicted."""
         return arrival_time(self.conflict_s - (self.line_s - CAR_SIZE[0] / 2 - 0.5), 0.0, LAUNCH_ACCEL, TURN_SPEED)
 
-    def __call__(self, world: World) -> EgoArrival:
+    def __call__(self, world: WorldState) -> EgoArrival:
         ego = world.ego
         front = world.ego_s + ego.LENGTH / 2
         v = ego.speed

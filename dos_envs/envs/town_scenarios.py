@@ -17,7 +17,7 @@ import numpy as np
 
 from dos_envs.envs.left_turn_timing import HAZARD_MAX_ACCEL, HAZARD_SPEED_RANGE, LAUNCH_ACCEL, MEET_OFFSET, TURN_SPEED
 from dos_envs.envs.traffic import add_pacing_trucks, park_vehicles
-from dos_envs.simulation.actors import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE
+from dos_envs.simulation.actors import CAR_SIZE, CHILD_SIZE, PEDESTRIAN_SIZE, TRUCK_SIZE, VAN_SIZE, WorldState
 from dos_envs.simulation.behaviours import EgoArrival, SyncArrival
 from dos_envs.simulation.geometry import Frame
 from dos_envs.simulation.layout import LEFT_OF, OPPOSITE
@@ -328,7 +328,7 @@ class TurnArrival:
     line_s: float
     approach: str
 
-    def __call__(self, world: World) -> EgoArrival:
+    def __call__(self, world: WorldState) -> EgoArrival:
         v, front = world.ego.speed, world.ego_s + world.ego.LENGTH / 2
         green = world.light_state(self.approach) == LightState.GREEN
         if not green and self.line_s - front > -0.5:
