@@ -77,7 +77,7 @@ def main() -> None:
     for name in args.configs:
         print(f"  {name:6s} {streaming_ms(name, args.frames):7.1f}")
 
-    print(f"\nReasonNetAgent.act, shipped checkpoints/cpu.pt (model + controller, ms/step): "
+    print(f"\nReasonNetAgent.act, shipped reasonnet_agent/weights/cpu.pt (model + controller, ms/step): "
           f"{agent_ms(args.frames, args.threads):.1f}")
 
 

@@ -1,7 +1,7 @@
 """Report, for all 100 DOS cases, whether each hazard is really hidden before it enters the ego's path.
 
     python benchmarks/occlusion_report.py [--agent expert] [--cases 0-24]
-    python benchmarks/occlusion_report.py --checkpoint checkpoints/cpu.pt    # the rig a checkpoint drives with
+    python benchmarks/occlusion_report.py --checkpoint reasonnet_agent/weights/cpu.pt    # the rig a checkpoint drives with
     python benchmarks/occlusion_report.py --sensors '{"front": {"width": 160, "height": 64}}'
 
 Prints per scenario the share of cases whose hazard is hidden from every sensor for >= 1 s of the 3 s

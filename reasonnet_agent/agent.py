@@ -1,6 +1,6 @@
 """`ReasonNetAgent`: a trained ReasonNet checkpoint driving a DOS env through the benchmark's Agent API.
 
-    dos-bench --agent reasonnet                                          # the shipped checkpoints/cpu.pt
+    dos-bench --agent reasonnet                                          # the shipped reasonnet_agent/weights/cpu.pt
     dos-bench --agent reasonnet --agent-kwargs '{"checkpoint": "runs/cpu_stage2/model.pt"}'
 
 It drives from the observation alone (it never reads `info`), streaming one frame per 10 Hz step with the
@@ -12,7 +12,7 @@ stage 2 it would drive with reasoning modules that were never trained.
 """
 from __future__ import annotations
 
-from pathlib import Path
+from importlib.resources import files
 from typing import Any
 
 import numpy as np
@@ -25,7 +25,8 @@ from .checkpoint import load_model, read_checkpoint
 from .controller import Controller, ControllerConfig
 from .panels import prediction_panels
 
-DEFAULT_CHECKPOINT = str(Path(__file__).resolve().parents[1] / "checkpoints" / "cpu.pt")
+# package data (pyproject's package-data), so that `--agent reasonnet` drives from an installed wheel too
+DEFAULT_CHECKPOINT = str(files(__package__) / "weights" / "cpu.pt")
 
 
 class ReasonNetAgent(Agent):

@@ -1,10 +1,11 @@
-"""ReasonNet configuration: one dataclass, and the named configs of `configs/model/*.yaml`.
+"""ReasonNet configuration: one dataclass, and the named configs of `reasonnet_agent/configs/*.yaml`.
 
 The dataclass defaults are the paper's appendix; each YAML file holds the fields its config changes
 (`paper.yaml` changes none; `cpu` is sized to train both stages on a 2-core CPU, `small` for streaming
 inference on a CPU, `tiny` for unit tests). Every ablation of the paper is a field here (memory sizes,
 long-term selection strategy, global-reasoning switches). What the environment fixes (commands,
-light states, ego size) is taken from `dos_envs.contract`, not configured.
+light states, ego size) is taken from `dos_envs.contract`, not configured. The YAML files are package data,
+read through `importlib.resources`, so that an installed wheel has them as a source checkout does.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from pathlib import Path
+from importlib.resources import files
 from typing import Any
 
 import yaml
@@ -149,11 +150,11 @@ class ReasonNetConfig:
 
 
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs" / "model"
+CONFIG_DIR = files(__package__) / "configs"
 
 
 def config_names() -> list[str]:
-    return sorted(p.stem for p in CONFIG_DIR.glob("*.yaml"))
+    return sorted(p.name.removesuffix(".yaml") for p in CONFIG_DIR.iterdir() if p.name.endswith(".yaml"))
 
 
 def config_from_dict(values: dict[str, Any], source: str = "config") -> ReasonNetConfig:
@@ -168,7 +169,7 @@ def config_from_dict(values: dict[str, Any], source: str = "config") -> ReasonNe
 
 
 def get_config(name: str, **overrides: Any) -> ReasonNetConfig:
-    """The config of `configs/model/<name>.yaml` with `overrides` applied; unknown names or keys raise."""
+    """The config of `reasonnet_agent/configs/<name>.yaml` with `overrides` applied; unknown names or keys raise."""
     path = CONFIG_DIR / f"{name}.yaml"
     if not path.is_file():
         raise KeyError(f"unknown ReasonNet config {name!r}; choose from {config_names()} (files in {CONFIG_DIR})")

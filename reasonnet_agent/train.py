@@ -51,7 +51,7 @@ from .model.reasonnet import ReasonNet
 class TrainConfig:
     """One training run; a YAML file of these keys reproduces it."""
 
-    model: str = "cpu"  # configs/model/<model>.yaml
+    model: str = "cpu"  # reasonnet_agent/configs/<model>.yaml
     model_overrides: dict = field(default_factory=dict)  # ReasonNetConfig fields changed for this run
     sensors: dict = field(default_factory=dict)  # sensor overrides the model is trained (and must drive) with
     data: str = "data"  # dataset root (dos-collect --out)

@@ -11,6 +11,7 @@ import inspect
 import json
 import zipfile
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,8 @@ import numpy as np
 from dos_envs.agent import Agent
 from dos_envs.common.files import file_sha256
 
-SHIPPED_PPO = Path(__file__).resolve().parents[2] / "checkpoints" / "ppo_kinematics.zip"  # dos-rl's shipped model
+# dos-rl's shipped model, package data of rl_agent (pyproject's package-data), found in an installed wheel too
+SHIPPED_PPO = files("rl_agent") / "weights" / "ppo_kinematics.zip"
 
 # name -> "module:Class", or ("module:Class", default keyword arguments); modules are imported only when
 # their agent is asked for. The probes are `visible` plus one trick each (experts.probes).
