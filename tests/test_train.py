@@ -275,7 +275,7 @@ def test_ablations_train_each_variant_drive_it_and_resume_without_redoing_anythi
     row = (out / "ablations.md").read_text().splitlines()[2]
     assert row.startswith("| `full` |") and "| 2 |" in row and " ± " in row
     # a new stage 1 (here: one perception weight changed) does not meet the variants trained on the old one
-    state = torch.load(stage1, weights_only=False)
+    state = torch.load(stage1, weights_only=True)  # a checkpoint is tensors and plain data
     state["model"]["perception.sign_query"] = state["model"]["perception.sign_query"] + 1.0
     torch.save(state, tmp_path / "other_stage1.pt")
     other = config_file(tmp_path, root, stage=2, init=str(tmp_path / "other_stage1.pt"), epochs=1)
