@@ -174,7 +174,11 @@ def detect_sb3_algorithm(path: str | Path) -> str:
 class SB3Agent(Agent):
     """A stable-baselines3 model acting deterministically on the observation. The env config it observes
     with (its observation type and sensors) comes from the `model.json` that `dos-rl` writes beside
-    `model.zip`; a model without one observes the default env."""
+    `model.zip`; a model without one observes the default env.
+
+    Load only model files you trust: stable-baselines3 keeps a model's spaces, schedules and policy class
+    cloudpickled in the zip's `data` and unpickles them in `load`, which can run code (it reads the weights,
+    `policy.pth`, with weights_only=True). The shipped `ppo-kinematics` model is this project's own."""
 
     def __init__(self, path: str, algorithm: str, device: str = "cpu") -> None:
         import stable_baselines3  # imported here: torch is slow to import and only this agent needs it
