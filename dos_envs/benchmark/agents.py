@@ -11,6 +11,7 @@ import inspect
 import json
 import zipfile
 from dataclasses import dataclass
+from importlib.resources import files
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +20,8 @@ import numpy as np
 from dos_envs.agent import Agent
 from dos_envs.plumbing.files import file_sha256
 
-SHIPPED_PPO = Path(__file__).resolve().parents[2] / "checkpoints" / "ppo_kinematics.zip"  # dos-rl's shipped model
+# dos-rl's shipped model, package data of rl_agent (pyproject's package-data), found in an installed wheel too
+SHIPPED_PPO = files("rl_agent") / "weights" / "ppo_kinematics.zip"
 
 # name -> "module:Class", or ("module:Class", default keyword arguments); modules are imported only when
 # their agent is asked for. The probes are `visible` plus one trick each (experts.probes).
@@ -172,7 +174,11 @@ def detect_sb3_algorithm(path: str | Path) -> str:
 class SB3Agent(Agent):
     """A stable-baselines3 model acting deterministically on the observation. The env config it observes
     with (its observation type and sensors) comes from the `model.json` that `dos-rl` writes beside
-    `model.zip`; a model without one observes the default env."""
+    `model.zip`; a model without one observes the default env.
+
+    Load only model files you trust: stable-baselines3 keeps a model's spaces, schedules and policy class
+    cloudpickled in the zip's `data` and unpickles them in `load`, which can run code (it reads the weights,
+    `policy.pth`, with weights_only=True). The shipped `ppo-kinematics` model is this project's own."""
 
     def __init__(self, path: str, algorithm: str, device: str = "cpu") -> None:
         import stable_baselines3  # imported here: torch is slow to import and only this agent needs it
