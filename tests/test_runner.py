@@ -267,6 +267,21 @@ def test_rerun_skips_recorded_episodes(events: Path, tmp_path: Path) -> None:
     assert (more.ran, more.skipped, more.rows[-1].episodes) == (2, 2, 4)
 
 
+def test_every_invocation_appends_its_provenance(events: Path, tmp_path: Path) -> None:
+    """The run's output folder says where and how its figures were made: one line per invocation."""
+    spec = RunSpec(agent="constant-speed", scenarios="parked_cars", cases=[2], members="hazard", workers=1,
+                   out=tmp_path / "out")
+    run_benchmark(spec)
+    run_benchmark(spec)  # a resume: nothing runs, and it says so
+    first, second = (json.loads(line) for line in (tmp_path / "out" / "runs.jsonl").read_text().splitlines())
+    assert (first["episodes_run"], second["episodes_run"]) == (1, 0)
+    for run in (first, second):
+        assert run["completed"] and run["agent"] == "constant-speed" and run["code"] == code_version()
+        assert run["cpus"] >= 1 and run["cpu"] and run["versions"]["python"] and run["wall_s"] >= 0
+        assert len(run["load_average_start"]) == 3 and len(run["load_average_end"]) == 3
+        assert run["git"] is None or len(run["git"]["commit"]) == 40
+
+
 def test_a_record_made_by_other_code_is_run_again(events: Path, tmp_path: Path) -> None:
     """A changed scenario, rule or agent makes earlier records another benchmark's results."""
     spec = dict(agent="constant-speed", scenarios="parked_cars", cases=[2], workers=1, out=tmp_path / "out")

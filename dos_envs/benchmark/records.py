@@ -6,6 +6,8 @@ decide which recorded episodes a rerun may keep.
                                                     case<k>_twin_rep<r>.json for the case's hazard-free twin)
     <out>/videos/<scenario>_case<k>_rep<r>.gif      top-down videos of the episodes asked for
     <out>/summary.csv, <out>/summary.json           the table (written by `summary.py`)
+    <out>/runs.jsonl                                one line per invocation: host, commit, wall time, load
+                                                    (`dos_envs.plumbing.provenance`)
     <out>/.lock                                     held by the run using the folder (`RecordStore.exclusive`)
 """
 from __future__ import annotations

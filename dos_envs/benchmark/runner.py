@@ -26,11 +26,12 @@ import dos_envs
 from dos_envs.envs.town import NUM_ROUTES
 from dos_envs.benchmark.agents import AGENTS, AgentError, AgentRecipe, resolve_agent
 from dos_envs.benchmark.pool import run_episodes
-from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
+from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError, code_version
 from dos_envs.benchmark.summary import Summary, table_row
 from dos_envs.plumbing.cli import json_object, option
 from dos_envs.plumbing.parallel import BACKENDS
 from dos_envs.plumbing.process import run_command
+from dos_envs.plumbing.provenance import recorded_run
 
 SPLITS: dict[str, tuple[int, ...]] = {
     "train": tuple(dos_envs.TRAIN_CASES),
@@ -220,10 +221,12 @@ def run_benchmark(spec: RunSpec) -> Summary:
         store.check_owner(identity)
         episodes = spec.episodes()
         pending = [episode for episode in episodes if not store.is_done(episode, identity)]
-        if pending:
-            _run_with_progress(pending, recipe, identity, store, spec)
-        summary = _summarise(spec, identity.privileged, store, episodes, ran=len(pending))
-        summary.write()
+        with recorded_run(store.out_dir, agent=spec.agent, code=code_version(), workers=spec.workers,
+                          backend=spec.backend, episodes=len(episodes), episodes_run=len(pending)):
+            if pending:
+                _run_with_progress(pending, recipe, identity, store, spec)
+            summary = _summarise(spec, identity.privileged, store, episodes, ran=len(pending))
+            summary.write()
     return summary
 
 
