@@ -1,0 +1,101 @@
+"""The one command-line style (dos_envs.common.cli): switches, lists, JSON objects, positional words, defaults in
+--help, refusals from __post_init__, and subcommands with a default one."""
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import pytest
+
+from dos_envs.common.cli import option, parse_args, parse_command
+
+
+@dataclass
+class Fit:
+    """Fit a model.
+
+    A second paragraph."""
+
+    config: str = option(help="the config file")
+    overrides: list[str] = option(help="key=value overrides", positional=True, default_factory=list)
+    resume: bool = option(False, "continue the run")
+    cases: Sequence[int] | None = option(None, "cases to run")
+    kwargs: dict = option(help="constructor arguments", default_factory=dict)
+    split: str = option("val", "the split", choices=("val", "train"))
+    rate: float = option(0.5, "a rate in [0, 1]")
+
+    def __post_init__(self) -> None:
+        if not 0 <= self.rate <= 1:
+            raise ValueError(f"--rate must be in [0, 1], got {self.rate}")
+
+
+@dataclass
+class Draw:
+    """Draw a run."""
+
+    run: str = option("runs/x", "the run folder")
+    record_visibility: bool = option(True, "also draw what was seen")
+
+
+COMMANDS = {"fit": Fit, "draw": Draw}
+
+
+def test_options_and_positional_words_mix_in_any_order():
+    args = parse_args(Fit, ["--config", "c.yaml", "a=1", "--resume", "b=[1,2]", "--rate", "0.2"])
+    assert args == Fit(config="c.yaml", overrides=["a=1", "b=[1,2]"], resume=True, rate=0.2)  # no comma splitting
+
+
+def test_a_list_takes_several_values_each_comma_separated_and_a_dict_json():
+    args = parse_args(Fit, ["--config", "c", "--cases", "1,2", "3", "--kwargs", '{"gain": 0.5}'])
+    assert args.cases == [1, 2, 3] and args.kwargs == {"gain": 0.5}
+
+
+def test_a_switch_is_set_cleared_or_given_a_value():
+    assert parse_args(Draw, ["--no-record-visibility"]).record_visibility is False
+    assert parse_args(Draw, ["--record_visibility=false"]).record_visibility is False
+    assert parse_args(Draw, ["--record-visibility=yes"]).record_visibility is True
+    assert parse_args(Draw, []).record_visibility is True
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--cases", "1,x"], "argument --cases: expected comma-separated integers, got '1,x'"),
+    (["--kwargs", "[1]"], "--kwargs must be a JSON object"),
+    (["--resume=maybe"], "argument --resume: not a boolean: 'maybe'"),
+    (["--rate", "2"], "--rate must be in [0, 1], got 2.0"),
+    (["--split", "test"], "argument --split: invalid choice: 'test'"),
+])
+def test_a_bad_value_is_named_and_exits_2(argv, message, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        parse_args(Fit, ["--config", "c", *argv], prog="fit")
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert f"fit: error: {message}" in err, err
+
+
+def test_help_lists_every_option_with_its_default(capsys):
+    with pytest.raises(SystemExit):
+        parse_args(Fit, ["--help"], prog="fit")
+    text = " ".join(capsys.readouterr().out.split())
+    assert text.startswith("usage: fit [-h] --config CONFIG") and "Fit a model. A second paragraph." in text
+    for line in ("--config CONFIG the config file (required)", "--resume, --no-resume continue the run (default: False)",
+                 "--kwargs JSON constructor arguments (default: {})", "--split {val,train} the split (default: val)",
+                 "--rate RATE a rate in [0, 1] (default: 0.5)", "overrides key=value overrides (default: none)"):
+        assert line in text, line
+
+
+def test_subcommands_and_the_default_one(capsys):
+    assert parse_command(COMMANDS, ["draw", "--run", "r"], prog="tool") == ("draw", Draw(run="r"))
+    assert parse_command(COMMANDS, ["--config", "c", "k=v"], prog="tool", default="fit") == \
+        ("fit", Fit(config="c", overrides=["k=v"]))
+    assert parse_command(COMMANDS, [], prog="tool", default="draw") == ("draw", Draw())
+    with pytest.raises(SystemExit):
+        parse_command(COMMANDS, ["--help"], prog="tool", default="fit")
+    text = " ".join(capsys.readouterr().out.split())
+    assert "commands (default: fit): COMMAND fit Fit a model. draw Draw a run." in text
+    assert "`tool [options]` is `tool fit [options]`" in text
+    with pytest.raises(SystemExit):
+        parse_command(COMMANDS, ["draw", "--help"], prog="tool", default="fit")
+    assert "usage: tool draw [-h] [--run RUN]" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_info:
+        parse_command(COMMANDS, ["paint"], prog="tool")
+    assert exit_info.value.code == 2 and "invalid choice: 'paint'" in capsys.readouterr().err
