@@ -25,7 +25,9 @@ from reasonnet_agent import ReasonNet, get_config
 from reasonnet_agent.checkpoint import CheckpointError, check_sensors, load_model
 from reasonnet_agent.data import balance_lights_at_rest, clip_dataset, to_model
 from reasonnet_agent.losses import reasonnet_loss
-from reasonnet_agent.train import Run, load_train_config, main
+from reasonnet_agent.build import build_model
+from reasonnet_agent.train import build_trainer, main
+from reasonnet_agent.train_config import load_train_config
 
 REPO = Path(__file__).resolve().parents[1]
 SENSORS = {"front": {"width": 48, "height": 48}, **{n: {"width": 32, "height": 32} for n in ("left", "right", "rear", "focus")},
@@ -113,7 +115,7 @@ def test_burn_in_fills_the_memory_and_matches_streaming(root):
 
 
 def test_optimiser_groups_scale_lr_with_batch_and_keep_norms_and_biases_out_of_decay(root, tmp_path):
-    run = Run(load_train_config(str(config_file(tmp_path, root)), ["batch_size=2", "lr=0.004", "lr_image_backbone=0.002"]))
+    run = build_trainer(load_train_config(str(config_file(tmp_path, root)), ["batch_size=2", "lr=0.004", "lr_image_backbone=0.002"]))
     groups = {g["name"]: g for g in run.optimizer.param_groups}
     assert groups["rest"]["base_lr"] == pytest.approx(0.004 * 2 / 4) and groups["image_backbone"]["base_lr"] == pytest.approx(0.002 * 2 / 4)
     names = {id(p): n for n, p in run.model.named_parameters()}
@@ -121,8 +123,9 @@ def test_optimiser_groups_scale_lr_with_batch_and_keep_norms_and_biases_out_of_d
     decay = [names[id(p)] for g in run.optimizer.param_groups if g["weight_decay"] > 0 for p in g["params"]]
     assert any(n.endswith(".bias") for n in no_decay) and any("norm" in n or ".1.weight" in n for n in no_decay)
     assert all(not n.endswith(".bias") for n in decay) and "perception.sensor_embed" in no_decay
-    assert [run.lr_factor(s) for s in (0, run.warmup_steps - 1)] == pytest.approx([1 / run.warmup_steps, 1.0])
-    assert run.lr_factor(run.total_steps - 1) < 0.05
+    schedule = run.schedule
+    assert [schedule.lr_factor(s) for s in (0, schedule.warmup_steps - 1)] == pytest.approx([1 / schedule.warmup_steps, 1.0])
+    assert schedule.lr_factor(schedule.total_steps - 1) < 0.05
 
 
 def test_stage2_checkpoint_rebuilds_the_model_and_names_a_sensor_mismatch(root, stage1, tmp_path):
@@ -144,14 +147,14 @@ def test_stage2_checkpoint_rebuilds_the_model_and_names_a_sensor_mismatch(root, 
     # a stage-2 checkpoint continues with new modules: every trained weight kept, only the new ones fresh
     trained = model.state_dict()
     config = str(config_file(tmp_path, root, stage=2, init=str(tmp_path / "run" / "model.pt"), out=str(tmp_path / "more")))
-    grown = Run(load_train_config(config, ["model_overrides.motion_lag=2", "model_overrides.plan_reads_reasoning=true"])).model
+    grown, _ = build_model(load_train_config(config, ["model_overrides.motion_lag=2", "model_overrides.plan_reads_reasoning=true"]))
     new = {k for k in grown.state_dict() if k not in trained}
     assert new and all(k.startswith(("temporal.motion.", "plan_readout.")) for k in new)
     assert all(torch.equal(grown.state_dict()[k], v) for k, v in trained.items())
     no_memory = ["model_overrides.short_term_frames=0", "model_overrides.long_term_frames=0"]
     for overrides, message in ((no_memory, "dropped"), (["model_overrides.key_dim=4"], "change a trained module")):
         with pytest.raises(CheckpointError, match=message):
-            Run(load_train_config(config, overrides))
+            build_model(load_train_config(config, overrides))
 
 
 @pytest.mark.parametrize("override", ["lidar_detail_channels=3", "lidar_past_frames=2"])
@@ -210,10 +213,10 @@ def test_resume_after_sigkill_gives_the_same_losses(root, stage1, tmp_path):
 
 def _ddp_worker(rank: int, world: int, config: str, out: str, port: int) -> None:
     os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
-    from reasonnet_agent.train import Run, init_distributed
+    from reasonnet_agent.distributed import init_distributed
 
     dist = init_distributed()
-    run = Run(load_train_config(config, [f"out={out}"]), dist)
+    run = build_trainer(load_train_config(config, [f"out={out}"]), dist)
     run.fit()
     torch.save({n: p.detach().clone() for n, p in run.model.named_parameters() if p.requires_grad}, Path(out) / f"params{rank}.pt")
     torch.distributed.destroy_process_group()
