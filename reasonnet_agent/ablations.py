@@ -36,7 +36,8 @@ from dos_envs.benchmark.summary import Summary
 from dos_envs.common.cli import option, parse_args
 
 from .checkpoint import read_checkpoint
-from .train import TrainConfig, evaluate, load_train_config
+from .train_config import TrainConfig, load_train_config
+from .validation import evaluate
 
 
 @dataclass(frozen=True)
