@@ -25,6 +25,7 @@ import dataclasses
 import inspect
 import json
 import sys
+import textwrap
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -221,8 +222,9 @@ def parse_command(commands: Mapping[str, type], argv: Sequence[str] | None = Non
     `default`, a first word that names no subcommand (an option, or nothing at all) runs that one."""
     if default is not None and default not in commands:
         raise ValueError(f"default command {default!r} is not one of {list(commands)}")
-    epilog = None if default is None else (f"Without a command, {prog} runs `{default}`: `{prog} [options]` is "
-                                           f"`{prog} {default} [options]`. `{prog} COMMAND --help` lists its options.")
+    epilog = None if default is None else textwrap.fill(
+        f"Without a command, {prog} runs `{default}`: `{prog} [options]` is `{prog} {default} [options]`. "
+        f"`{prog} COMMAND --help` lists a command's options.", width=100)
     parser = argparse.ArgumentParser(prog=prog, description=description, epilog=epilog, formatter_class=_Formatter)
     chooser = parser.add_subparsers(dest="_command", metavar="COMMAND", required=True,
                                     title="commands" + ("" if default is None else f" (default: {default})"))
