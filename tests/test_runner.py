@@ -409,7 +409,7 @@ def test_refuses_an_out_dir_of_another_agent(events: Path, tmp_path: Path) -> No
     [
         (["--scenarios", "parked_cars,nowhere"], "unknown scenario 'nowhere'; valid: parked_cars, left_turn, all"),
         (["--cases", "3,25"], "case 25 is outside 0..24"),
-        (["--cases", "3,x"], "expected comma-separated integers 0..24"),
+        (["--cases", "3,x"], "argument --cases: expected comma-separated integers, got '3,x'"),
         (["--agent-kwargs", "{target_speed: 3}"], "--agent-kwargs is not valid JSON"),
         (["--agent-kwargs", "[1]"], "--agent-kwargs must be a JSON object"),
         (["--video", "left_turn:3"], "video item 'left_turn:3' is not among this run's scenarios and cases"),

@@ -1,6 +1,7 @@
 """`dos-bench`: evaluate an agent on the DOS cases and print the paper's table.
 
-The command-line arguments are the fields of one dataclass, `RunSpec`; notebooks call the same thing with
+The command-line arguments are the fields of one dataclass, `RunSpec` (parsed by `dos_envs.common.cli`, as
+every command is); notebooks call the same thing with
 `run_benchmark(RunSpec(agent="constant-speed", split="train"))`, which returns a `Summary`.
 
 Episodes run in `--workers` local processes (`--backend local`, the default) or as Ray tasks
@@ -10,7 +11,6 @@ cluster node. Both write the same records, so either can resume the other's run.
 """
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import re
@@ -28,7 +28,7 @@ from dos_envs.benchmark.agents import AGENTS, AgentError, AgentRecipe, resolve_a
 from dos_envs.benchmark.pool import run_episodes
 from dos_envs.benchmark.records import AgentIdentity, Episode, RecordStore, RunError
 from dos_envs.benchmark.summary import Summary, table_row
-from dos_envs.common.cli import json_object, option
+from dos_envs.common.cli import option, parse_args
 from dos_envs.common.parallel import BACKENDS
 from dos_envs.common.process import run_command
 
@@ -47,6 +47,10 @@ VARIANT_SEED = 5000
 # one of them alone, e.g. `hazard` for the paper's cases without their twins.
 MEMBERS = {"both": (False, True), "hazard": (False,), "twin": (True,)}
 DEFAULT_EPISODE_TIMEOUT_S = 900.0  # an expert episode takes seconds; a slow learned agent with sensors, minutes
+
+
+DESCRIPTION = """Evaluate an agent on the DOS occlusion benchmark and print the paper's table
+(DS, RC, IS, CR, Red, Blocked, SR: mean ± std over repeats). Reruns on the same --out resume."""
 
 
 def folder_name(agent: str) -> str:
@@ -71,11 +75,13 @@ class RunSpec:
         f"all (the four); or {dos_envs.TOWN} (DOS-Town's {NUM_ROUTES} routes, whatever the split)"
     )
     split: str = option("eval", f"case split: train (0-4), eval (5-24) or all (0-24); or {VARIANTS}: --variants "
-                        "procedural variants per scenario, to choose settings on without the eval cases")
+                        "procedural variants per scenario, to choose settings on without the eval cases",
+                        choices=(*SPLITS, VARIANTS))
     variants: int = option(20, f"with --split {VARIANTS}: variants per scenario; variant i is the scene of seed "
                            f"{VARIANT_SEED} + --seed + i")
     members: str = option("both", "which members of each case's counterfactual pair run: both (a case counts as a "
-                          "success only when it and its hazard-free twin do), hazard (the paper's cases alone) or twin")
+                          "success only when it and its hazard-free twin do), hazard (the paper's cases alone) or twin",
+                          choices=tuple(MEMBERS))
     cases: Sequence[int] | None = option(
         None, f"comma-separated cases 0..{dos_envs.NUM_CASES - 1} (overrides --split)"
     )
@@ -85,17 +91,18 @@ class RunSpec:
         help="parallel worker processes (backend ray: the CPUs of a new local Ray instance)",
         default_factory=default_workers,
     )
-    backend: str = option("local", "where episodes run: local (worker processes) or ray (one Ray task each)")
+    backend: str = option("local", "where episodes run: local (worker processes) or ray (one Ray task each)",
+                          choices=BACKENDS)
     ray_address: str | None = option(
-        None, "backend ray: the cluster to connect to from one of its nodes, e.g. auto or <head-ip>:6379 (default: "
-        "$RAY_ADDRESS, else a new local instance); --out must then be on a filesystem all its nodes share"
+        None, "backend ray: the cluster to connect to from one of its nodes, e.g. auto or <head-ip>:6379; none: "
+        "$RAY_ADDRESS, else a new local instance; --out must then be on a filesystem all its nodes share"
     )
     episode_timeout: float = option(
         DEFAULT_EPISODE_TIMEOUT_S,
         "wall-clock limit of one episode in seconds (agent and env together); an episode past it is recorded "
-        "as an error naming the limit, and the run goes on",
+        "as an error naming the limit, and the run goes on", metavar="SECONDS",
     )
-    out: str | Path | None = option(None, "output folder; reruns on it resume (default: results/<agent>)")
+    out: str | Path | None = option(None, "output folder, results/<agent> when none; reruns on it resume")
     video: Sequence[str] = option((), "save GIFs of these episodes: scenario:case,... or all")
 
     def __post_init__(self) -> None:
@@ -273,63 +280,15 @@ def _summarise(spec: RunSpec, privileged: bool, store: RecordStore, episodes: li
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="dos-bench",
-        description="Evaluate an agent on the DOS occlusion benchmark and print the paper's table "
-        "(DS, RC, IS, CR, Red, Blocked, SR: mean ± std over repeats). Reruns on the same --out resume.",
-    )
-    fields = RunSpec.__dataclass_fields__
-
-    def add(name: str, default: Any, **kwargs: Any) -> None:
-        # String defaults go through `type` like typed-in values do, and show in --help as typed.
-        help = fields[name].metadata["help"] + (" (default: %(default)s)" if default not in (None, "") else "")
-        parser.add_argument("--" + name.replace("_", "-"), dest=name, default=default, help=help, **kwargs)
-
-    add("agent", fields["agent"].default)
-    add("agent_kwargs", "{}", metavar="JSON")
-    add("scenarios", ALL, type=_items)
-    add("split", fields["split"].default, choices=[*SPLITS, VARIANTS])
-    add("members", fields["members"].default, choices=list(MEMBERS))
-    add("variants", fields["variants"].default, type=int)
-    add("cases", None, type=_case_list)
-    add("repeats", fields["repeats"].default, type=int)
-    add("seed", fields["seed"].default, type=int)
-    add("workers", default_workers(), type=int)
-    add("backend", fields["backend"].default, choices=list(BACKENDS))
-    add("ray_address", None)
-    add("episode_timeout", fields["episode_timeout"].default, type=float, metavar="SECONDS")
-    add("out", None)
-    add("video", "", type=_items)
-    return parser
-
-
 def _items(value: str | Sequence[str]) -> list[str]:
-    """A list as given: a comma-separated string (the command line), or a sequence of strings."""
+    """A list as given: a comma-separated string (as a Python caller may write it), or a sequence of strings."""
     items = value.split(",") if isinstance(value, str) else value
     return [item.strip() for item in items if item.strip()]
 
 
-def _case_list(text: str) -> list[int]:
-    try:
-        return [int(item) for item in _items(text)]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated integers 0..{dos_envs.NUM_CASES - 1}, got {text!r}")
-
-
-def parse_args(argv: Sequence[str] | None = None) -> RunSpec:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    try:
-        args.agent_kwargs = json_object(args.agent_kwargs, "--agent-kwargs")
-        return RunSpec(**vars(args))
-    except ValueError as err:
-        parser.error(str(err))
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """The `dos-bench` command; returns the exit status (1 when any episode errored)."""
-    spec = parse_args(argv)
+    spec = parse_args(RunSpec, argv, prog="dos-bench", description=DESCRIPTION)
     summary, status = run_command("dos-bench", spec.out, (AgentError, RunError), lambda: run_benchmark(spec))
     if summary is None:
         return status
