@@ -7,6 +7,9 @@ training dataset (design §6).
     dos-collect stats --out data/                                             # dataset statistics
     dos-collect --expert experts.baselines:TrackingSocialAgent ...            # another demonstrator
 
+Collecting is the command `run`, the default: `dos-collect [run] [options]`; `dos-collect stats` reads the
+index only.
+
 The demonstrator is any `module:Class` Agent; it is handed what its `privileged` declaration entitles it to,
 while the labels are always the ground truth. ReasonNet's CPU recipe uses `tracking+social`, whose every
 decision follows from what the sensors saw (README "Training ReasonNet").
@@ -36,7 +39,7 @@ import math
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,10 +50,11 @@ from dos_envs import EVAL_CASES, SCENARIOS, TOWN, TRAIN_CASES, env_id, scenario_
 from dos_envs.common.parallel import BACKENDS, imap_unordered
 from dos_envs.common.process import FolderError, exclusive_folder, run_command
 from dos_envs.rollout import Step, rollout
-from dos_envs.common.cli import json_object, parse_args
-from experts.dataset.index import SHARD_DIR, append_entry, reconcile, summarize
+from dos_envs.common.cli import json_object, option, parse_command
+from experts.dataset.index import SHARD_DIR, append_entry, read_index, reconcile, summarize
 from experts.dataset.recorder import EpisodeRecorder
 from experts.dataset.shard import SHARD_SUFFIX, remove_stale_tmp, write_shard
+from experts.dataset.stats import StatsArgs, dataset_stats, format_stats
 
 FORMAT_VERSION = 2  # 2: BEV heading as sin/cos (8 channels), occupancy_hidden
 SETTINGS_NAME = "dataset.json"
@@ -61,32 +65,30 @@ SOURCES = ("procedural", "case")
 class Args:
     """Collect a demonstrator's driving (with recovery noise) into per-episode shards."""
 
-    out: str = field(default="data", metadata={"help": "dataset root (shards/, index.jsonl, dataset.json)"})
-    scenarios: str = field(default="all", metadata={
-        "help": f"'all' or a comma list of {', '.join(SCENARIOS)} (or env IDs: ParkedCars, dos/ParkedCars-v0), "
-                f"or {TOWN} (procedural DOS-Town routes)"})
-    episodes: int = field(default=10, metadata={"help": "procedural episodes per scenario (0 or more)"})
-    cases: str = field(default="", metadata={"help": "'train' (cases 0-4) or a comma list of train cases"})
-    case_repeats: int = field(default=1, metadata={"help": "episodes per train case (each with its own noise)"})
-    twins: bool = field(default=False, metadata={
-        "help": "also collect each episode's counterfactual twin: the same scene, seed and noise without the "
-                "hazard, so that frames alike before the occlusion carry different actions after it"})
-    seed: int = field(default=0, metadata={"help": "base seed all episode seeds derive from"})
-    workers: int = field(default=1, metadata={"help": "parallel episode workers"})
-    backend: str = field(default="local", metadata={"help": f"one of {BACKENDS}"})
-    ray_address: str | None = field(default=None, metadata={"help": "Ray cluster address (default: local)"})
-    noise_rate: float = field(default=0.01, metadata={"help": "probability per step that a noise burst starts, in [0, 1]"})
-    noise_duration: float = field(default=1.5, metadata={"help": "longest noise burst (s)"})
-    noise_steer: float = field(default=0.4, metadata={"help": "std of a burst's peak steering offset"})
-    noise_accel: float = field(default=0.4, metadata={"help": "std of a burst's peak acceleration offset"})
-    record_visibility: bool = field(default=True, metadata={
-        "help": "store each actor's visible-to-ego flag (info['privileged']['visible'], one ray cast per frame)"})
-    max_steps: int = field(default=1000, metadata={"help": "safety cap on steps per episode"})
-    env_config: str = field(default="{}", metadata={"help": "JSON merged into every environment config"})
-    env_factory: str = field(default="experts.dataset.collect:make_dos_env",
-                             metadata={"help": "module:function(scenario, config) -> env"})
-    expert: str = field(default="experts.expert:PrivilegedExpert", metadata={
-        "help": "module:Class of the demonstrator (an Agent; the privileged expert by default)"})
+    out: str = option("data", "dataset root (shards/, index.jsonl, dataset.json)")
+    scenarios: str = option("all", f"'all' or a comma list of {', '.join(SCENARIOS)} (or env IDs: ParkedCars, "
+                                   f"dos/ParkedCars-v0), or {TOWN} (procedural DOS-Town routes)")
+    episodes: int = option(10, "procedural episodes per scenario (0 or more)")
+    cases: str = option("", "'train' (cases 0-4) or a comma list of train cases")
+    case_repeats: int = option(1, "episodes per train case (each with its own noise)")
+    twins: bool = option(False, "also collect each episode's counterfactual twin: the same scene, seed and noise "
+                                "without the hazard, so that frames alike before the occlusion carry different actions "
+                                "after it")
+    seed: int = option(0, "base seed all episode seeds derive from")
+    workers: int = option(1, "parallel episode workers")
+    backend: str = option("local", f"one of {BACKENDS}")
+    ray_address: str | None = option(None, "Ray cluster address (none: a new local instance)")
+    noise_rate: float = option(0.01, "probability per step that a noise burst starts, in [0, 1]")
+    noise_duration: float = option(1.5, "longest noise burst (s)")
+    noise_steer: float = option(0.4, "std of a burst's peak steering offset")
+    noise_accel: float = option(0.4, "std of a burst's peak acceleration offset")
+    record_visibility: bool = option(True, "store each actor's visible-to-ego flag (info['privileged']['visible'], "
+                                           "one ray cast per frame)")
+    max_steps: int = option(1000, "safety cap on steps per episode")
+    env_config: str = option("{}", "JSON merged into every environment config")
+    env_factory: str = option("experts.dataset.collect:make_dos_env", "module:function(scenario, config) -> env")
+    expert: str = option("experts.expert:PrivilegedExpert",
+                         "module:Class of the demonstrator (an Agent; the privileged expert by default)")
 
 
 # The settings that change what an episode contains; a dataset root holds one setting (dataset.json).
@@ -318,12 +320,11 @@ def _collect(args: Args, root: Path, specs: list[EpisodeSpec]) -> dict[str, dict
 
 def main(argv: Sequence[str] | None = None) -> int:
     """The `dos-collect` command; returns the exit status (2: refused, 130: interrupted, rerun to resume)."""
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv[:1] == ["stats"]:
-        from experts.dataset.stats import main as stats_main
-
-        return stats_main(argv[1:])
-    args = parse_args(Args, argv)
+    command, args = parse_command({"run": Args, "stats": StatsArgs}, argv, prog="dos-collect",
+                                  description=__doc__.split("\n\n")[1], default="run")
+    if command == "stats":
+        print(format_stats(dataset_stats(read_index(args.out))))
+        return 0
     return run_command("dos-collect", args.out, (ArgumentError, FolderError), lambda: collect(args))[1]
 
 

@@ -1,25 +1,24 @@
-"""dos-collect stats --out data/: frames per scenario and source, command and light-state balance, noise and
+"""`dos-collect stats --out data/`: frames per scenario and source, command and light-state balance, noise and
 clean-label fractions, bytes per frame. Reads the index only (no shard is opened)."""
 from __future__ import annotations
 
 from collections import Counter
-from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 from dos_envs.common.scene import LightState
 from dos_envs.contract import COMMANDS as COMMAND_NAMES
-from dos_envs.common.cli import parse_args
-from experts.dataset.index import read_index
+from dos_envs.common.cli import option
 
 COMMANDS = dict(enumerate(COMMAND_NAMES))
 
 
 @dataclass
 class StatsArgs:
-    """Print the statistics of a collected dataset."""
+    """Print the statistics of a collected dataset (its index only)."""
 
-    out: str = field(default="data", metadata={"help": "dataset root"})
+    out: str = option("data", "dataset root")
 
 
 def dataset_stats(entries: Iterable[Mapping[str, Any]]) -> dict[str, Any]:
@@ -61,12 +60,3 @@ def format_stats(stats: Mapping[str, Any]) -> str:
     lines.append(f"noise frames {100 * stats['noise_frames'] / total:.1f}%, "
                  f"clean waypoint labels {100 * stats['clean_frames'] / total:.1f}%")
     return "\n".join(lines)
-
-
-def main(argv: Sequence[str] | None = None) -> None:
-    args = parse_args(StatsArgs, argv)
-    print(format_stats(dataset_stats(read_index(args.out))))
-
-
-if __name__ == "__main__":
-    main()
