@@ -26,14 +26,14 @@ import json
 import os
 import shutil
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from dos_envs.common.cli import json_object, parse_args
+from dos_envs.common.cli import json_object, option, parse_args
 
 ALGORITHMS = ("PPO", "A2C", "SAC", "TD3")
 
@@ -42,26 +42,26 @@ ALGORITHMS = ("PPO", "A2C", "SAC", "TD3")
 class Args:
     """Train a stable-baselines3 agent on DOS's procedural variants and benchmark it on the eval split."""
 
-    scenarios: str = field(default="all", metadata={"help": "comma-separated scenarios or env IDs, or all"})
-    observation: str = field(default="kinematics", metadata={"help": "observation type: kinematics, bev or sensors"})
-    reward: str = field(default="{}", metadata={"help": "JSON object of reward weights over the defaults (dos_envs.rewards)"})
-    env_config: str = field(default="{}", metadata={"help": "JSON object of further env config overrides"})
-    algorithm: str = field(default="PPO", metadata={"help": f"one of {', '.join(ALGORITHMS)}"})
-    timesteps: int = field(default=600_000, metadata={"help": "environment steps to train for in all"})
-    envs: int = field(default=2, metadata={"help": "parallel envs (worker processes with --vec subproc)"})
-    vec: str = field(default="subproc", metadata={"help": "subproc (one process per env) or dummy (in process)"})
-    seed: int = field(default=0, metadata={"help": "seed of the model and of the procedural variants"})
-    learning_rate: float = field(default=3e-4, metadata={"help": "optimizer step size"})
-    n_steps: int = field(default=1024, metadata={"help": "PPO/A2C: steps per env between updates"})
-    batch_size: int = field(default=256, metadata={"help": "PPO/SAC/TD3 minibatch size"})
-    net: str = field(default="256,256", metadata={"help": "hidden layer sizes of the policy and value MLPs"})
-    threads: int = field(default=1, metadata={"help": "torch threads of the learner process"})
-    checkpoint_every: int = field(default=50_000, metadata={"help": "steps between checkpoints"})
-    out: str = field(default="runs/ppo_kinematics", metadata={"help": "output folder; a rerun resumes in it"})
-    select: str = field(default="train", metadata={"help": "the model kept: train (the checkpoint with the best DS on the "
-                                                      "train cases 0-4) or last"})
-    eval_workers: int = field(default=2, metadata={"help": "dos-bench workers for the selection and the final evaluation "
-                                                           "(0: skip both, keep the last model)"})
+    scenarios: str = option("all", "comma-separated scenarios or env IDs, or all")
+    observation: str = option("kinematics", "observation type: kinematics, bev or sensors")
+    reward: str = option("{}", "JSON object of reward weights over the defaults (dos_envs.rewards)")
+    env_config: str = option("{}", "JSON object of further env config overrides")
+    algorithm: str = option("PPO", f"one of {', '.join(ALGORITHMS)}")
+    timesteps: int = option(600_000, "environment steps to train for in all")
+    envs: int = option(2, "parallel envs (worker processes with --vec subproc)")
+    vec: str = option("subproc", "subproc (one process per env) or dummy (in process)")
+    seed: int = option(0, "seed of the model and of the procedural variants")
+    learning_rate: float = option(3e-4, "optimizer step size")
+    n_steps: int = option(1024, "PPO/A2C: steps per env between updates")
+    batch_size: int = option(256, "PPO/SAC/TD3 minibatch size")
+    net: str = option("256,256", "hidden layer sizes of the policy and value MLPs")
+    threads: int = option(1, "torch threads of the learner process")
+    checkpoint_every: int = option(50_000, "steps between checkpoints")
+    out: str = option("runs/ppo_kinematics", "output folder; a rerun resumes in it")
+    select: str = option("train", "the model kept: train (the checkpoint with the best DS on the train cases 0-4) "
+                                  "or last")
+    eval_workers: int = option(2, "dos-bench workers for the selection and the final evaluation (0: skip both, "
+                                  "keep the last model)")
 
 
 def observe_config(args: Args) -> dict[str, Any]:
@@ -314,7 +314,7 @@ def evaluate(model: Path, scenarios: list[str], workers: int, out: Path) -> None
 
 
 def main(argv=None) -> int:
-    args = parse_args(Args, argv)
+    args = parse_args(Args, argv, prog="dos-rl")
     try:
         model = train(args)
     except ValueError as err:

@@ -28,7 +28,7 @@ import dos_envs
 from dos_envs.agent import Agent
 from dos_envs.analysis.occlusion import hazard_in_path
 from dos_envs.benchmark.agents import AgentError, resolve_agent
-from dos_envs.common.cli import json_object, option, parse_args
+from dos_envs.common.cli import option, parse_args
 from dos_envs.common.render import render_top_down
 from dos_envs.labels import build_labels
 from dos_envs.rollout import Step, rollout
@@ -44,8 +44,8 @@ class Args:
                         "at the step the original's hazard was last hidden")
     step: str = option("auto", 'a 10 Hz step index, or "auto" (the hazard\'s last hidden frame before it enters the path)')
     agent: str = option("visible", "the driver of the episode (a registered agent name)")
-    agent_kwargs: str = option("{}", "JSON object of agent constructor arguments")
-    out: str = option("", "output file (default: dashboard_<scenario>_<case>.png / .gif)")
+    agent_kwargs: dict = option(help="JSON object of agent constructor arguments", default_factory=dict)
+    out: str = option("", "output file; '' writes dashboard_<scenario>_<case>[_twin].png (.gif with --video)")
     video: bool = option(False, "a GIF of the episode instead of one PNG")
     video_every: int = option(3, "GIF: one frame every N steps")
     steps: str = option("", "GIF: the steps A:B only (default: the whole episode)")
@@ -117,10 +117,10 @@ def fail(err: Exception) -> NoReturn:
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = parse_args(Args, argv, description=__doc__.split("\n\n")[0])
+    args = parse_args(Args, argv, prog="dos-dashboard", description="\n\n".join(__doc__.split("\n\n")[:2]))
     try:
         args.scenario = dos_envs.scenario_name(args.scenario)
-        recipe = resolve_agent(args.agent, json_object(args.agent_kwargs, "--agent-kwargs"))
+        recipe = resolve_agent(args.agent, args.agent_kwargs)
     except (ValueError, AgentError) as err:
         fail(err)
     agent = recipe.build()
