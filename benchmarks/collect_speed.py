@@ -11,13 +11,13 @@ from __future__ import annotations
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from dos_envs import labels  # noqa: E402
-from dos_envs.common.cli import parse_args  # noqa: E402
+from dos_envs.common.cli import option, parse_args  # noqa: E402
 from experts.dataset.collect import Args as CollectArgs, collect  # noqa: E402
 from experts.dataset.shard import Shard  # noqa: E402
 
@@ -26,17 +26,17 @@ from experts.dataset.shard import Shard  # noqa: E402
 class Args:
     """Measure collection throughput and dataset size, and extrapolate to the paper's scale."""
 
-    scenarios: str = field(default="all", metadata={"help": "scenarios to collect"})
-    episodes: int = field(default=2, metadata={"help": "procedural episodes per scenario"})
-    workers: int = field(default=1, metadata={"help": "collector workers"})
-    expert: str = field(default=CollectArgs.expert, metadata={"help": "module:class of the expert"})
-    env_factory: str = field(default=CollectArgs.env_factory, metadata={"help": "module:function -> env"})
-    target_frames: int = field(default=2_000_000, metadata={"help": "frames to extrapolate to"})
-    cores: int = field(default=16, metadata={"help": "cores to extrapolate to (one worker each)"})
+    scenarios: str = option("all", "scenarios to collect")
+    episodes: int = option(2, "procedural episodes per scenario")
+    workers: int = option(1, "collector workers")
+    expert: str = option(CollectArgs.expert, "module:class of the expert")
+    env_factory: str = option(CollectArgs.env_factory, "module:function -> env")
+    target_frames: int = option(2_000_000, "frames to extrapolate to")
+    cores: int = option(16, "cores to extrapolate to (one worker each)")
 
 
 def main() -> None:
-    args = parse_args(Args)
+    args = parse_args(Args, description=__doc__)
     with tempfile.TemporaryDirectory() as root:
         start = time.perf_counter()
         index = collect(CollectArgs(out=root, scenarios=args.scenarios, episodes=args.episodes,

@@ -1,6 +1,7 @@
 """DOS environment speed: simulated seconds per wall-clock (and CPU) second on one core.
 
-Run: `python benchmarks/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor-cases 5 6] [--sections 1 2 3 4]`.
+Run: `python benchmarks/env_speed.py [--cases 5 6 7 8 9] [--repeats 1] [--sensor-cases 5,6] [--sections 1 2 3 4]`
+(a list takes spaces or commas).
 
 1. Sensors off, each scenario driven by the PrivilegedExpert (it needs no sensors), next to stock highway-env
    `intersection-v1` with random actions (sim time = steps / policy_frequency). "env" rates count only the time
@@ -29,11 +30,10 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUME
              "VECLIB_MAXIMUM_THREADS", "BLIS_NUM_THREADS"):
     os.environ[_var] = "1"  # before numpy is imported
 
-import argparse  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
-from dataclasses import dataclass, field, fields  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -43,6 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 import gymnasium as gym  # noqa: E402
 
 import dos_envs  # noqa: E402
+from dos_envs.common.cli import option, parse_args  # noqa: E402
 from dos_envs.contract import EGO_LENGTH, MAX_STEERING  # noqa: E402
 from dos_envs.sensors import SENSOR_NAMES, SensorSuite  # noqa: E402
 from experts.expert import PrivilegedExpert  # noqa: E402
@@ -56,17 +57,19 @@ TARGET_TOWN_SLOWDOWN = 2.0  # a DOS-Town step (1.5 km route, its traffic) agains
 
 @dataclass
 class Options:
-    cases: list[int] = field(default_factory=lambda: [5, 6, 7, 8, 9])  # fixed cases, sensors off
-    sensor_cases: list[int] = field(default_factory=lambda: [5, 6])  # fixed cases, sensors on
-    repeats: int = 1  # passes over the cases
-    intersection_steps: int = 150  # random-action steps of intersection-v1 (1 sim-s each at its 1 Hz policy)
-    replay_scenes: int = 30  # recorded scenes per scenario for the per-sensor breakdown
-    scenarios: list[str] = field(default_factory=lambda: list(dos_envs.SCENARIOS))
-    sections: list[int] = field(default_factory=lambda: [1, 2, 3, 4])  # which of the sections below to run
-    town_routes: list[int] = field(default_factory=lambda: [5])  # DOS-Town routes (5: 1.51 km), section 4
-    town_sensor_steps: int = 300  # policy steps of a town route with every sensor on, section 4
-    vec_workers: int = 2  # worker processes of the vectorised rate (section 3)
-    vec_steps: int = 1500  # vector steps per observation type (each steps every worker's env)
+    """Time the DOS environments (the sections of this script's docstring)."""
+
+    cases: list[int] = option(help="fixed cases, sensors off", default_factory=lambda: [5, 6, 7, 8, 9])
+    sensor_cases: list[int] = option(help="fixed cases, sensors on", default_factory=lambda: [5, 6])
+    repeats: int = option(1, "passes over the cases")
+    intersection_steps: int = option(150, "random-action steps of intersection-v1 (1 sim-s each at its 1 Hz policy)")
+    replay_scenes: int = option(30, "recorded scenes per scenario for the per-sensor breakdown")
+    scenarios: list[str] = option(help="scenarios", default_factory=lambda: list(dos_envs.SCENARIOS))
+    sections: list[int] = option(help="which of the sections run", default_factory=lambda: [1, 2, 3, 4])
+    town_routes: list[int] = option(help="DOS-Town routes (5: 1.51 km), section 4", default_factory=lambda: [5])
+    town_sensor_steps: int = option(300, "policy steps of a town route with every sensor on, section 4")
+    vec_workers: int = option(2, "worker processes of the vectorised rate (section 3)")
+    vec_steps: int = option(1500, "vector steps per observation type (each steps every worker's env)")
 
 
 @dataclass
@@ -219,21 +222,8 @@ def verdict(value: float, target: float) -> str:
     return "ok" if value >= target else "BELOW"
 
 
-def parse_args(argv=None) -> Options:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    defaults = Options()
-    for f in fields(Options):
-        value = getattr(defaults, f.name)
-        flag = "--" + f.name.replace("_", "-")
-        if isinstance(value, list):
-            parser.add_argument(flag, nargs="+", type=type(value[0]), default=value)
-        else:
-            parser.add_argument(flag, type=type(value), default=value)
-    return Options(**vars(parser.parse_args(argv)))
-
-
 def main(argv=None) -> None:
-    opt = parse_args(argv)
+    opt = parse_args(Options, argv, description=__doc__)
     ids = {name: dos_envs.SCENARIOS[name][0] for name in opt.scenarios}
     print(f"DOS env speed, one core (OMP_NUM_THREADS=1); load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs")
     print(f"options: {opt}")

@@ -8,7 +8,7 @@ Episode i is a pure function of i (and --seed): its scenario, policy and source 
 prefix of the run covers every scenario x policy pair, with fixed cases (all 25) and procedural seeds.
 Every finished episode appends one JSON line to --out, so the run is resumable and can be chunked: rerunning
 the same command (or a larger --episodes) skips the indices already in the file, and --start/--episodes
-select a chunk; several chunk files can be reported together (--report a.jsonl b.jsonl).
+select a chunk; several chunk files can be reported together (--report --out a.jsonl b.jsonl).
 
 Checked per step: the observation is in `observation_space` and finite, `info["time"]` and route completion
 are finite and in range. Per episode: the final metrics are finite, 0 <= RC <= 100, 0 <= IS <= 1,
@@ -18,19 +18,20 @@ Failures are counted by check; the first few are printed with the episode that r
 """
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import sys
 import time
 import traceback
 from collections import Counter
+from dataclasses import dataclass
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 import dos_envs
+from dos_envs.common.cli import option, parse_args
 from dos_envs.common.metrics import Event, score_episode
 
 POLICIES = ("uniform", "bang-bang", "full-lock", "reversing", "huge")
@@ -179,16 +180,21 @@ def report(results: dict[int, dict]) -> str:
     return "\n".join(lines)
 
 
+@dataclass
+class Args:
+    """Fuzz the DOS envs with hostile action policies (one chunk of episodes)."""
+
+    episodes: int = option(200, "episodes of this chunk")
+    start: int = option(0, "index of the chunk's first episode")
+    seed: int = option(0, "seed the episode plans derive from")
+    sensors: bool = option(False, "full sensor rig (off: sensors disabled)")
+    out: list[Path] = option(help="JSONL results (the first is appended to; all are read to skip done episodes)",
+                             default_factory=lambda: [Path("fuzz.jsonl")])
+    report: bool = option(False, "only print the counts of --out")
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=200, help="episodes of this chunk")
-    parser.add_argument("--start", type=int, default=0, help="index of the chunk's first episode")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--sensors", action="store_true", help="full sensor rig (default: sensors off)")
-    parser.add_argument("--out", type=Path, nargs="+", default=[Path("fuzz.jsonl")],
-                        help="JSONL results (the first is appended to; all are read to skip done episodes)")
-    parser.add_argument("--report", action="store_true", help="only print the counts of --out")
-    args = parser.parse_args(argv)
+    args = parse_args(Args, argv, description=__doc__)
     results = read_results(args.out)
     if args.report:
         print(report(results))

@@ -9,12 +9,13 @@ Inputs are synthetic tensors with the env's default observation shapes (front 22
 
 from __future__ import annotations
 
-import argparse
 import statistics
 import time
+from dataclasses import dataclass
 
 import torch
 
+from dos_envs.common.cli import option, parse_args
 from reasonnet_agent import ReasonNet, get_config
 from reasonnet_agent.synthetic import synthetic_observation
 
@@ -57,12 +58,18 @@ def agent_ms(frames: int, threads: int) -> float:
     return 1000 * statistics.median(times[40:])
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--configs", nargs="+", default=["tiny", "cpu", "small"])
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--frames", type=int, default=30)
-    args = parser.parse_args()
+@dataclass
+class Args:
+    """Parameter counts and streaming inference speed of ReasonNet configs."""
+
+    configs: list[str] = option(help="model configs to time (configs/model/<name>.yaml)",
+                                default_factory=lambda: ["tiny", "cpu", "small"])
+    threads: int = option(2, "torch threads")
+    frames: int = option(30, "timed frames per config (after the memory bank is full)")
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(Args, argv, description=__doc__)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads")

@@ -11,47 +11,48 @@ an agent's perception view; the images themselves are not rendered.
 """
 from __future__ import annotations
 
-import argparse
 import json
+from dataclasses import dataclass
 
 import gymnasium as gym
 
 import dos_envs
 from dos_envs.analysis.occlusion import measure
 from dos_envs.benchmark.agents import resolve_agent
+from dos_envs.common.cli import option, parse_args
 
 
-def sensor_rig(args: argparse.Namespace) -> dict:
+@dataclass
+class Args:
+    """Whether each DOS hazard is hidden from a sensor rig before it enters the ego's path."""
+
+    agent: str = option("visible", "agent driving the episodes (a registered name); visible reacts only to what it "
+                                   "sees, so the geometry is that of an agent with no reason to react yet")
+    cases: str = option("0-24", "case range a-b")
+    verbose: bool = option(False, "one line per case")
+    sensors: dict | None = option(None, "JSON object of sensor config overrides (dos_envs.sensors.config) of the rig "
+                                        "that decides what is seen; none: the default rig")
+    checkpoint: str | None = option(None, "a ReasonNet checkpoint: report on the sensor rig it drives with")
+
+    def __post_init__(self) -> None:
+        if self.checkpoint and self.sensors is not None:
+            raise ValueError("give --checkpoint or --sensors, not both")
+
+
+def sensor_rig(args: Args) -> dict:
     """The sensor config overrides of the rig to report on: a checkpoint's, --sensors, or {} (the default)."""
-    if args.checkpoint and args.sensors:
-        raise SystemExit("give --checkpoint or --sensors, not both")
     if args.checkpoint:
         from reasonnet_agent.checkpoint import read_checkpoint
 
         return read_checkpoint(args.checkpoint)["sensors"]
-    try:
-        rig = json.loads(args.sensors or "{}")
-    except json.JSONDecodeError as err:
-        raise SystemExit(f"--sensors is not JSON: {err}") from None
-    if not isinstance(rig, dict):
-        raise SystemExit(f"--sensors must be a JSON object of sensor config overrides, got {rig!r}")
-    return rig
+    return args.sensors or {}
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--agent", default="visible",
-                        help="agent driving the episodes (a registered name). Default: visible, which reacts only "
-                             "to what it sees, so the geometry is that of an agent with no reason to react yet")
-    parser.add_argument("--cases", default="0-24", help="case range a-b (default: 0-24)")
-    parser.add_argument("--verbose", action="store_true", help="one line per case")
-    parser.add_argument("--sensors", help="JSON object of sensor config overrides (dos_envs.sensors.config) of the "
-                        "rig that decides what is seen; default: the default rig")
-    parser.add_argument("--checkpoint", help="a ReasonNet checkpoint: report on the sensor rig it drives with")
-    args = parser.parse_args()
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(Args, argv, description=__doc__)
     lo, hi = (int(x) for x in args.cases.split("-"))
     rig = sensor_rig(args)
-    source = f"the rig of {args.checkpoint}" if args.checkpoint else f"--sensors {args.sensors}" if args.sensors else "default"
+    source = f"the rig of {args.checkpoint}" if args.checkpoint else f"--sensors {json.dumps(args.sensors)}" if args.sensors else "default"
     print(f"rig: {source}")
     print(f"{'scenario':<18} {'hidden>=1s of 3s':>17} {'seen earlier':>13} {'entered path':>13}")
     for name, (env_id, number, _) in dos_envs.SCENARIOS.items():

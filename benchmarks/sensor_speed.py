@@ -7,16 +7,17 @@ the visibility-only query. The ego drives through the intersection so the scene 
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
+from dos_envs.common.cli import option, parse_args  # noqa: E402
 from dos_envs.common.scene import Actors, ActorKind, Ground, LightState, RoadMap, Scene
 from dos_envs.sensors import CAMERA_NAMES, SENSOR_NAMES, SensorSuite
 
@@ -75,12 +76,17 @@ def time_ms(fn, scenes: list[Scene], repeats: int) -> str:
     return f"{np.median(wall) * 1e3:8.2f}{np.median(cpu) * 1e3:8.2f}"
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--actors", type=int, default=30)
-    parser.add_argument("--repeats", type=int, default=50)
-    parser.add_argument("--real", action="store_true", help="also time scenes recorded from three environments")
-    args = parser.parse_args()
+@dataclass
+class Args:
+    """Milliseconds per observation of each sensor, the full rig and the visibility query."""
+
+    actors: int = option(30, "actors in the synthetic intersection")
+    repeats: int = option(50, "timed observations per sensor (the median is printed)")
+    real: bool = option(False, "also time scenes recorded from three environments")
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(Args, argv, description=__doc__)
 
     rng = np.random.default_rng(0)
     roadmap, actors = urban_roadmap(), urban_actors(args.actors, rng)

@@ -11,10 +11,10 @@ step) or from cached perception features (`cache_features: true`). Frames/s coun
 """
 from __future__ import annotations
 
-import argparse
 import statistics
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -22,6 +22,7 @@ import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
+from dos_envs.common.cli import option, parse_args  # noqa: E402
 from dos_envs.sensors.config import resolve_config  # noqa: E402
 from reasonnet_agent import ReasonNet, get_config, reasonnet_loss  # noqa: E402
 from reasonnet_agent.synthetic import synthetic_labels, synthetic_observation  # noqa: E402
@@ -86,17 +87,23 @@ def loader_fps(dataset, batch: int, workers: int, seconds: float, frames_per_ite
     return items * frames_per_item / (time.perf_counter() - start)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--configs", nargs="+", default=["tiny", "cpu", "small"])
-    parser.add_argument("--threads", type=int, default=2)
-    parser.add_argument("--batch", type=int, default=16)
-    parser.add_argument("--loss-frames", type=int, default=16)
-    parser.add_argument("--iters", type=int, default=3)
-    parser.add_argument("--root", default="", help="a collected dataset, to time the loaders")
-    parser.add_argument("--workers", type=int, default=1)
-    parser.add_argument("--seconds", type=float, default=15.0)
-    args = parser.parse_args()
+@dataclass
+class Args:
+    """Training frames/s per model config and stage, and the loaders' frames/s."""
+
+    configs: list[str] = option(help="model configs to time (configs/model/<name>.yaml)",
+                                default_factory=lambda: ["tiny", "cpu", "small"])
+    threads: int = option(2, "torch threads")
+    batch: int = option(16, "clips per training step")
+    loss_frames: int = option(16, "stage 2: supervised frames per clip after the burn-in")
+    iters: int = option(3, "timed steps per config and stage (after one untimed)")
+    root: str = option("", "a collected dataset, to time the loaders ('': none)")
+    workers: int = option(1, "loader worker processes")
+    seconds: float = option(15.0, "how long each loader is timed")
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(Args, argv, description=__doc__)
     torch.set_num_threads(args.threads)
     torch.manual_seed(0)
     print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, batch {args.batch}; cameras "

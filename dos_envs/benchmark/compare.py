@@ -10,13 +10,14 @@ scenario, and the paper's LB1.0 SR (hazard members) and DS.
 """
 from __future__ import annotations
 
-import argparse
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import dos_envs
 from dos_envs.benchmark.runner import SPLITS, VARIANTS, RunSpec, default_workers, folder_name, run_benchmark
 from dos_envs.benchmark.summary import Summary
+from dos_envs.common.cli import option, parse_args
 
 BASELINES = ("expert", "constant-speed", "visible", "tracking", "social", "tracking+social")
 PROBES = ("probe-cap-4", "probe-cap-6", "probe-cap-8", "probe-slow-near-occluders", "probe-slow-at-vans",
@@ -48,23 +49,28 @@ def markdown_table(summaries: list[Summary]) -> str:
     return "\n".join(lines)
 
 
+@dataclass
+class Args:
+    """Run several agents through dos-bench and print their pair-scored table."""
+
+    agents: list[str] = option(help="agent names (registered, module:Class or sb3:...)",
+                               default_factory=lambda: list(DEFAULT_AGENTS))
+    split: str = option("eval", "case split (as dos-bench --split)", choices=(*SPLITS, VARIANTS))
+    variants: int = option(20, f"with --split {VARIANTS}: variants per scenario")
+    seed: int = option(0, f"with --split {VARIANTS}: the variants' base seed")
+    workers: int = option(help="dos-bench worker processes per agent", default_factory=default_workers)
+    out: str = option("results/compare", "one dos-bench folder per agent under this")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m dos_envs.benchmark.compare", description=__doc__.splitlines()[0])
-    parser.add_argument("--agents", default=",".join(DEFAULT_AGENTS), help="comma-separated agent names")
-    parser.add_argument("--split", default="eval", choices=[*SPLITS, VARIANTS])
-    parser.add_argument("--variants", type=int, default=20, help=f"with --split {VARIANTS}: variants per scenario")
-    parser.add_argument("--seed", type=int, default=0, help=f"with --split {VARIANTS}: the variants' base seed")
-    parser.add_argument("--workers", type=int, default=default_workers())
-    parser.add_argument("--out", default="results/compare", help="one dos-bench folder per agent under this")
-    args = parser.parse_args(argv)
-    agents = [a for a in args.agents.split(",") if a]
+    args = parse_args(Args, argv, prog="python -m dos_envs.benchmark.compare", description=__doc__.split("\n\n")[1])
     summaries = []
-    for agent in agents:
+    for agent in args.agents:
         out = Path(args.out) / folder_name(agent)
         spec = RunSpec(agent=agent, split=args.split, workers=args.workers, out=out, variants=args.variants,
                        seed=args.seed)
         summaries.append(run_benchmark(spec))
-        print(f"{agent}: done ({len(summaries)}/{len(agents)})", flush=True)
+        print(f"{agent}: done ({len(summaries)}/{len(args.agents)})", flush=True)
     print(markdown_table(summaries))
     return 0
 
