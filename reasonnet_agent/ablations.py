@@ -1,10 +1,11 @@
 """The paper's ablation table (its Tables 2-4) on DOS, from a dataset, in one resumable command.
 
     dos-train ablations --config configs/train/cpu_stage2.yaml --out runs/ablations \
-        --overrides "init=checkpoints/cpu_stage1.pt"
+        init=checkpoints/cpu_stage1.pt
 
 Every variant is a stage-2 run of `--config` (the same data, stage-1 perception, schedule and seed) with its
-`model_overrides` on top (and `--overrides`, train-config `key=value`s for every variant), trained by `dos-train` in a subprocess (`torchrun` with `--nproc` > 1), then driven
+`model_overrides` on top (and the command's train-config `key=value` overrides, for every variant), trained by
+`dos-train` in a subprocess (`torchrun` with `--nproc` > 1), then driven
 by the `reasonnet` agent through `dos-bench` on the eval split. With `--seeds 0,1,2` every variant is trained
 once per training seed (`<out>/<variant>/seed<k>/`) and each cell of the table is the mean ± std over them: two
 runs of one recipe differ by up to 20 SR points in a scenario on the `cpu` config, more than most variants.
@@ -20,7 +21,6 @@ from __future__ import annotations
 import functools
 import json
 import os
-import shlex
 import statistics
 import subprocess
 import sys
@@ -33,10 +33,10 @@ import torch
 import dos_envs
 from dos_envs.benchmark.runner import RunSpec, run_benchmark
 from dos_envs.benchmark.summary import Summary
-from dos_envs.common.cli import option, parse_args
+from dos_envs.common.cli import option
 
 from .checkpoint import read_checkpoint
-from .train_config import TrainConfig, load_train_config
+from .train_config import OVERRIDES_HELP, TrainConfig, load_train_config
 from .validation import evaluate
 
 
@@ -68,10 +68,10 @@ class Args:
     config: str = option("configs/train/cpu_stage2.yaml", "the stage-2 train config every variant starts from")
     out: str = option("runs/ablations", "one folder per variant and seed under this (<variant>/seed<k>/train, bench)")
     variants: str = option(",".join(BY_NAME), "comma-separated variants to run (the table keeps the paper's order)")
-    overrides: str = option("", "space-separated train-config key=value overrides for every variant, e.g. "
-                                "'init=checkpoints/cpu_stage1.pt data=data'")
-    seeds: str | None = option(None, "comma-separated training seeds (default: the config's); with several, a cell is "
-                                     "the mean ± std over them")
+    overrides: list[str] = option(help=OVERRIDES_HELP + ", for every variant, e.g. init=checkpoints/cpu_stage1.pt",
+                                  positional=True, metavar="KEY=VALUE", default_factory=list)
+    seeds: str | None = option(None, "comma-separated training seeds, the config's when none; with several, a cell "
+                                     "is the mean ± std over them")
     nproc: int = option(2, "data-parallel training processes (torchrun) per variant")
     workers: int = option(2, "dos-bench worker processes")
     split: str = option("eval", "dos-bench case split")
@@ -94,8 +94,8 @@ class Args:
 
     @functools.cached_property
     def train_config(self) -> TrainConfig:
-        """The train config every variant starts from: --config with --overrides (read once)."""
-        return load_train_config(self.config, shlex.split(self.overrides))
+        """The train config every variant starts from: --config with the overrides (read once)."""
+        return load_train_config(self.config, self.overrides)
 
     @property
     def variant_names(self) -> list[str]:
@@ -111,13 +111,12 @@ class Args:
 
 def train_command(args: Args, variant: Variant, seed: int, run_dir: Path) -> list[str]:
     """The dos-train command line of one variant (resuming where its last checkpoint is)."""
-    launcher = [sys.executable, "-m", "reasonnet_agent.train"] if args.nproc == 1 else \
+    launcher = [sys.executable, "-m", "reasonnet_agent.train", "train"] if args.nproc == 1 else \
         [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node", str(args.nproc),
-         "-m", "reasonnet_agent.train"]
+         "-m", "reasonnet_agent.train", "train"]
     overrides = [f"model_overrides.{k}={json.dumps(v)}" for k, v in variant.overrides.items()]
     resume = ["--resume"] if (run_dir / "checkpoints" / "last.pt").exists() else []
-    return [*launcher, "--config", args.config, *shlex.split(args.overrides), f"out={run_dir}", f"seed={seed}",
-            *overrides, *resume]
+    return [*launcher, "--config", args.config, *args.overrides, f"out={run_dir}", f"seed={seed}", *overrides, *resume]
 
 
 def check_perception(model: Path, init: str) -> None:
@@ -191,12 +190,8 @@ def ablation_table(results: dict[str, list[tuple[Summary, dict[str, float]]]]) -
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> int:
-    try:
-        args = parse_args(Args, argv)
-    except ValueError as err:
-        print(f"dos-train ablations: error: {err}", file=sys.stderr)
-        return 2
+def run(args: Args) -> int:
+    """`dos-train ablations`: every variant and seed of `args`, then the table; the exit status."""
     runs = [(name, seed) for name in args.variant_names for seed in args.seed_values]
     results: dict[str, list[tuple[Summary, dict[str, float]]]] = {}
     try:

@@ -1,12 +1,16 @@
 """dos-train: ReasonNet's two-stage imitation learning on a dataset collected with `dos-collect`.
 
-    dos-train --config configs/train/cpu_stage1.yaml [key=value ...] [--resume]   # perception
+    dos-train [train] --config configs/train/cpu_stage1.yaml [key=value ...] [--resume]   # perception
     dos-train --config configs/train/cpu_stage2.yaml                              # reasoning (init: stage 1)
     dos-train eval --checkpoint runs/cpu_stage2/model.pt --untrained              # validation metrics, beside
                                                                                   # an untrained model's
     dos-train plot --run runs/cpu_stage2                                          # curves.png
-    dos-train ablations --config configs/train/cpu_stage2.yaml                    # the paper's ablation table
+    dos-train ablations --config configs/train/cpu_stage2.yaml [key=value ...]    # the paper's ablation table
     torchrun --nproc_per_node 2 -m reasonnet_agent.train --config ...             # data-parallel (DDP)
+
+`train` is the default command: `dos-train --config X` is `dos-train train --config X`. Every command that
+reads a train config takes `key=value` overrides of its keys as plain arguments, anywhere on the line
+(`train_config.load_train_config`: values are YAML, dotted keys reach into dicts: sensors.front.width=96).
 
 Stage 1 trains perception with the stage-1 BEV-map and sign heads and the waypoint GRU; stage 2 loads a
 stage-1 checkpoint (or continues a stage-2 one with modules its model_overrides add), freezes perception and
@@ -39,6 +43,9 @@ import numpy as np
 import torch
 import yaml
 
+from dos_envs.common.cli import option, parse_command
+
+from . import ablations
 from .build import RunData, build_model, clip_table
 from .checkpoint import CheckpointError, model_state, read_checkpoint, save_checkpoint
 from .curves import plot
@@ -47,7 +54,7 @@ from .distributed import Dist, all_mean, barrier, init_distributed
 from .losses import reasonnet_loss
 from .metrics import metrics_table
 from .model.reasonnet import ReasonNet
-from .train_config import TrainConfig, load_train_config
+from .train_config import OVERRIDES_HELP, TrainConfig, load_train_config
 from .validation import evaluate, validate
 
 
@@ -284,32 +291,54 @@ class Trainer:
 
 # ----- commands -----
 
+@dataclass
+class TrainArgs:
+    """Train one stage of ReasonNet from a train config."""
+
+    config: str = option(help="the train config, configs/train/<name>.yaml")
+    overrides: list[str] = option(help=OVERRIDES_HELP, positional=True, metavar="KEY=VALUE", default_factory=list)
+    resume: bool = option(False, "continue the run in out= from its checkpoints/last.pt")
+
+
+@dataclass
+class EvalArgs:
+    """Validation metrics of a checkpoint and/or of an untrained model of the same train config."""
+
+    checkpoint: str | None = option(None, "a dos-train checkpoint (model.pt or checkpoints/last.pt)")
+    config: str | None = option(None, "the train config of the --untrained model (none: the checkpoint's)")
+    split: str = option("val", "the split of the run's dataset scored", choices=("val", "train"))
+    untrained: bool = option(False, "also score a freshly initialised model of the train config")
+    json: str | None = option(None, "also write the metrics to this file")
+    overrides: list[str] = option(help=OVERRIDES_HELP + ", e.g. data=<another dataset>", positional=True,
+                                  metavar="KEY=VALUE", default_factory=list)
+
+
+@dataclass
+class PlotArgs:
+    """Training and validation curves of a run, drawn into <run>/curves.png."""
+
+    run: str = option(help="a run folder (the out= of dos-train)")
+
+
+COMMANDS = {"train": TrainArgs, "eval": EvalArgs, "plot": PlotArgs, "ablations": ablations.Args}
+
+
+def train(args: TrainArgs) -> None:
+    """One training run, in this process or as one rank of torchrun's."""
+    tc = load_train_config(args.config, args.overrides)
+    dist = init_distributed()
+    try:
+        build_trainer(tc, dist, args.resume).fit()
+    finally:
+        if dist.world > 1:
+            torch.distributed.destroy_process_group()
+
 
 def main(argv: list[str] | None = None) -> None:
-    import argparse
-
-    argv = list(sys.argv[1:] if argv is None else argv)
-    command = argv.pop(0) if argv and argv[0] in ("train", "eval", "plot", "ablations") else "train"
+    command, args = parse_command(COMMANDS, argv, prog="dos-train", description="\n\n".join(__doc__.split("\n\n")[:3]),
+                                  default="train")
     if command == "ablations":
-        from .ablations import main as ablations
-
-        raise SystemExit(ablations(argv))
-    parser = argparse.ArgumentParser(prog=f"dos-train {command}", description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("overrides", nargs="*", help="key=value train-config overrides")
-    if command in ("train", "eval"):
-        parser.add_argument("--config", help="configs/train/<name>.yaml")
-    if command == "train":
-        parser.add_argument("--resume", action="store_true", help="continue the run in out= from checkpoints/last.pt")
-    if command == "eval":
-        parser.add_argument("--checkpoint", help="a dos-train checkpoint (model.pt or checkpoints/last.pt)")
-        parser.add_argument("--split", default="val", choices=("val", "train"))
-        parser.add_argument("--untrained", action="store_true",
-                            help="also score a freshly initialised model of --config (default: the checkpoint's config)")
-        parser.add_argument("--json", help="also write the metrics to this file")
-    if command == "plot":
-        parser.add_argument("--run", required=True, help="a run folder (out= of dos-train)")
-    args = parser.parse_args(argv)
+        raise SystemExit(ablations.run(args))
     try:
         if command == "plot":
             print(plot(args.run))
@@ -319,15 +348,7 @@ def main(argv: list[str] | None = None) -> None:
             if args.json:
                 Path(args.json).write_text(json.dumps(columns, indent=1))
         else:
-            if not args.config:
-                raise ValueError("dos-train needs --config configs/train/<name>.yaml (e.g. configs/train/cpu_stage1.yaml)")
-            tc = load_train_config(args.config, args.overrides)
-            dist = init_distributed()
-            try:
-                build_trainer(tc, dist, args.resume).fit()
-            finally:
-                if dist.world > 1:
-                    torch.distributed.destroy_process_group()
+            train(args)
     except (DatasetError, CheckpointError, FileNotFoundError, ValueError, KeyError, TypeError) as e:
         if os.environ.get("DOS_TRAIN_TRACEBACK"):
             raise

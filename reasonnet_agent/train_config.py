@@ -13,6 +13,9 @@ import yaml
 
 from dos_envs.sensors.config import resolve_config
 
+OVERRIDES_HELP = ("train-config overrides, key=value (values read as YAML; dotted keys reach into dicts: "
+                  "sensors.front.width=96)")
+
 
 @dataclass
 class TrainConfig:

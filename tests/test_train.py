@@ -261,12 +261,12 @@ def test_ablations_train_each_variant_drive_it_and_resume_without_redoing_anythi
     assert "[1/2] full seed 0: trained" in again and "training" not in again
     assert (out / "full" / "seed0" / "train" / "model.pt").stat().st_mtime_ns == stamp
     assert (out / "ablations.md").read_text().splitlines() == table
-    # --overrides reach every variant (here the stage 1 of a config that names none); a model put in place by
+    # the key=value overrides reach every variant (here the stage 1 of a config that names none); a model put in place by
     # hand, without its val.json, is validated: the same metrics as its training's last validation
     (out / "full" / "seed0" / "train" / "val.json").unlink()
     bare = config_file(tmp_path, root, stage=2, init="nowhere.pt", epochs=1)
     with pytest.raises(SystemExit):
-        main(["ablations", "--config", str(bare), "--overrides", f"init={stage1}", *argv[3:]])
+        main(["ablations", "--config", str(bare), f"init={stage1}", *argv[3:]])
     assert "[1/2] full seed 0: dos-train eval" in capsys.readouterr().out
     assert (out / "ablations.md").read_text().splitlines() == table
     # a second training seed: seed 0 is kept, seed 1 trained with it, and the cells become mean ± std over both
