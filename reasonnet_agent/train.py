@@ -18,8 +18,8 @@ trains temporal + global reasoning with the full loss, on clips whose first `bur
 bank. The optimiser is the paper's: AdamW, the two learning rates scaled by batch_size / lr_reference_batch,
 weight decay on weights only, gradient clipping, linear warm-up then cosine decay per step. Every run writes
 to `out`: `train.csv` and TensorBoard scalars (`tb/`), `checkpoints/last.pt` every `checkpoint_every` steps
-(atomic; `--resume` continues from it with the same losses as an uninterrupted run), `model.pt` at the end,
-`val.json` of the last validation.
+(atomic; `--resume` continues from it with the same losses as an uninterrupted run), `model.pt` at the end
+(of the schedule, or at `max_steps`), `val.json` of the last validation.
 
 This file is the run from top to bottom: `build_trainer` puts a run together from its pieces (the config:
 `train_config.py`; the model and the data: `build.py`; validation: `validation.py`; ranks: `distributed.py`)
@@ -239,8 +239,10 @@ class Trainer:
 
     def fit(self) -> None:
         """Train from `step` to the end of the schedule (or `max_steps`), validating every `val_interval`
-        epochs and at the last step, checkpointing every `checkpoint_every` steps; then write `last.pt`, and
-        `model.pt` after the full schedule. Rank 0 alone logs, validates and writes."""
+        epochs and at the last step, checkpointing every `checkpoint_every` steps; then write `last.pt` and
+        `model.pt`: a run that `max_steps` stops has ended as asked, and its model is as usable as a finished
+        one's (`--resume` with a larger max_steps goes on and rewrites it). Rank 0 alone logs, validates and
+        writes."""
         from tqdm import tqdm
 
         tc, main, per_epoch = self.tc, self.dist.main, self.schedule.steps_per_epoch
@@ -278,8 +280,7 @@ class Trainer:
         bar.close()
         if main:
             self.checkpoints.save(self.step, self.step // per_epoch)
-            if self.step >= self.schedule.total_steps:
-                self.checkpoints.save_model(self.step, tc.epochs)
+            self.checkpoints.save_model(self.step, self.step // per_epoch)
             logger.close()
 
     def validate(self, logger: Logger) -> None:

@@ -50,7 +50,7 @@ class TrainConfig:
     workers: int = 1  # DataLoader workers (they render the sensors)
     threads: int = 2  # torch threads of each process
     seed: int = 0
-    max_steps: int = 0  # stop after this many steps (0: the full schedule); the schedule is unchanged
+    max_steps: int = 0  # stop after this many steps, writing model.pt (0: the full schedule); the schedule is unchanged
 
     def __post_init__(self) -> None:
         checks = {"stage": self.stage in (1, 2), "epochs": self.epochs >= 1, "batch_size": self.batch_size >= 1,

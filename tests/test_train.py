@@ -211,6 +211,24 @@ def test_resume_after_sigkill_gives_the_same_losses(root, stage1, tmp_path):
         assert resumed[step] == pytest.approx(value, rel=1e-5, abs=1e-6), step
 
 
+def test_a_run_stopped_by_max_steps_writes_its_model_and_a_resume_finishes_it(root, tmp_path):
+    """max_steps ends a run as asked: model.pt is the model at that step (last.pt's), and --resume with the full
+    schedule goes on from there and rewrites it with the finished model."""
+    config = str(config_file(tmp_path, root, epochs=1, max_steps=2))
+    main(["--config", config])
+    run = tmp_path / "run"
+    stopped, meta = load_model(run / "model.pt")
+    last = torch.load(run / "checkpoints" / "last.pt", weights_only=False)
+    assert meta["step"] == last["step"] == 2 and meta["epoch"] == last["epoch"] == 0
+    assert stopped.state_dict().keys() == last["model"].keys()
+    assert all(torch.equal(v, last["model"][k]) for k, v in stopped.state_dict().items())
+    main(["--config", config, "max_steps=0", "--resume"])
+    finished, meta = load_model(run / "model.pt")
+    steps = max(losses(run))
+    assert steps > 2 and meta["step"] == steps and meta["epoch"] == 1
+    assert any(not torch.equal(v, stopped.state_dict()[k]) for k, v in finished.state_dict().items())
+
+
 def _ddp_worker(rank: int, world: int, config: str, out: str, port: int) -> None:
     os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world), MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     from reasonnet_agent.distributed import init_distributed
