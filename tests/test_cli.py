@@ -1,13 +1,18 @@
 """The one command-line style (dos_envs.common.cli): switches, lists, JSON objects, positional words, defaults in
---help, refusals from __post_init__, and subcommands with a default one."""
+--help, refusals from __post_init__, and subcommands with a default one; then every command's --help."""
 from __future__ import annotations
 
+import subprocess
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import pytest
 
 from dos_envs.common.cli import option, parse_args, parse_command
+
+REPO = Path(__file__).resolve().parents[1]
 
 
 @dataclass
@@ -99,3 +104,55 @@ def test_subcommands_and_the_default_one(capsys):
     with pytest.raises(SystemExit) as exit_info:
         parse_command(COMMANDS, ["paint"], prog="tool")
     assert exit_info.value.code == 2 and "invalid choice: 'paint'" in capsys.readouterr().err
+
+
+# every command: its `--help` usage line starts with this name (scripts are named by argparse after their file)
+COMMAND_LINES = {
+    "dos-bench": ["-m", "dos_envs.benchmark"],
+    "dos-collect": ["-m", "experts.dataset.collect"],
+    "dos-collect run": ["-m", "experts.dataset.collect", "run"],
+    "dos-collect stats": ["-m", "experts.dataset.collect", "stats"],
+    "dos-dashboard": ["-m", "dos_envs.tools.dashboard"],
+    "dos-train": ["-m", "reasonnet_agent.train"],
+    "dos-train train": ["-m", "reasonnet_agent.train", "train"],
+    "dos-train eval": ["-m", "reasonnet_agent.train", "eval"],
+    "dos-train plot": ["-m", "reasonnet_agent.train", "plot"],
+    "dos-train ablations": ["-m", "reasonnet_agent.train", "ablations"],
+    "dos-rl": ["-m", "rl_agent.train"],
+    "python -m dos_envs.benchmark.compare": ["-m", "dos_envs.benchmark.compare"],
+    **{p.name: [f"benchmarks/{p.name}"] for p in sorted((REPO / "benchmarks").glob("*.py"))},
+}
+PARENTS = ("dos-collect", "dos-train")
+
+
+def help_entries(text: str) -> dict[str, str]:
+    """Option (or command) -> its help, from the sections of an argparse --help (not its description): an
+    entry starts at a line indented by 2 or 4, and goes on over the lines indented deeper."""
+    entries, section, current = {}, None, None
+    for line in text.splitlines():
+        indent = len(line) - len(line.lstrip())
+        if line.strip() and indent == 0:
+            section, current = (line if line.endswith(":") else None), None
+        elif section is None or not line.strip():
+            current = None
+        elif indent in (2, 4):
+            current = line.split()[0].rstrip(",")
+            entries[current] = line
+        elif current is not None:
+            entries[current] += " " + line.strip()
+    return {k: " ".join(v.split()) for k, v in entries.items()}
+
+
+@pytest.mark.parametrize("command", list(COMMAND_LINES))
+def test_every_command_shows_its_options_with_their_defaults(command):
+    done = subprocess.run([sys.executable, *COMMAND_LINES[command], "--help"], cwd=REPO, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert " ".join(done.stdout.split()).startswith(f"usage: {command} [-h]"), done.stdout
+    entries = help_entries(done.stdout)
+    if command in PARENTS:
+        assert "COMMAND" in entries and "(default: " in done.stdout.split("COMMAND")[1]
+        return
+    undocumented = [k for k, v in entries.items() if k not in ("-h", "COMMAND") and "(default: " not in v
+                    and "(required)" not in v]
+    assert not undocumented, undocumented
