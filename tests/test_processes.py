@@ -128,7 +128,7 @@ def test_dos_collect_workers_die_with_it_and_a_rerun_is_complete(tmp_path: Path,
     proc.wait(timeout=30)
     _assert_all_gone(workers)
     assert 2 <= len(list((tmp_path / "data").rglob("*.npz"))) < 8  # stopped mid-way
-    rerun = _collect(as_argv(args))
+    rerun = _collect(["run", *as_argv(args)])  # the default command, named: the same collection
     assert rerun.wait(timeout=300) == 0
     lines = index.read_text().splitlines()
     assert len(lines) == 8 and len({json.loads(line)["name"] for line in lines}) == 8

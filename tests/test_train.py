@@ -195,7 +195,7 @@ def test_resume_after_sigkill_gives_the_same_losses(root, stage1, tmp_path):
     main(["--config", str(config), "out=" + str(tmp_path / "straight")])
     reference = losses(tmp_path / "straight")
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "reasonnet_agent.train", "--config", str(config), f"out={out}"]
+    cmd = [sys.executable, "-m", "reasonnet_agent.train", "train", "--config", str(config), f"out={out}"]  # named; below, the default
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 120
     while time.time() < deadline and not (out / "train.csv").exists() or len(losses(out) if (out / "train.csv").exists() else {}) < 3:
