@@ -40,10 +40,7 @@ LAYERS: tuple[tuple[str, tuple[str, ...], str], ...] = (
 
 # Cycles known and left for now, each with the reason: a cycle found here that is not listed fails, and so
 # does a listed one that is gone (take its line out).
-KNOWN_CYCLES: tuple[tuple[frozenset[str], str], ...] = (
-    (frozenset({"reasonnet_agent.train", "reasonnet_agent.ablations"}),
-     "dos-train runs `ablations`, which trains with train.py's functions; train.py's rework takes it apart"),
-)
+KNOWN_CYCLES: tuple[tuple[frozenset[str], str], ...] = ()
 
 
 def modules(root: Path = ROOT, packages: tuple[str, ...] = PACKAGES) -> dict[str, Path]:
