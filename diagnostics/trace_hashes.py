@@ -13,7 +13,6 @@ lines must be identical. It prints one line per episode and the hash of all of t
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import hashlib
 import sys
@@ -28,6 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 import dos_envs  # noqa: E402
 from dos_envs.benchmark.agents import resolve_agent  # noqa: E402
 from dos_envs.benchmark.episode import _seed_global_rngs  # noqa: E402
+from dos_envs.plumbing.cli import option, parse_args  # noqa: E402
 from dos_envs.rollout import rollout  # noqa: E402
 
 
@@ -81,12 +81,17 @@ class TraceHash(gym.Wrapper):
         return out
 
 
+@dataclasses.dataclass
+class Args:
+    """SHA-256 of whole expert episodes, to show that a refactoring changed no trajectory, event or reward."""
+
+    cases: list[int] = option(help="fixed cases of each DOS scenario", default_factory=lambda: [5, 14])
+    town_routes: list[int] = option(help="DOS-Town routes", default_factory=lambda: [3])
+    agent: str = option("expert", "the registered agent that drives")
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--cases", type=int, nargs="+", default=[5, 14], help="fixed cases of each DOS scenario")
-    parser.add_argument("--town-routes", type=int, nargs="*", default=[3], help="DOS-Town routes")
-    parser.add_argument("--agent", default="expert")
-    args = parser.parse_args(argv)
+    args = parse_args(Args, argv, description=__doc__)
     recipe = resolve_agent(args.agent)
     agent = recipe.build()
     episodes = [(s, case, member) for s in dos_envs.SCENARIOS for case in args.cases for member in ("hazard", "twin")]
