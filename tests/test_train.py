@@ -22,7 +22,7 @@ from dos_envs.labels import BEV_CHANNELS
 from experts.dataset.collect import Args, collect
 from experts.dataset.index import read_index
 from reasonnet_agent import ReasonNet, get_config
-from reasonnet_agent.checkpoint import CheckpointError, check_sensors, load_model
+from reasonnet_agent.checkpoint import CheckpointError, check_sensors, load_model, read_checkpoint
 from reasonnet_agent.data import balance_lights_at_rest, clip_dataset, to_model
 from reasonnet_agent.losses import reasonnet_loss
 from reasonnet_agent.build import build_model
@@ -218,7 +218,7 @@ def test_a_run_stopped_by_max_steps_writes_its_model_and_a_resume_finishes_it(ro
     main(["--config", config])
     run = tmp_path / "run"
     stopped, meta = load_model(run / "model.pt")
-    last = torch.load(run / "checkpoints" / "last.pt", weights_only=False)
+    last = read_checkpoint(run / "checkpoints" / "last.pt")
     assert meta["step"] == last["step"] == 2 and meta["epoch"] == last["epoch"] == 0
     assert stopped.state_dict().keys() == last["model"].keys()
     assert all(torch.equal(v, last["model"][k]) for k, v in stopped.state_dict().items())
