@@ -18,7 +18,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without installing
 
 from dos_envs.plumbing.cli import option, parse_args  # noqa: E402
-from dos_envs.simulation.scene import Actors, ActorKind, Ground, LightState, RoadMap, Scene
 from dos_envs.sensors import CAMERA_NAMES, SENSOR_NAMES, SensorSuite
 from dos_envs.simulation.scene import Actors, ActorKind, Ground, LightState, RoadMap, Scene
 

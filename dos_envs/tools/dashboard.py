@@ -28,10 +28,8 @@ import dos_envs
 from dos_envs.agent import Agent
 from dos_envs.analysis.occlusion import hazard_in_path
 from dos_envs.benchmark.agents import AgentError, resolve_agent
-from dos_envs.plumbing.cli import option, parse_args
-from dos_envs.sensors.top_down import render_top_down
 from dos_envs.labels import build_labels
-from dos_envs.plumbing.cli import json_object, option, parse_args
+from dos_envs.plumbing.cli import option, parse_args
 from dos_envs.rollout import Step, rollout
 from dos_envs.sensors import SensorSuite
 from dos_envs.sensors.dashboard import dashboard_image
