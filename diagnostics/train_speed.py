@@ -6,8 +6,10 @@
 
 A training step is what `dos-train` does: forward, the full loss, backward, gradient clip, AdamW step.
 Stage 1 runs on single frames with the camera/LiDAR sizes of configs/train/cpu_stage1.yaml; stage 2 on
-clips of burn_in + 16 supervised frames, either from raw observations (frozen perception recomputed every
-step) or from cached perception features (`cache_features: true`). Frames/s count supervised frames.
+clips of burn_in + loss_frames supervised frames (configs/train/cpu_stage2.yaml's), from cached perception
+features (`cache_features: true`, the shipped recipe) or, with --uncached, also from raw observations (frozen
+perception recomputed every step: slow with the `cpu` memory's 80-frame burn-in). Frames/s count supervised
+frames.
 """
 from __future__ import annotations
 
@@ -29,6 +31,7 @@ from reasonnet_agent.synthetic import synthetic_labels, synthetic_observation  #
 
 REPO = Path(__file__).resolve().parents[1]
 SENSORS = resolve_config(yaml.safe_load((REPO / "configs/train/cpu_stage1.yaml").read_text())["sensors"])
+LOSS_FRAMES = yaml.safe_load((REPO / "configs/train/cpu_stage2.yaml").read_text())["loss_frames"]
 
 
 def timed_steps(model, make_outputs, targets, cfg, iters: int) -> float:
@@ -95,7 +98,8 @@ class Args:
                                 default_factory=lambda: ["tiny", "cpu", "small"])
     threads: int = option(2, "torch threads")
     batch: int = option(16, "clips per training step")
-    loss_frames: int = option(16, "stage 2: supervised frames per clip after the burn-in")
+    loss_frames: int = option(LOSS_FRAMES, "stage 2: supervised frames per clip after the burn-in")
+    uncached: bool = option(False, "stage 2 from raw observations too (perception recomputed every step)")
     iters: int = option(3, "timed steps per config and stage (after one untimed)")
     root: str = option("", "a collected dataset, to time the loaders ('': none)")
     workers: int = option(1, "loader worker processes")
@@ -111,7 +115,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"\n{'config':7s} {'stage 1':>9s} {'stage 2':>9s} {'stage 2 cached':>15s}   (supervised frames/s)")
     for name in args.configs:
         s1 = stage1_fps(name, args.batch, args.iters)
-        s2 = stage2_fps(name, args.batch, args.loss_frames, args.iters, cached=False)
+        s2 = stage2_fps(name, args.batch, args.loss_frames, args.iters, cached=False) if args.uncached else float("nan")
         s2c = stage2_fps(name, args.batch, args.loss_frames, args.iters, cached=True)
         print(f"{name:7s} {s1:9.1f} {s2:9.1f} {s2c:15.1f}")
     if args.root:
@@ -122,8 +126,9 @@ def main(argv: list[str] | None = None) -> None:
         print(f"  stage 1 (sensors re-rendered)  {loader_fps(ds, args.batch, args.workers, args.seconds, 1):8.1f}")
         caches = sorted((Path(args.root) / "feature_cache").glob("*"), key=lambda p: len(list(p.iterdir())))
         if caches:  # the most complete cache (dos-train writes one per perception checkpoint)
-            t = get_config("cpu").burn_in + args.loss_frames
-            clips = FeatureClips(clip_dataset(args.root, "train", 8, t, args.loss_frames, None), caches[-1])
+            burn_in = get_config("cpu").burn_in
+            clips = FeatureClips(clip_dataset(args.root, "train", 8, burn_in + args.loss_frames, args.loss_frames, None,
+                                              lead=burn_in), caches[-1])
             print(f"  stage 2 (cached features)      {loader_fps(clips, args.batch, args.workers, args.seconds, args.loss_frames):8.1f}")
 
 

@@ -44,12 +44,14 @@ from .validation import evaluate
 class Variant:
     name: str
     overrides: dict[str, Any]  # ReasonNetConfig fields on top of the train config's model_overrides
-    paper_sr: tuple[int, int, int, int]  # the paper's SR #1-#4 on CARLA's DOS (Tables 2-4)
+    paper_sr: tuple[int, int, int, int] | None  # the paper's SR #1-#4 on CARLA's DOS (Tables 2-4); None: not in it
     setting: str  # what changes, as the paper's tables say it
+    # an inference-time intervention on the `full` variant's model of the same seed (not trained again)
+    wipe_memory: bool = False
 
 
 VARIANTS = (
-    Variant("full", {}, (63, 73, 80, 70), "T_s = 4, T_l = 2, full selection, global reasoning, consistency loss"),
+    Variant("full", {}, (63, 73, 80, 70), "the config's memory, full selection, global reasoning, consistency loss"),
     Variant("no-temporal", {"short_term_frames": 0, "long_term_frames": 0}, (22, 28, 26, 25), "T_s = T_l = 0"),
     Variant("no-long-term", {"long_term_frames": 0}, (32, 58, 40, 55), "T_l = 0"),
     Variant("selection-random", {"long_term_selection": "random"}, (33, 55, 42, 53), "long-term selection: random"),
@@ -57,6 +59,7 @@ VARIANTS = (
     Variant("selection-object", {"long_term_selection": "object"}, (57, 65, 73, 60), "long-term selection: objects only"),
     Variant("no-global", {"use_global_reasoning": False}, (28, 34, 29, 27), "no global reasoning"),
     Variant("no-consistency", {"use_consistency_loss": False}, (60, 72, 77, 68), "no consistency loss"),
+    Variant("memory-wipe", {}, None, "`full`'s model, its memory emptied before every frame", wipe_memory=True),
 )
 BY_NAME = {v.name: v for v in VARIANTS}
 
@@ -134,9 +137,13 @@ def run_variant(args: Args, variant: Variant, seed: int, index: int, total: int)
     """Train (unless `model.pt` exists) and benchmark one variant with one training seed; its summary and
     validation metrics."""
     root = Path(args.out) / variant.name / f"seed{seed}"
-    run_dir, model = root / "train", root / "train" / "model.pt"
+    run_dir = (root if not variant.wipe_memory else Path(args.out) / "full" / f"seed{seed}") / "train"
+    model = run_dir / "model.pt"
     tag = f"[{index}/{total}] {variant.name} seed {seed}"
     tc = args.train_config
+    if variant.wipe_memory and not model.exists():
+        raise ValueError(f"{variant.name} drives the full variant's model of seed {seed}, and {model} does not exist: "
+                         f"run the full variant first (--variants full,{variant.name})")
     if model.exists():
         check_perception(model, tc.init)
         print(f"{tag}: trained ({model})", flush=True)
@@ -145,7 +152,8 @@ def run_variant(args: Args, variant: Variant, seed: int, index: int, total: int)
         print(f"{tag}: training{' (resuming)' if '--resume' in command else ''}: {' '.join(command[1:])}", flush=True)
         subprocess.run(command, check=True, env={**os.environ, "OMP_NUM_THREADS": "1"})
     print(f"{tag}: dos-bench --agent reasonnet --split {args.split}", flush=True)
-    spec = RunSpec(agent="reasonnet", agent_kwargs={"checkpoint": str(model)}, scenarios=args.scenarios,
+    kwargs = {"checkpoint": str(model), **({"wipe_memory": True} if variant.wipe_memory else {})}
+    spec = RunSpec(agent="reasonnet", agent_kwargs=kwargs, scenarios=args.scenarios,
                    split=args.split, cases=None if args.cases is None else [int(c) for c in args.cases.split(",")],
                    repeats=args.repeats, workers=args.workers, out=root / "bench")
     summary = run_benchmark(spec)
@@ -173,10 +181,10 @@ def across_seeds(values: list[float], decimals: int) -> str:
 
 
 def ablation_table(results: dict[str, list[tuple[Summary, dict[str, float]]]]) -> str:
-    """Markdown: a row per variant: ours (SR #1-#4, DS all, occluded occupancy AP; over its seeds) beside the
-    paper's SR."""
+    """Markdown: a row per variant: ours (pair SR #1-#4, DS all, occluded occupancy AP; over its seeds) beside the
+    paper's SR. The memory-wipe row's AP is its model's (the validation reads clips with their memory)."""
     numbers = [f"#{k}" for k in range(1, len(dos_envs.SCENARIOS) + 1)]
-    head = ["variant", "setting", "seeds", *(f"SR {n}" for n in numbers), "DS all", "occluded occupancy AP",
+    head = ["variant", "setting", "seeds", *(f"pair SR {n}" for n in numbers), "DS all", "occluded occupancy AP",
             *(f"paper SR {n}" for n in numbers)]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for variant in (v for v in VARIANTS if v.name in results):
@@ -186,7 +194,7 @@ def ablation_table(results: dict[str, list[tuple[Summary, dict[str, float]]]]) -
         total = across_seeds([summary.rows[-1].stats["DS"].mean for summary, _ in runs], 1)
         ap = across_seeds([occluded_ap(validation) for _, validation in runs], 3)
         lines.append("| " + " | ".join([f"`{name}`", variant.setting, str(len(runs)), *sr, total, ap,
-                                        *map(str, variant.paper_sr)]) + " |")
+                                        *(map(str, variant.paper_sr) if variant.paper_sr else ["–"] * 4)]) + " |")
     return "\n".join(lines)
 
 

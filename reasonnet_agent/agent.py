@@ -2,6 +2,7 @@
 
     dos-bench --agent reasonnet                                          # the shipped reasonnet_agent/weights/cpu.pt
     dos-bench --agent reasonnet --agent-kwargs '{"checkpoint": "runs/cpu_stage2/model.pt"}'
+    dos-bench --agent reasonnet-memory-wipe                              # the same, its memory emptied every frame
 
 It drives from the observation alone (it never reads `info`), streaming one frame per 10 Hz step with the
 model's memory reset in `reset()`. The env must render the sensors the checkpoint was trained with: the agent
@@ -32,8 +33,10 @@ DEFAULT_CHECKPOINT = str(files(__package__) / "weights" / "cpu.pt")
 class ReasonNetAgent(Agent):
     privileged = False
 
-    def __init__(self, checkpoint: str = DEFAULT_CHECKPOINT, threads: int = 1, controller: dict[str, Any] | None = None):
+    def __init__(self, checkpoint: str = DEFAULT_CHECKPOINT, threads: int = 1, controller: dict[str, Any] | None = None,
+                 wipe_memory: bool = False):
         torch.set_num_threads(threads)
+        self.wipe_memory = wipe_memory
         self.model, meta = load_model(checkpoint)  # at its own stage
         self.sensors = meta["sensors"]
         self.controller = Controller(self.model.cfg, ControllerConfig.from_dict(controller or {}))
@@ -66,6 +69,8 @@ class ReasonNetAgent(Agent):
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any]) -> np.ndarray:
         if not self.checked:
             self.check_observation(obs)
+        if self.wipe_memory:  # an inference-time intervention: every frame reads an empty memory bank
+            self.model.memory = None
         self.outputs = self.model.step(obs)
         return self.controller.step(self.outputs, speed=float(np.asarray(obs["speed"]).reshape(-1)[0]))
 
@@ -73,3 +78,11 @@ class ReasonNetAgent(Agent):
         """The last step's predictions (BEV map, waypoints, signs, occupancy) and the memory attention of the
         BEV cell at the ego-frame point `focus` (`panels.py`)."""
         return prediction_panels(self.outputs, self.model.cfg, self.model.temporal.attention, focus)
+
+
+class MemoryWipedReasonNetAgent(ReasonNetAgent):
+    """The same checkpoint with its memory bank emptied before every frame (`reasonnet-memory-wipe`): the most
+    direct test of whether the model's driving uses its memory."""
+
+    def __init__(self, checkpoint: str = DEFAULT_CHECKPOINT, threads: int = 1, controller: dict[str, Any] | None = None):
+        super().__init__(checkpoint, threads, controller, wipe_memory=True)

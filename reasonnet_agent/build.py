@@ -73,7 +73,10 @@ class RunData:
     """The clips of each split a run reads, and how a batch of them reaches the model.
 
     Stage 1 trains on single frames (every `frame_stride`-th); stage 2 on clips of `burn_in + loss_frames`
-    frames, one every `loss_frames`, whose burn-in fills the memory bank. With `cache_features`, stage 2 reads
+    frames, one every `loss_frames`, whose burn-in fills the memory bank. Stage 2's clips start up to a
+    burn-in before their episode (its absent frames write nothing), so that an episode's first seconds are
+    supervised as streaming reads them; `loss_frames` is a multiple of tau, so every clip starts at a multiple
+    of tau and writes the memory at the frames streaming writes it. With `cache_features`, stage 2 reads
     the frozen perception's output from the feature cache, which rank 0 builds (or completes) for the splits
     asked while the other ranks wait."""
 
@@ -81,6 +84,9 @@ class RunData:
                  splits: tuple[str, ...], dist: Dist = Dist()):
         self.tc, self.device = tc, dist.device
         self.burn_in = model.cfg.burn_in if tc.stage == 2 else 0
+        if tc.stage == 2 and tc.loss_frames % model.cfg.memory_every:
+            raise ValueError(f"loss_frames ({tc.loss_frames}) must be a multiple of the model's memory_every "
+                             f"({model.cfg.memory_every}), so that clips write the memory where streaming does")
         clip_len, stride = (self.burn_in + tc.loss_frames, tc.loss_frames) if tc.stage == 2 else (1, tc.frame_stride)
         self.cache_dir = None
         if tc.stage == 2 and tc.cache_features:
@@ -96,8 +102,8 @@ class RunData:
     def _clips(self, split: str, clip_len: int, stride: int, sensors: dict[str, Any], past_frames: int):
         tc = self.tc
         if self.cache_dir is not None:
-            return FeatureClips(clip_dataset(tc.data, split, tc.val_every, clip_len, stride, None), self.cache_dir)
-        return clip_dataset(tc.data, split, tc.val_every, clip_len, stride, sensors, past_frames)
+            return FeatureClips(clip_dataset(tc.data, split, tc.val_every, clip_len, stride, None, lead=self.burn_in), self.cache_dir)
+        return clip_dataset(tc.data, split, tc.val_every, clip_len, stride, sensors, past_frames, lead=self.burn_in)
 
     def loader(self, dataset, sampler) -> torch.utils.data.DataLoader:
         return torch.utils.data.DataLoader(dataset, batch_sampler=sampler, num_workers=self.tc.workers,
@@ -112,4 +118,5 @@ class RunData:
         feats = batch_features(batch)
         if feats is not None:
             feats = feats.map(lambda x: x.to(self.device))
-        return net(obs, burn_in=self.burn_in, features=feats), targets.to(self.device)
+        present = batch["present"].to(self.device) if self.burn_in else None
+        return net(obs, burn_in=self.burn_in, features=feats, present=present), targets.to(self.device)

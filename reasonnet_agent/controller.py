@@ -18,6 +18,14 @@ Rules on top, each a brake request with a reason (the strongest one brakes):
   `occupancy_horizons` > 0 (a departure), also its box at waypoint k, grown by `occupancy_margin`, against the
   occupancy predicted for that time; with `bev_motion_horizons` > 0 (a departure, after InterFuser's safety
   check), also its box at waypoint k against each BEV object ahead moved on at its predicted velocity to that time;
+- a speed cap from the occupancy ahead (a departure; `occupancy_cap_threshold`): the nearest point along the
+  planned path (extended straight to the grid's edge) where the occupancy of any horizon exceeds the threshold,
+  d metres past the front bumper, caps the speed at sqrt(2 `cap_deceleration` (d - `cap_buffer`)), the speed
+  from which the ego still stops `cap_buffer` short of it, and brakes to that when the ego is faster. The
+  paper's controller reads the occupancy only for an emergency stop on the ego's current box, which at 10 m/s
+  comes when a stop is no longer possible; the demonstrator slows for a hidden pedestrian it has inferred
+  (its passing rule) from as far as it can stop, so a model that has learned the occupancy of hidden actors
+  needs a rule that reads it as early;
 - creep (a departure, after TransFuser's unblocking): at rest for `creep_after_s` with only the waypoints
   asking to stay, drive at `creep_speed` for `creep_s`; the rules above still brake it.
 The output maps (acceleration, wheel angle) to the action with `dos_envs.contract.controls_to_action`.
@@ -86,6 +94,11 @@ class ControllerConfig:
     # (0: only the paper's check of the current box at the first horizon)
     occupancy_horizons: int = 0
     occupancy_margin: float = 0.0  # m the ego's box grows on every side in those future-horizon checks
+    # occupancy ahead along the plan above this caps the speed (None: no cap, the paper's controller)
+    occupancy_cap_threshold: float | None = 0.5
+    cap_deceleration: float = 4.0  # m/s^2 the cap leaves for stopping short of predicted occupancy
+    cap_buffer: float = 3.0  # m short of the predicted occupancy where that stop ends
+    cap_margin: float = 0.25  # m the ego's half width grows by in the corridor the cap reads
     bev_threshold: float = 0.5
     # horizons at which the ego's box at waypoint k is checked against each BEV object moved on at its predicted
     # speed and heading for 0.5 k s (0: the paper's check of the objects where they are now)
@@ -206,6 +219,32 @@ class Controller:
                 return f"moving object on the path at +{FUTURE_DT * (k + 1):.1f} s"
         return None
 
+    def occupancy_ahead(self, out: dict[str, torch.Tensor], waypoints: np.ndarray) -> float | None:
+        """Metres from the front bumper along the planned path to the nearest occupancy above
+        `occupancy_cap_threshold` at any horizon, in a corridor of the ego's width (None: none on the grid)."""
+        cfg, mc = self.cfg, self.model_cfg
+        if cfg.occupancy_cap_threshold is None or "occupancy" not in out:
+            return None
+        reach = mc.bev_h * mc.bev_resolution - mc.bev_back  # metres of grid ahead of the ego's centre
+        points = np.vstack([[0.0, 0.0], waypoints])
+        step = np.diff(points, axis=0)
+        length = np.hypot(*step.T)
+        last = step[length > 1e-3][-1] / length[length > 1e-3][-1] if (length > 1e-3).any() else np.array([1.0, 0.0])
+        points = np.vstack([points, points[-1] + last * reach])  # on straight to the grid's edge
+        cumulative = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(points, axis=0).T))])
+        along = np.arange(EGO_LENGTH / 2, reach, 0.5)  # (S,) metres from the ego's centre
+        centre = np.stack([np.interp(along, cumulative, points[:, i]) for i in (0, 1)], axis=-1)  # (S, 2)
+        heading = np.gradient(centre, axis=0)
+        heading /= np.maximum(np.linalg.norm(heading, axis=-1, keepdims=True), 1e-6)
+        left = np.stack([-heading[:, 1], heading[:, 0]], axis=-1)
+        across = np.linspace(-1.0, 1.0, 5) * (EGO_WIDTH / 2 + cfg.cap_margin)
+        corridor = torch.as_tensor(centre[:, None] + across[None, :, None] * left[:, None], dtype=torch.float32)  # (S, 5, 2)
+        grid = ego_to_sample_grid(corridor, mc.bev_back, mc.bev_h * mc.bev_resolution, mc.bev_w * mc.bev_resolution)
+        occupancy = out["occupancy"].float().amax(dim=1, keepdim=True)  # (1, 1, H, W): any horizon
+        sampled = torch.nn.functional.grid_sample(occupancy, grid[None], align_corners=False)[0, 0].amax(-1)  # (S,)
+        hit = np.flatnonzero(sampled.numpy() > cfg.occupancy_cap_threshold)
+        return float(along[hit[0]] - EGO_LENGTH / 2) if len(hit) else None
+
     def stop_sign_rule(self, predicted: bool, speed: float) -> float | None:
         """The deceleration the predicted stop sign asks for (None: none): a constant deceleration to rest
         `stop_sign_distance` past where the sign was first predicted (or to rest now, below
@@ -248,6 +287,15 @@ class Controller:
         requests: dict[str, float] = {}  # reason -> deceleration (m/s^2)
         if emergency:
             requests[emergency] = MAX_DECELERATION
+        ahead = self.occupancy_ahead(out, waypoints)
+        cap = None if ahead is None else math.sqrt(2.0 * cfg.cap_deceleration * max(ahead - cfg.cap_buffer, 0.0))
+        if cap is not None:
+            desired = min(desired, cap)
+            # the constant deceleration that stops the ego `cap_buffer` short of it; held at rest while the cap
+            # is a stop, so that a creep does not drive into it
+            if speed > cap + 0.1 or cap < cfg.brake_speed:
+                decel = speed**2 / (2.0 * max(ahead - cfg.cap_buffer, 0.5))
+                requests["occupancy ahead"] = min(max(decel, cfg.stop_deceleration if cap < cfg.brake_speed else 0.0), MAX_DECELERATION)
         if float(light[LightState.RED] + light[LightState.YELLOW]) > cfg.light_threshold:
             requests["light"] = cfg.stop_deceleration
         sign = self.stop_sign_rule(stop_sign > cfg.stop_sign_threshold, speed)
@@ -279,6 +327,6 @@ class Controller:
         else:
             self.speed.reset()
             accel = -requests[reason] if speed > 0.05 else 0.0
-        self.last = {"desired_speed": desired, "aim": aim, "steer": steer, "accel": accel, "brake": reason,
+        self.last = {"desired_speed": desired, "aim": aim, "steer": steer, "accel": accel, "brake": reason, "occupancy_cap": cap,
                      "stop_sign": stop_sign, "light": light.tolist()}
         return controls_to_action(accel, steer)

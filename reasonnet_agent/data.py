@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import importlib
 import json
 import math
 import os
@@ -29,7 +30,7 @@ from dos_envs.contract import CAMERA_NAMES
 from dos_envs.plumbing.files import file_sha256
 from dos_envs.simulation.scene import LightState
 from experts.dataset.index import INDEX_NAME, read_index
-from experts.dataset.torch_dataset import ClipDataset, SensorRenderer
+from experts.dataset.torch_dataset import ClipDataset, SensorRenderer, clip_frames
 
 from .losses import Targets
 from .model.perception import PerceptionFeatures
@@ -71,6 +72,23 @@ def dataset_identity(root: str | os.PathLike) -> dict[str, Any]:
             "episodes": len(entries), "frames": sum(e["frames"] for e in entries), "settings": settings}
 
 
+def demonstrator_rig_differences(settings: Mapping[str, Any], sensors: Mapping[str, Any]) -> list[str]:
+    """The dotted sensor keys (`enabled` aside) where the rig that decided what a dataset's demonstrator saw
+    (its collection's env config, over the demonstrator's own) differs from `sensors`, the rig the model trains
+    on: a non-privileged demonstrator that sees through another rig reacts to what the model cannot see."""
+    if "expert" not in settings:
+        return []
+    from dos_envs.envs.base import resolve_env_config  # noqa: PLC0415
+
+    module, _, name = settings["expert"].partition(":")
+    expert = getattr(importlib.import_module(module), name)
+    if getattr(expert, "privileged", True):
+        return []
+    seen = resolve_env_config({**getattr(expert, "env_config", {}), **json.loads(settings.get("env_config", "{}"))})["sensors"]
+    return [f"{name}.{key}" for name, fields in sorted(seen.items()) for key, value in sorted(fields.items())
+            if key != "enabled" and sensors[name][key] != value]
+
+
 def is_validation(entry: Mapping[str, Any], val_every: int) -> bool:
     return val_every > 0 and entry["source"] == "procedural" and entry["number"] % val_every == 0
 
@@ -85,15 +103,16 @@ def past_sweep(sensors: Mapping[str, Any], frames: int) -> tuple[int, SensorRend
 
 
 def clip_dataset(root: str | os.PathLike, split: str, val_every: int, clip_len: int, stride: int,
-                 sensors: Mapping[str, Any] | None, past_frames: int = 0) -> ClipDataset:
+                 sensors: Mapping[str, Any] | None, past_frames: int = 0, lead: int = 0) -> ClipDataset:
     """The train or val clips of `root`; `sensors` (a sensor config) re-renders the cameras and LiDAR, and
-    with `past_frames` the LiDAR sweep that many frames before each frame too (`past_sweep`)."""
+    with `past_frames` the LiDAR sweep that many frames before each frame too (`past_sweep`); with `lead`,
+    clips start up to that many frames before their episode (`ClipDataset`)."""
     if split not in ("train", "val"):
         raise ValueError(f"split must be 'train' or 'val', got {split!r}")
     render = None if sensors is None else SensorRenderer(dict(sensors))
     past = None if sensors is None else past_sweep(sensors, past_frames)
     ds = ClipDataset(root, clip_len=clip_len, stride=stride, render=render, cache_shards=EpisodeBlockSampler.BLOCK + 1,
-                     select=lambda e: is_validation(e, val_every) == (split == "val"), past=past)
+                     select=lambda e: is_validation(e, val_every) == (split == "val"), past=past, lead=lead)
     if len(ds) == 0:
         raise DatasetError(f"dataset {root} has no {split} clips of {clip_len} frames "
                            f"({len(ds.entries)} {split} episodes; val_every={val_every})")
@@ -294,9 +313,9 @@ class FeatureClips(Dataset):
 
     def __getitem__(self, i: int) -> dict[str, Any]:
         item = self.clips[i]
-        frames = slice(item["start"], item["start"] + self.clips.clip_len)
+        frames = clip_frames(item["start"], self.clips.clip_len)
         for f, arr in self.features(item["episode"]).items():
-            item[f"features_{f}"] = torch.from_numpy(np.array(arr[frames]))  # a copy: the map is read-only
+            item[f"features_{f}"] = torch.from_numpy(arr[frames])  # fancy indexing copies: the map is read-only
         return item
 
     def __getstate__(self):  # loader workers open their own memory maps

@@ -49,7 +49,7 @@ from . import ablations
 from .build import RunData, build_model, clip_table
 from .checkpoint import CheckpointError, model_state, read_checkpoint, save_checkpoint
 from .curves import plot
-from .data import DatasetError, EpisodeBlockSampler, balance_lights_at_rest, dataset_identity
+from .data import DatasetError, EpisodeBlockSampler, balance_lights_at_rest, dataset_identity, demonstrator_rig_differences
 from .distributed import Dist, all_mean, barrier, init_distributed
 from .losses import reasonnet_loss
 from .metrics import metrics_table
@@ -180,6 +180,11 @@ def build_trainer(tc: TrainConfig, dist: Dist = Dist(), resume: bool = False) ->
     torch.set_num_threads(tc.threads)
     dataset = dataset_identity(tc.data)
     model, sensors = build_model(tc, dist.device)
+    differs = demonstrator_rig_differences(dataset["settings"], sensors)
+    if differs and dist.main:
+        print(f"warning: {tc.data}'s demonstrator saw through another sensor rig than the model's ({', '.join(differs)}): "
+              f"collect with --env-config '{{\"sensors\": {{\"enabled\": false, <the model's rig>}}}}' "
+              f"(configs/train/cpu_stage1.yaml)", file=sys.stderr)
     data = RunData(tc, model, sensors, dataset, ("train", "val"), dist)
     if tc.stage == 1 and tc.balance_lights_at_rest:
         balance_lights_at_rest(data.sets["train"])

@@ -79,16 +79,16 @@ def test_the_upgrade_converts_a_trusted_older_resume_checkpoint_with_its_numpy_r
     assert e.value.code == 2 and "no checkpoint at" in capsys.readouterr().err
 
 
-# SHA-256 of the tensors of the checkpoint that shipped before checkpoints were safe (17492cb:checkpoints/cpu.pt,
-# loaded with weights_only=False), and its first 12 actions on ParkedCars case 5
-OLD_WEIGHTS = "b2703558a84a07e6d1393740846f96933f95f71c2adf0a0baa73da4ccef6c016"
-OLD_ACTIONS = [
-    [0.1834668517112732, 0.0026934752240777016], [0.165921151638031, 0.002905844012275338],
-    [0.1756003499031067, 0.0019592703320086002], [0.15255388617515564, 0.0007319423602893949],
-    [0.14641408622264862, 0.0007869548862800002], [0.1467093825340271, -0.0013607402797788382],
-    [0.12596207857131958, -0.00044212283683009446], [0.1249186098575592, -0.00048220562166534364],
-    [0.12679409980773926, -0.0007161744870245457], [0.11399028450250626, -0.000659436103887856],
-    [0.103007473051548, -0.0009918962605297565], [0.09743313491344452, -0.0009016755502671003],
+# SHA-256 of the tensors of the shipped checkpoint (reasonnet_agent/weights/cpu.pt, trained by the README's commands),
+# and its first 12 actions on ParkedCars case 5: a regression pin of the file and of the code that drives it
+SHIPPED_WEIGHTS = "695d63cd6206f40bda152303c4efaecda62d6df86f3dba62353c82e6ecb884a1"
+SHIPPED_ACTIONS = [
+    [0.09823882579803467, 0.0011036284267902374], [0.08394431322813034, 0.000609085604082793],
+    [0.08776894956827164, -2.5389519578311592e-05], [0.05913124978542328, 0.00021805452706757933],
+    [0.059367477893829346, -0.00034701419644989073], [0.04811178520321846, -0.0005810191505588591],
+    [0.04405190423130989, -0.000306575617287308], [0.050405219197273254, 0.0001735211699269712],
+    [0.044775426387786865, 0.0003739540698006749], [0.04589918628334999, -0.00019201193936169147],
+    [0.05127711221575737, -0.0006833298248238862], [0.04304960370063782, -0.00046555945300497115],
 ]
 
 
@@ -101,18 +101,18 @@ def weights_digest(state_dict: dict[str, torch.Tensor]) -> str:
     return digest.hexdigest()
 
 
-def test_the_shipped_checkpoint_loads_safely_with_the_old_weights_and_drives_as_the_old_one_did():
+def test_the_shipped_checkpoint_loads_safely_and_drives_as_recorded():
     """The weights are compared bit for bit; the actions to 1e-6, since another CPU type may round the same
     weights' arithmetic differently (on the machine that recorded them they are equal bit for bit)."""
     from reasonnet_agent.agent import DEFAULT_CHECKPOINT, ReasonNetAgent
 
-    assert weights_digest(read_checkpoint(DEFAULT_CHECKPOINT)["model"]) == OLD_WEIGHTS
+    assert weights_digest(read_checkpoint(DEFAULT_CHECKPOINT)["model"]) == SHIPPED_WEIGHTS
     agent = ReasonNetAgent()  # the shipped checkpoint, from package data
     env = gym.make("dos/ParkedCars-v0", config=ReasonNetAgent.env_config_for(DEFAULT_CHECKPOINT))
     obs, _ = env.reset(options={"case": 5})
     agent.reset()
     actions = []
-    for _ in OLD_ACTIONS:
+    for _ in SHIPPED_ACTIONS:
         actions.append(agent.act(obs, {}))
         obs, *_ = env.step(actions[-1])
-    np.testing.assert_allclose(np.array(actions), np.array(OLD_ACTIONS, dtype=np.float32), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(np.array(actions), np.array(SHIPPED_ACTIONS, dtype=np.float32), rtol=0, atol=1e-6)

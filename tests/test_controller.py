@@ -98,13 +98,15 @@ def test_a_launch_from_rest_goes_although_its_first_waypoint_is_centimetres_ahea
 def test_occupancy_on_a_future_waypoint_brakes_only_when_those_horizons_are_checked():
     out = prediction(8.0)  # the ego's box at waypoint 1 (+1 s) is 8 m ahead
     out["occupancy"][0, 1, int(CFG.bev_back) + 7 : int(CFG.bev_back) + 10, W // 2 - 1 : W // 2 + 1] = 0.9
-    assert action_to_controls(Controller(CFG).step(out, 8.0))[0] >= 0  # the paper's rule: the current box only
+    # the paper's rule (no speed cap from the occupancy ahead): the current box only
+    assert action_to_controls(Controller(CFG, ControllerConfig(occupancy_cap_threshold=None)).step(out, 8.0))[0] >= 0
     c = Controller(CFG, ControllerConfig(occupancy_horizons=2))
     assert action_to_controls(c.step(out, 8.0))[0] == pytest.approx(-MAX_DECELERATION)
     assert c.last["brake"] == "occupancy on the path at +1.0 s"
     beside = prediction(8.0)  # 1-3 m right of the path at +1 s, beside the box: only a box grown by 1 m meets it
     beside["occupancy"][0, 1, int(CFG.bev_back) + 7 : int(CFG.bev_back) + 10, W // 2 - 3 : W // 2 - 1] = 0.9
-    assert action_to_controls(Controller(CFG, ControllerConfig(occupancy_horizons=2)).step(beside, 8.0))[0] >= 0
+    no_cap = ControllerConfig(occupancy_horizons=2, occupancy_cap_threshold=None)
+    assert action_to_controls(Controller(CFG, no_cap).step(beside, 8.0))[0] >= 0
     c = Controller(CFG, ControllerConfig(occupancy_horizons=2, occupancy_margin=1.0))
     assert action_to_controls(c.step(beside, 8.0))[0] == pytest.approx(-MAX_DECELERATION)
 
@@ -253,3 +255,27 @@ def test_a_stage_1_checkpoint_drives_from_its_single_frame_plan(tmp_path):
         obs, *_ = env.step(action)
     assert agent.model.stage == 1 and "occupancy" not in agent.outputs and agent.model.memory is None
     env.close()
+
+
+def occupancy_at(x: float, y: float = 0.0, horizon: int = 3, p: float = 0.9) -> dict[str, torch.Tensor]:
+    out = prediction(8.0)
+    row, col = int(x + CFG.bev_back), int(y + W / 2)
+    out["occupancy"][0, horizon, row - 1 : row + 1, col - 1 : col + 1] = p
+    return out
+
+
+def test_occupancy_predicted_ahead_caps_the_speed_so_that_the_ego_stops_short_of_it():
+    c = Controller(CFG)
+    accel, _ = action_to_controls(c.step(occupancy_at(12.0), speed=8.0))
+    ahead = c.occupancy_ahead(occupancy_at(12.0), np.array([[4.0, 0], [8, 0], [12, 0], [16, 0]]))
+    assert 8.0 < ahead < 11.0  # from the front bumper to the occupied cells' near edge
+    assert accel < 0 and c.last["desired_speed"] == c.last["occupancy_cap"] < 8.0
+    assert c.last["occupancy_cap"] == pytest.approx(np.sqrt(2 * 4.0 * (ahead - 3.0)), rel=1e-6)
+    # driven on, the ego comes to rest in front of it and stays there (no creep into it)
+    speeds, distance = drive(Controller(CFG), lambda i, d: occupancy_at(20.0 - d), speed=10.0, steps=80)
+    assert speeds[-1] == 0.0 and 20.0 - distance > 1.0 + 2.0
+    # beside the path, or below the threshold, or with the cap switched off: no reason to slow
+    for out, cfg in ((occupancy_at(20.0, y=6.0), ControllerConfig()), (occupancy_at(20.0, p=0.3), ControllerConfig()),
+                     (occupancy_at(20.0), ControllerConfig(occupancy_cap_threshold=None))):
+        accel, _ = action_to_controls(Controller(CFG, cfg).step(out, speed=8.0))
+        assert accel >= 0

@@ -168,6 +168,18 @@ def test_clip_dataset_yields_consecutive_frames_with_labels(toy_root):
     assert batch["occupancy"].shape == (4, CLIP_LEN, 4, 50, 50)
 
 
+def test_clips_with_a_lead_start_before_their_episode_with_those_frames_absent(toy_root):
+    ds = ClipDataset(toy_root, clip_len=CLIP_LEN, stride=4, lead=8)
+    assert len(ds) == 6 * len(range(-8, 30 - CLIP_LEN + 1, 4))
+    first = ds[0]
+    assert first["start"] == -8 and first["present"].tolist() == [False] * 8 + [True] * 4
+    shard = ds.shard(first["episode"])
+    np.testing.assert_array_equal(first["speed"].numpy(), shard.arrays["speed"][np.maximum(np.arange(-8, 4), 0)])
+    assert ds[1]["present"].tolist() == [False] * 4 + [True] * 8 and ds[2]["present"].all()
+    with pytest.raises(ValueError, match="lead"):
+        ClipDataset(toy_root, clip_len=4, lead=4)
+
+
 def test_clip_dataset_renders_sensors_from_scene_and_roadmap(toy_root):
     def render(scene, roadmap):
         ahead = roadmap.lookup(scene.ego_position + np.array([[5.0, 0.0]]))

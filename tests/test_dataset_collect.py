@@ -16,7 +16,7 @@ import pytest
 
 from dos_envs.plumbing.files import file_sha256
 from dos_envs.plumbing.process import lock_folder
-from experts.dataset.collect import Args, collect, episode_specs
+from experts.dataset.collect import Args, check_args, collect, episode_specs
 from experts.dataset.collect import main as collect_main
 from experts.dataset.index import INDEX_NAME, read_index
 
@@ -184,6 +184,8 @@ def test_a_repeated_index_line_counts_once(reference, tmp_path, capsys):
     (["--env-config", '{"sensors": {"enabled": "false"}}'], "config 'sensors.enabled' must be true or false"),
     (["--expert", "experts.nowhere:Expert"], "--expert or --env-factory cannot be loaded"),
     (["--ray-address", "auto"], "--ray-address needs --backend ray"),
+    (["--sensors-from", str(Path(__file__).parents[1] / "configs" / "train" / "cpu_stage2.yaml")], "has no `sensors` section"),
+    (["--sensors-from", "nowhere.yaml"], "--sensors-from: cannot read nowhere.yaml"),
 ])
 def test_bad_arguments_are_refused_in_one_line_before_anything_is_written(tmp_path, capsys, argv, message):
     out = tmp_path / "data"
@@ -253,3 +255,13 @@ def test_twins_are_collected_beside_their_originals_with_the_same_seeds():
     assert all(t.seeds(7) == o.seeds(7) for o, t in zip(originals, twins))  # the same scene and the same noise
     with pytest.raises(ValueError, match="no counterfactual twins"):
         episode_specs(Args(scenarios="town", episodes=1, twins=True))
+
+
+def test_sensors_from_a_train_config_decide_what_the_demonstrator_sees():
+    import yaml
+
+    config = Path(__file__).parents[1] / "configs" / "train" / "cpu_stage1.yaml"
+    args = Args(out="unused", scenarios="parked_cars", episodes=1, sensors_from=str(config))
+    check_args(args)
+    rig = yaml.safe_load(config.read_text())["sensors"]
+    assert json.loads(args.env_config) == {"sensors": {"enabled": False, **rig}}  # what dataset.json records

@@ -44,7 +44,7 @@ def test_usage_criterion_keeps_the_most_read_cells():
     keys = torch.eye(N, CK * 2)[:, :CK][None] * 5  # distinct, well separated keys (cells 4, 5 are zero)
     bank.write(keys, values, objectness)
     for _ in range(3):  # queries sit on cells 2 and 0 -> those cells are read most
-        _, usage, _ = l2_readout(keys[:, [2, 0, 2]], *bank.frames())
+        _, usage, _ = l2_readout(keys[:, [2, 0, 2]], *bank.frames(keys[:, [2, 0, 2]]))
         bank.record_usage(usage)
     bank.write(*frame(1))
     assert sorted(long_term_cells(bank)) == [(0, 0), (0, 2)]
@@ -55,7 +55,7 @@ def test_full_strategy_is_the_union_and_random_keeps_k_cells():
     bank = MemoryBank(cfg)
     keys, values, _ = frame(0)
     bank.write(keys, values, torch.tensor([[0, 0, 0, 0.9, 0, 0]]))
-    _, usage, _ = l2_readout(keys[:, [5]], *bank.frames())
+    _, usage, _ = l2_readout(keys[:, [5]], *bank.frames(keys[:, [5]]))
     bank.record_usage(usage)
     bank.write(*frame(1))
     assert sorted(long_term_cells(bank)) == [(0, 3), (0, 5)]
@@ -74,7 +74,7 @@ def test_long_term_packs_frames_and_drops_the_oldest_frame():
         bank.write(*frame(tag, three))
         assert bank.long_term_frames() == [1, 1, 2][tag]  # 3 cells fill half a frame; 6 one; 9 -> 2
     # 9 cells = 2 frames (6 + 3 with 3 zero slots); another 3 open no new frame.
-    _, values, mask = bank.frames()
+    _, values, mask = bank.frames(torch.zeros(1, N, CK))
     assert values.shape[:3] == (1, 2, N) and mask.tolist() == [[[True] * 6, [True] * 3 + [False] * 3]]
     assert torch.all(values[0, 1, 3:] == 0)
     bank.write(*frame(3, three))

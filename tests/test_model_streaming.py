@@ -43,3 +43,26 @@ def test_clip_forward_equals_streaming(overrides):
     assert not torch.allclose(first["bev_map"], again["bev_map"])
     if cfg.plan_reads_reasoning:  # and then the plan too
         assert not torch.allclose(first["waypoints"], again["waypoints"])
+
+
+def test_a_clip_padded_before_its_episode_equals_streaming_from_the_episode_start():
+    """Stage 2's clips start up to a burn-in before their episode (`present` False there), so that the first
+    seconds of an episode are supervised too: the supervised frames read the memory streaming reads then."""
+    torch.manual_seed(0)
+    cfg = get_config("tiny", object_threshold=0.3, plan_reads_reasoning=True, memory_every=2)
+    model = ReasonNet(cfg).eval()
+    torch.nn.init.normal_(model.plan_readout.out.weight, std=0.5)
+    tau, burn_in, supervised = cfg.memory_every, cfg.burn_in, 3
+    clip_len = burn_in + supervised
+    obs = synthetic_observation((2, clip_len), front=64, side=32, points=2048, seed=4)
+    absent = [tau, 0]  # sample 0's episode starts at clip frame tau (a multiple of tau, as the dataset's clips)
+    present = torch.ones(2, clip_len, dtype=torch.bool)
+    present[0, : absent[0]] = False
+    with torch.no_grad():
+        clip = model.forward_clip(obs, burn_in=burn_in, present=present)
+    for sample, first in enumerate(absent):
+        model.reset()
+        steps = [model.step({k: v[sample : sample + 1, t] for k, v in obs.items()}) for t in range(first, clip_len)]
+        for key, value in clip.items():
+            streamed = torch.cat([s[key] for s in steps[burn_in - first :]], dim=0)
+            torch.testing.assert_close(value[sample], streamed, rtol=1e-4, atol=1e-5, msg=f"{key}, sample {sample}")

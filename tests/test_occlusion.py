@@ -52,3 +52,20 @@ def test_dashboard_auto_step_is_the_last_hidden_frame_before_entry():
     assert occlusion_step(scenes, seen, entered=20) == 14
     assert occlusion_step(scenes, seen, entered=4) == 0  # never hidden before entry: 1 s earlier, clipped
     assert occlusion_step(scenes, seen, entered=None) == 15  # never entered: mid-episode
+
+
+def test_dashboard_pair_gif_shows_case_and_twin_side_by_side(tmp_path, capsys):
+    from PIL import Image
+
+    from dos_envs.tools.dashboard import main
+
+    out = tmp_path / "pair.gif"
+    main(["--scenario", "parked_cars", "--case", "5", "--video", "--pair", "--steps", "0:6", "--out", str(out)])
+    gif = Image.open(out)
+    assert gif.n_frames == 2  # steps 0 and 3
+    single = tmp_path / "case.png"
+    main(["--scenario", "parked_cars", "--case", "5", "--step", "0", "--out", str(single)])
+    assert gif.width == 2 * (Image.open(single).width // 2)
+    with pytest.raises(SystemExit):
+        main(["--scenario", "parked_cars", "--pair"])
+    assert "--pair makes a GIF: add --video" in capsys.readouterr().err

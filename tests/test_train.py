@@ -269,7 +269,7 @@ def test_ablations_train_each_variant_drive_it_and_resume_without_redoing_anythi
         record = json.loads((out / variant / "seed0" / "bench" / "episodes" / "parked_cars" / "case5_rep0.json").read_text())
         assert record["error"] is None and record["metrics"]["duration_s"] > 0
     table = (out / "ablations.md").read_text().splitlines()
-    assert table[0].startswith("| variant | setting | seeds | SR #1") and len(table) == 4
+    assert table[0].startswith("| variant | setting | seeds | pair SR #1") and len(table) == 4
     assert table[2].startswith("| `full` |") and table[2].endswith("| 63 | 73 | 80 | 70 |") and "| 1 |" in table[2]
     assert "| - |" in table[3]  # no occupancy head, no occluded AP
     stamp = (out / "full" / "seed0" / "train" / "model.pt").stat().st_mtime_ns
@@ -279,6 +279,16 @@ def test_ablations_train_each_variant_drive_it_and_resume_without_redoing_anythi
     assert "[1/2] full seed 0: trained" in again and "training" not in again
     assert (out / "full" / "seed0" / "train" / "model.pt").stat().st_mtime_ns == stamp
     assert (out / "ablations.md").read_text().splitlines() == table
+    # the memory-wipe row drives full's model with its memory emptied every frame, and trains nothing
+    with pytest.raises(SystemExit):
+        main([*argv[:6], "full,memory-wipe", *argv[7:]])
+    wiped = capsys.readouterr().out
+    assert "[2/2] memory-wipe seed 0: trained" in wiped and "training" not in wiped
+    assert (out / "memory-wipe" / "seed0" / "bench" / "episodes" / "parked_cars" / "case5_rep0.json").is_file()
+    assert (out / "ablations.md").read_text().splitlines()[3].endswith("| – | – | – | – |")
+    with pytest.raises(SystemExit) as e:
+        main([*argv[:4], str(tmp_path / "elsewhere"), argv[5], "memory-wipe", *argv[7:]])
+    assert e.value.code == 2 and "run the full variant first" in capsys.readouterr().err
     # the key=value overrides reach every variant (here the stage 1 of a config that names none); a model put in place by
     # hand, without its val.json, is validated: the same metrics as its training's last validation
     (out / "full" / "seed0" / "train" / "val.json").unlink()
@@ -378,3 +388,15 @@ def test_balancing_the_lights_at_rest_gives_as_many_green_frames_at_rest_as_red_
     green_at_rest = int(((ds.clips[:, 1] >= 60) & (ds.clips[:, 1] < 66)).sum())
     assert green_at_rest == 20 == int((ds.clips[:, 1] < 60).sum())
     assert set(added.tolist()) == set(range(60, 66))  # every green frame at rest, not only the strided two
+
+
+def test_a_demonstrator_seeing_through_another_rig_than_the_models_is_named():
+    from dos_envs.sensors.config import resolve_config
+    from reasonnet_agent.data import demonstrator_rig_differences
+
+    rig = {"focus": {"width": 176, "height": 128}, "lidar": {"points": 4096}}
+    seen = {"expert": "experts.baselines:TrackingSocialAgent", "env_config": json.dumps({"sensors": {"enabled": False, **rig}})}
+    assert demonstrator_rig_differences(seen, resolve_config(rig)) == []
+    assert demonstrator_rig_differences({**seen, "env_config": "{}"}, resolve_config(rig)) == ["focus.width", "lidar.points"]
+    privileged = {**seen, "expert": "experts.expert:PrivilegedExpert", "env_config": "{}"}
+    assert demonstrator_rig_differences(privileged, resolve_config(rig)) == []  # it sees everything anyway

@@ -1,8 +1,11 @@
 # Stage 1 (perception) of the `cpu` model on a 2-core CPU, with small camera images and a lighter LiDAR.
-# dos-collect --scenarios all --episodes 40 --workers 2 --out data/ --expert experts.baselines:TrackingSocialAgent
-# dos-collect --scenarios all --episodes 0 --cases train --case-repeats 3 --workers 2 --out data/ --expert experts.baselines:TrackingSocialAgent
-# (the demonstrator is `tracking+social`, not the privileged expert: every one of its decisions has a cause in
-# what the sensors saw; the expert slows for #4's hidden runner 1.0-2.3 s before any truck brakes)
+# The demonstrator is `tracking+social`, not the privileged expert: every one of its decisions has a cause in
+# what the sensors saw. It sees through this file's rig (--sensors-from: the rig's sensors, all off, so that
+# only their visibility flags are cast), so that what it reacts to is in the model's inputs, and each episode
+# comes with its counterfactual twin (--twins), so that frames alike before an occlusion carry different actions
+# after it:
+# dos-collect --scenarios all --episodes 30 --twins --workers 2 --out data/ --expert experts.baselines:TrackingSocialAgent --sensors-from configs/train/cpu_stage1.yaml
+# dos-collect --scenarios all --episodes 0 --cases train --case-repeats 3 --twins --workers 2 --out data/ --expert experts.baselines:TrackingSocialAgent --sensors-from configs/train/cpu_stage1.yaml
 # dos-train --config configs/train/cpu_stage1.yaml
 model: cpu
 # Perception that sees pedestrians and motion (each a departure: reasonnet_agent/README.md). PointPillars also
@@ -16,8 +19,10 @@ sensors:
   right: {width: 64, height: 64}
   rear: {width: 64, height: 64}
   # 40 deg, not the paper's ~22 deg crop: at DOS's stop lines the ego's light stands 16.3 deg off its heading
-  # (the far right corner of the box, 22-23 m ahead), outside a 30 deg view
-  focus: {width: 64, height: 64, fov: 40}
+  # (the far right corner of the box, 22-23 m ahead), outside a 30 deg view. 176 x 128 pixels (0.23 deg each, as
+  # the default rig's 128 px at 30 deg) resolve #1's pedestrian over the parked cars: the occlusion report with this
+  # rig sees it earlier in 100 % of the cases (#3's car too), against 0 % with 64 x 64 (docs/experiments.md)
+  focus: {width: 176, height: 128, fov: 40}
   lidar: {points: 4096, channels: 16, azimuth_steps: 360}
 data: data
 out: runs/cpu_stage1

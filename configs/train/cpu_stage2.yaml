@@ -1,17 +1,21 @@
 # Stage 2 (temporal + global reasoning) of the `cpu` model: frozen stage-1 perception, its features cached
-# once per frame; clips of 12 burn-in frames (tau x (T_s + T_l)) and 16 supervised frames.
+# once per frame; clips of 80 burn-in frames (tau x (T_s + T_l), the memory's span) and 20 supervised frames,
+# starting up to a burn-in before their episode.
 # torchrun --standalone --nproc_per_node 2 -m reasonnet_agent.train --config configs/train/cpu_stage2.yaml
 # (dos-train --config ... gives the same losses in one process; on 2 cores, 2 torch threads beside the loader
-# worker oversubscribe them: at most 46 supervised frames/s there against 177 for two 1-thread processes)
+# worker oversubscribe them)
 model: cpu
 # Occupancy targets are sparse (~2 % of cells, far fewer for occluded actors): with the paper's BCE the
 # decoder settles below p = 0.5 everywhere in a CPU-sized run; the focal variant weighs the positives.
-model_overrides: {occupancy_loss: focal}
+# The cells of actors hidden from the sensors weigh 10 times another in the occupancy loss: they are a few cells in
+# 2,500, and finding them is what the memory and the graph are for (the shipped model before this reached an AP
+# of 0.025 on them).
+model_overrides: {occupancy_loss: focal, occupancy_hidden_weight: 10}
 init: runs/cpu_stage1/model.pt
 data: data
 out: runs/cpu_stage2
 stage: 2
-epochs: 6
+epochs: 4
 warmup_epochs: 0.3
 batch_size: 16
 lr: 1.0e-3
@@ -19,7 +23,7 @@ lr_image_backbone: 5.0e-4
 lr_reference_batch: 16
 weight_decay: 0.07
 grad_clip: 10.0
-loss_frames: 16
+loss_frames: 20
 cache_features: true
 val_every: 8
 checkpoint_every: 200

@@ -33,6 +33,7 @@ AGENTS: dict[str, str | tuple[str, dict[str, Any]]] = {
     "social": "experts.baselines:SocialAgent",
     "tracking+social": "experts.baselines:TrackingSocialAgent",
     "reasonnet": "reasonnet_agent.agent:ReasonNetAgent",
+    "reasonnet-memory-wipe": "reasonnet_agent.agent:MemoryWipedReasonNetAgent",
     "probe-cap-4": ("experts.probes:CappedSpeedProbe", {"cap": 4.0}),
     "probe-cap-6": ("experts.probes:CappedSpeedProbe", {"cap": 6.0}),
     "probe-cap-8": ("experts.probes:CappedSpeedProbe", {"cap": 8.0}),

@@ -5,6 +5,7 @@
     dos-dashboard --scenario left_turn --case 7 --step 60 --out lt.png
     dos-dashboard --scenario red_light_runner --case 5 --video    # GIF of the episode (every 3rd step)
     dos-dashboard --agent reasonnet --scenario parked_cars --case 5 --video --steps 60:130
+    dos-dashboard --agent reasonnet --scenario parked_cars --case 5 --video --pair   # case | twin, side by side
 
 The episode is driven by `--agent` (default `visible`, which reacts only to what it sees, so the ego meets
 the hazard as the scene intends). Panels: the five cameras, LiDAR from above with hidden actors marked,
@@ -49,6 +50,7 @@ class Args:
     video: bool = option(False, "a GIF of the episode instead of one PNG")
     video_every: int = option(3, "GIF: one frame every N steps")
     steps: str = option("", "GIF: the steps A:B only (default: the whole episode)")
+    pair: bool = option(False, "GIF: the case and its twin side by side, step by step (half size each)")
 
 
 def record_episode(env: gym.Env, agent: Agent, case: int, twin: bool = False):
@@ -98,6 +100,15 @@ def frame_image(env: gym.Env, sensors: SensorSuite, scenes, visible, agent_panel
     return dashboard_image(obs, scene, base.roadmap, visible[t], panels, title)
 
 
+def side_by_side(case: np.ndarray, twin: np.ndarray) -> Image.Image:
+    """One GIF frame of a pair: the case's dashboard left, its twin's right, each at half size."""
+    left, right = (Image.fromarray(a).reduce(2) for a in (case, twin))
+    frame = Image.new("RGB", (left.width + right.width, max(left.height, right.height)), "white")
+    frame.paste(left, (0, 0))
+    frame.paste(right, (left.width, 0))
+    return frame
+
+
 def _step_range(text: str, length: int) -> range:
     if not text:
         return range(length)
@@ -131,11 +142,20 @@ def main(argv: list[str] | None = None) -> None:
         args.step = str(min(occlusion_step(original[0], original[1], original[3]), len(scenes) - 1))
     sensors = SensorSuite()  # the paper rig, whatever the driver needed
     suffix = "gif" if args.video else "png"
-    out = Path(args.out or f"dashboard_{args.scenario}_{args.case}{'_twin' if args.twin else ''}.{suffix}")
+    tag = "_pair" if args.pair else "_twin" if args.twin else ""
+    out = Path(args.out or f"dashboard_{args.scenario}_{args.case}{tag}.{suffix}")
     try:
-        if args.video:
+        if args.pair and not args.video:
+            raise ValueError("--pair makes a GIF: add --video")
+        if args.pair:
+            twin = record_episode(env, agent, args.case, twin=True)
+            steps = _step_range(args.steps, min(len(scenes), len(twin[0])))[::args.video_every]
+            frames = [side_by_side(frame_image(env, sensors, scenes, visible, agent_panels, t),
+                                   frame_image(env, sensors, twin[0], twin[1], twin[2], t)) for t in steps]
+        elif args.video:
             steps = _step_range(args.steps, len(scenes))[::args.video_every]
             frames = [Image.fromarray(frame_image(env, sensors, scenes, visible, agent_panels, t)) for t in steps]
+        if args.video:
             frames[0].save(out, save_all=True, append_images=frames[1:], duration=100 * args.video_every, loop=0)
         else:
             t = occlusion_step(scenes, visible, entered) if args.step == "auto" else int(args.step)

@@ -86,6 +86,8 @@ class Args:
                                            "one ray cast per frame)")
     max_steps: int = option(1000, "safety cap on steps per episode")
     env_config: str = option("{}", "JSON merged into every environment config")
+    sensors_from: str = option("", "a train config (YAML) whose sensor rig decides what the demonstrator sees: its "
+                                   "`sensors`, all off (only their visibility flags are cast), go into --env-config")
     env_factory: str = option("experts.dataset.collect:make_dos_env", "module:function(scenario, config) -> env")
     expert: str = option("experts.expert:PrivilegedExpert",
                          "module:Class of the demonstrator (an Agent; the privileged expert by default)")
@@ -275,6 +277,9 @@ def check_args(args: Args) -> list[EpisodeSpec]:
         env_config = json_object(args.env_config, "--env-config")
     except ValueError as err:
         raise ArgumentError(str(err)) from None
+    if args.sensors_from:
+        env_config["sensors"] = {"enabled": False, **train_config_sensors(args.sensors_from)}
+        args.env_config = json.dumps(env_config)  # what dataset.json records
     try:
         expert_cls = load_object(args.expert)
         load_object(args.env_factory)
@@ -288,6 +293,19 @@ def check_args(args: Args) -> list[EpisodeSpec]:
         except ValueError as err:
             raise ArgumentError(f"--env-config: {err}") from None
     return episode_specs(args)
+
+
+def train_config_sensors(path: str) -> dict[str, Any]:
+    """The `sensors` of the train config at `path` (ArgumentError naming the file when it has none)."""
+    import yaml  # noqa: PLC0415
+
+    try:
+        sensors = (yaml.safe_load(Path(path).read_text()) or {}).get("sensors")
+    except (OSError, yaml.YAMLError) as err:
+        raise ArgumentError(f"--sensors-from: cannot read {path}: {err}") from None
+    if not isinstance(sensors, dict):
+        raise ArgumentError(f"--sensors-from: {path} has no `sensors` section (a stage-1 train config has one)")
+    return sensors
 
 
 def collect(args: Args) -> dict[str, dict[str, Any]]:

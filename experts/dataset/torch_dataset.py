@@ -7,8 +7,9 @@ with a leading time axis (clip_len, ...): every per-frame array of the shard (me
 from the stored scene and the episode's road map (`render(scene, roadmap) -> dict[str, ndarray]`, e.g.
 `SensorRenderer(config)` around `dos_envs.sensors.SensorSuite`). With `past=(k, render)` each frame also
 gets what that renderer returns for frame t - k under `<key>_past` keys (zeros before the episode's first
-frame, as a streaming agent has no earlier sweep then). Also `episode` (index position) and `start` (first
-frame).
+frame, as a streaming agent has no earlier sweep then). Also `episode` (index position), `start` (first
+frame) and `present` ((clip_len,) bool). With `lead` > 0 clips also start up to `lead` frames before the
+episode (a memory's burn-in before its first frames): those frames repeat frame 0 and are not `present`.
 
 Each loader worker keeps its last `cache_shards` episodes in memory; a shard that cannot be read raises
 `ShardError` naming the file (and with `verify=True` a shard whose sha256 differs from the index does too).
@@ -53,6 +54,11 @@ class SensorRenderer:
         return {"config": self.config, "_suite": None}
 
 
+def clip_frames(start: int, clip_len: int) -> np.ndarray:
+    """The episode frames a clip starting at `start` reads: frame 0 for the frames before the episode."""
+    return np.maximum(np.arange(start, start + clip_len), 0)
+
+
 class ClipDataset(Dataset):
     """Clips of `clip_len` frames every `stride` frames from the episodes of a collected dataset root
     (those of `scenarios`, and those `select(index_entry)` accepts)."""
@@ -60,7 +66,7 @@ class ClipDataset(Dataset):
     def __init__(self, root: str | os.PathLike, clip_len: int, stride: int = 1,
                  render: Renderer | None = None, scenarios: Sequence[str] | None = None,
                  cache_shards: int = 4, verify: bool = False, select: Callable[[dict], bool] | None = None,
-                 past: tuple[int, Renderer] | None = None):
+                 past: tuple[int, Renderer] | None = None, lead: int = 0):
         self.root = Path(root)
         self.clip_len, self.render, self.cache_shards, self.verify = clip_len, render, cache_shards, verify
         if past is not None and past[0] < 1:
@@ -68,7 +74,9 @@ class ClipDataset(Dataset):
         self.past = past
         self.entries = [e for e in read_index(self.root) if (scenarios is None or e["scenario"] in scenarios)
                         and (select is None or select(e))]
-        starts = [(i, s) for i, e in enumerate(self.entries) for s in range(0, e["frames"] - clip_len + 1, stride)]
+        if not 0 <= lead < clip_len:
+            raise ValueError(f"lead must be in [0, clip_len={clip_len}), got {lead}")
+        starts = [(i, s) for i, e in enumerate(self.entries) for s in range(-lead, e["frames"] - clip_len + 1, stride)]
         self.clips = np.array(starts, dtype=np.int64).reshape(-1, 2)
         self._cache: OrderedDict[int, Shard] = OrderedDict()
 
@@ -95,21 +103,22 @@ class ClipDataset(Dataset):
     def __getitem__(self, i: int) -> dict[str, Any]:
         episode, start = (int(v) for v in self.clips[i])
         shard = self.shard(episode)
-        frames = slice(start, start + self.clip_len)
-        item = {k: torch.from_numpy(np.ascontiguousarray(v[frames])) for k, v in shard.arrays.items()
+        frames = clip_frames(start, self.clip_len)
+        item = {k: torch.from_numpy(v[frames]) for k, v in shard.arrays.items()
                 if k not in _EPISODE_KEYS and not k.startswith("actor_")}
         roadmap = shard.roadmap if self.render is not None or self.past is not None else None
         if self.render is not None:
-            views = [self.render(shard.scene(t), roadmap) for t in range(start, start + self.clip_len)]
+            views = [self.render(shard.scene(t), roadmap) for t in frames]
             item.update({k: torch.from_numpy(np.stack([v[k] for v in views])) for k in views[0]})
         if self.past is not None:
             lag, render = self.past
-            views = [render(shard.scene(max(t - lag, 0)), roadmap) for t in range(start, start + self.clip_len)]
+            views = [render(shard.scene(max(t - lag, 0)), roadmap) for t in frames]
             for k in views[0]:
                 x = np.stack([v[k] for v in views])
                 x[: max(lag - start, 0)] = 0  # frames with no frame lag steps before them
                 item[f"{k}_past"] = torch.from_numpy(x)
         item["episode"], item["start"] = episode, start
+        item["present"] = torch.arange(start, start + self.clip_len) >= 0
         return item
 
     def __getstate__(self):  # loader workers start with an empty cache

@@ -1,5 +1,13 @@
 # Trains both stages on a 2-core CPU (configs/train/cpu_stage*.yaml, with small camera images).
-# The paper's memory (T_s = 4, T_l = 2, tau = 2) on a 10 x 10 grid of 5 m feature cells.
+# A memory that spans DOS's occlusions (a departure from the paper's T_s = 4, T_l = 2, tau = 2, which span
+# 1.2 s at 10 Hz): #1's pedestrian and #3's oncoming car stay hidden 5-8 s between being seen and entering the
+# path. Written every tau = 10 frames (1 s), 4 short-term and 4 long-term frames hold evidence from 8 s back at
+# least (longer once the long-term buffer packs the selected cells of several evicted frames into one), on a
+# 10 x 10 grid of 5 m feature cells. The plan reads the reasoning (plan_reads_reasoning, a departure).
+short_term_frames: 4
+long_term_frames: 4
+memory_every: 10
+plan_reads_reasoning: true
 feature_stride: 5
 dim: 48
 key_dim: 16

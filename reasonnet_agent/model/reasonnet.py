@@ -130,13 +130,18 @@ class ReasonNet(nn.Module):
         return out
 
     # ----- training: clips -----
-    def forward_clip(self, batch: Batch, burn_in: int = 0, features: PerceptionFeatures | None = None) -> Outputs:
+    def forward_clip(self, batch: Batch, burn_in: int = 0, features: PerceptionFeatures | None = None,
+                     present: torch.Tensor | None = None) -> Outputs:
         """Training forward over clips. batch: observations with leading (B, T) dims (extra keys are
         ignored); with `features` (the frozen perception's output for every frame, leading dims flattened
         to B*T, e.g. from the stage-2 cache) only `target_point` is read from it.
 
         The memory starts empty at frame 0; the first `burn_in` frames only fill it (no outputs, no
-        gradient: truncated back-propagation). Returns every output with leading (B, T - burn_in) dims.
+        gradient: truncated back-propagation, and only what changes the memory is computed). `present`
+        (B, T) bool marks the burn-in frames of a clip that starts before its episode as absent (False): they
+        write nothing, so the clip's first episode frame reads the memory a streaming episode starts with.
+        Frame i writes when i % tau == 0, so a clip equals streaming when it starts at a multiple of tau.
+        Returns every output with leading (B, T - burn_in) dims.
         """
         obs = self.prepare(batch, leading_dims=2, keys=MEASUREMENTS if features is not None else None)
         b, t = obs["target_point"].shape[:2]
@@ -156,14 +161,16 @@ class ReasonNet(nn.Module):
             with torch.no_grad():
                 maps = self.stage1_bev_head(features.bev, features.detail).unflatten(0, (b, t))
 
-        def reason(i: int) -> Outputs:
-            pair = None if maps is None else (maps[:, i], maps[:, max(i - self.cfg.motion_lag, 0)])
-            return self._reason(_frame(features, b, i), {k: v[:, i] for k, v in obs.items()}, memory, i, pair)
+        def motion_maps(i: int) -> tuple[torch.Tensor, torch.Tensor] | None:
+            return None if maps is None else (maps[:, i], maps[:, max(i - self.cfg.motion_lag, 0)])
 
         with torch.no_grad():
             for i in range(burn_in):
-                reason(i)
-        frames = [reason(i) for i in range(burn_in, t)]
+                motion = None if maps is None else (*motion_maps(i), obs["speed"][:, i].view(-1))
+                self.temporal(_frame(features, b, i), memory, write=i % self.cfg.memory_every == 0, motion=motion,
+                              present=None if present is None else present[:, i], remember_only=True)
+        frames = [self._reason(_frame(features, b, i), {k: v[:, i] for k, v in obs.items()}, memory, i, motion_maps(i))
+                  for i in range(burn_in, t)]
         return {k: torch.stack([f[k] for f in frames], dim=1) for k in frames[0]}
 
     forward = forward_clip  # so DistributedDataParallel wraps the training forward

@@ -53,6 +53,7 @@ class ShortTermEntry:
     values: torch.Tensor  # (B, N, Cv) value-encoder output
     objectness: torch.Tensor  # (B, N) M_p object probability when written
     usage: torch.Tensor  # (B, N) cumulative normalised similarity (no grad)
+    present: torch.Tensor  # (B,) bool: False where the frame lies before the sample's episode (a padded clip)
 
 
 def _topk_mask(scores: torch.Tensor, k: int) -> torch.Tensor:
@@ -83,7 +84,11 @@ class MemoryBank:
     Long-term features are stored per sample as a flat list of (key, value) cells in arrival order;
     frame f is cells [f*N, (f+1)*N). Appending to the last frame until it is full, opening a new zero
     frame and dropping the oldest frame beyond T_l is then: concatenate, then drop leading whole frames.
-    """
+
+    `frames()` always returns T_l + T_s frames, the slots not yet filled masked and zero (a departure: the
+    paper reads the frames it has). A clip padded before its episode's first frame (`present` False) then
+    reads what a streaming episode reads at the same time: its absent frames are masked slots, and a streaming
+    episode's missing frames are masked slots too, at the same (oldest) places."""
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         self.cfg = cfg
@@ -100,47 +105,59 @@ class MemoryBank:
     def num_frames(self) -> int:
         return len(self.short) + self.long_term_frames()
 
-    def frames(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """All stored frames, oldest first (long-term, then short-term):
-        keys (B, F, N, Ck), values (B, F, N, Cv), mask (B, F, N)."""
-        keys, values, masks = [], [], []
-        n_long = self.long_term_frames() * self.cells
-        if n_long:
-            b = len(self.long_keys)
+    def frames(self, query: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The T_l + T_s frame slots, oldest first (long-term, then short-term; empty slots first within
+        each), for a readout by `query` (B, Nq, Ck); before the first write the slots take the query's grid
+        (N = Nq) and the model's value width C: keys (B, F, N, Ck), values (B, F, N, C), mask (B, F, N) with
+        F = T_l + T_s."""
+        b, _, ck = query.shape
+        cfg = self.cfg
+        if not self.long_keys:  # nothing written yet
+            self.cells = query.shape[1]
+            self.long_keys = [query.new_zeros(0, ck) for _ in range(b)]
+            self.long_values = [query.new_zeros(0, cfg.dim) for _ in range(b)]
+        n, dim = self.cells, self.long_values[0].shape[-1]
+        n_long = cfg.long_term_frames * n
 
-            def pack(per_sample: list[torch.Tensor]) -> torch.Tensor:  # zero-pad to whole frames
-                padded = [nn.functional.pad(x, (0, 0, 0, n_long - x.shape[0])) for x in per_sample]
-                return torch.stack(padded).view(b, -1, self.cells, per_sample[0].shape[-1])
+        def pack(per_sample: list[torch.Tensor]) -> torch.Tensor:  # zero-pad to T_l whole frames
+            padded = [nn.functional.pad(x, (0, 0, 0, n_long - x.shape[0])) for x in per_sample]
+            return torch.stack(padded).view(b, cfg.long_term_frames, n, per_sample[0].shape[-1])
 
-            keys.append(pack(self.long_keys))
-            values.append(pack(self.long_values))
-            fill = torch.tensor([k.shape[0] for k in self.long_keys], device=keys[0].device)
-            masks.append((torch.arange(n_long, device=fill.device)[None] < fill[:, None]).view(b, -1, self.cells))
-        if self.short:
-            keys.append(torch.stack([e.keys for e in self.short], dim=1))
-            values.append(torch.stack([e.values for e in self.short], dim=1))
-            masks.append(torch.ones(keys[-1].shape[:3], dtype=torch.bool, device=keys[-1].device))
-        return torch.cat(keys, dim=1), torch.cat(values, dim=1), torch.cat(masks, dim=1)
+        fill = torch.tensor([k.shape[0] for k in self.long_keys], device=query.device)
+        long_mask = (torch.arange(n_long, device=query.device)[None] < fill[:, None]).view(b, -1, n)
+        empty = cfg.short_term_frames - len(self.short)
+        keys = torch.cat([pack(self.long_keys), query.new_zeros(b, empty, n, ck), *(e.keys[:, None] for e in self.short)], dim=1)
+        values = torch.cat([pack(self.long_values), query.new_zeros(b, empty, n, dim), *(e.values[:, None] for e in self.short)], dim=1)
+        short_present = torch.cat([torch.zeros(b, empty, dtype=torch.bool, device=query.device),
+                                   *(e.present[:, None] for e in self.short)], dim=1)
+        return keys, values, torch.cat([long_mask, short_present[..., None].expand(b, -1, n)], dim=1)
 
     def record_usage(self, usage: torch.Tensor) -> None:
         """Accumulate the (B, F, N) usage of a readout of `frames()` into the short-term entries."""
         for entry, u in zip(self.short, usage[:, usage.shape[1] - len(self.short) :].unbind(1)):
             entry.usage = entry.usage + u.detach()
 
-    def write(self, keys: torch.Tensor, values: torch.Tensor, objectness: torch.Tensor) -> None:
-        """Append a frame (keys (B, N, Ck), values (B, N, Cv), objectness (B, N)); evict and select."""
+    def write(self, keys: torch.Tensor, values: torch.Tensor, objectness: torch.Tensor,
+              present: torch.Tensor | None = None) -> None:
+        """Append a frame (keys (B, N, Ck), values (B, N, Cv), objectness (B, N)); evict and select. `present`
+        (B,) bool: False for a sample whose clip has not reached its episode's first frame yet (stored as an
+        empty slot, never moved to the long-term buffer)."""
         b, self.cells = keys.shape[:2]
         if not self.long_keys:
             self.long_keys = [keys.new_zeros(0, keys.shape[-1]) for _ in range(b)]
             self.long_values = [values.new_zeros(0, values.shape[-1]) for _ in range(b)]
-        self.short.append(ShortTermEntry(keys, values, objectness.detach(), keys.new_zeros(b, self.cells)))
+        if present is None:
+            present = torch.ones(b, dtype=torch.bool, device=keys.device)
+        else:  # an empty slot holds zeros, as a slot not yet filled
+            keys, values = keys * present[:, None, None], values * present[:, None, None]
+        self.short.append(ShortTermEntry(keys, values, objectness.detach(), keys.new_zeros(b, self.cells), present))
         while len(self.short) > self.cfg.short_term_frames:
             self._to_long_term(self.short.pop(0))
 
     def _to_long_term(self, entry: ShortTermEntry) -> None:
         if self.cfg.long_term_frames == 0:
             return
-        keep = select_long_term(entry, self.cfg)
+        keep = select_long_term(entry, self.cfg) & entry.present[:, None]
         capacity = self.cfg.long_term_frames * self.cells
         for i in range(keep.shape[0]):
             k = torch.cat([self.long_keys[i], entry.keys[i][keep[i]]])
@@ -210,9 +227,18 @@ class TemporalReasoning(nn.Module):
             )
 
     def forward(self, feats: PerceptionFeatures, memory: MemoryBank, write: bool,
-                motion: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+                motion: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
+                present: torch.Tensor | None = None, remember_only: bool = False) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Returns M_fused (B, C, h, w) and M_p (B, 8, H, W); updates `memory` in place. `motion`: the motion
-        cue's input (stage-1 BEV maps now and `motion_lag` frames ago, (B, 8, H, W) each, and the speed (B,))."""
+        cue's input (stage-1 BEV maps now and `motion_lag` frames ago, (B, 8, H, W) each, and the speed (B,)).
+        `present` (B,) bool: False for samples whose clip has not reached its episode yet (nothing written).
+        `remember_only` (a clip's burn-in): only what changes the memory is computed, and None returned; a frame
+        that does not write then only reads (its readout's usage feeds the long-term selection)."""
+        if remember_only and not write:
+            if self.remembers:
+                query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)
+                memory.record_usage(l2_readout(query, *memory.frames(query))[1])
+            return None
         b, c, h, w = feats.bev.shape
         current = feats.bev
         if self.motion is not None:
@@ -223,8 +249,8 @@ class TemporalReasoning(nn.Module):
         self.attention = None
         if self.remembers:
             query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)  # (B, N, Ck)
-        if self.remembers and memory.num_frames():
-            keys, values, mask = memory.frames()
+        if self.remembers:
+            keys, values, mask = memory.frames(query)
             readout, usage, weights = l2_readout(query, keys, values, mask)  # (B, F, N, C)
             self.attention = weights.detach()
             memory.record_usage(usage)
@@ -237,5 +263,5 @@ class TemporalReasoning(nn.Module):
             s = self.cfg.feature_stride
             objectness = cell_objectness(m_p, s)
             value = self.value_encoder(torch.cat([m_fused, nn.functional.pixel_unshuffle(m_p, s)], dim=1))
-            memory.write(query, value.flatten(2).transpose(1, 2), objectness)
-        return m_fused, m_p
+            memory.write(query, value.flatten(2).transpose(1, 2), objectness, present)
+        return None if remember_only else (m_fused, m_p)
