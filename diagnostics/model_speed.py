@@ -45,17 +45,18 @@ def agent_ms(frames: int, threads: int) -> float:
     from reasonnet_agent.agent import ReasonNetAgent
 
     agent = ReasonNetAgent(threads=threads)
-    cams = agent.sensors
-    clip = synthetic_observation((40 + frames,), front=cams["front"]["width"], side=cams["left"]["width"],
-                                 points=cams["lidar"]["points"])
+    cams, cfg = agent.sensors, agent.model.cfg
+    warmup = cfg.memory_every * (cfg.max_memory_frames + 1) + 2
+    clip = synthetic_observation((warmup + frames,), front=cams["front"]["width"], side=cams["left"]["width"],
+                                 points=cams["lidar"]["points"], focus=(cams["focus"]["height"], cams["focus"]["width"]))
     agent.reset()
     times = []
-    for t in range(40 + frames):
+    for t in range(warmup + frames):
         obs = {k: v[t].numpy() for k, v in clip.items()}
         start = time.perf_counter()
         agent.act(obs, {})
         times.append(time.perf_counter() - start)
-    return 1000 * statistics.median(times[40:])
+    return 1000 * statistics.median(times[warmup:])
 
 
 @dataclass

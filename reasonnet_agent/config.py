@@ -76,6 +76,10 @@ class ReasonNetConfig:
     # the plan's waypoint features also read M_fused and the occupancy features in stage 2 (a departure; False:
     # the paper, whose waypoints come from the perception's single frame; model/heads.py PlanReadout)
     plan_reads_reasoning: bool = False
+    # stage 2 trains the waypoint GRU too (True: our reading of the paper, whose stage 2 keeps the waypoint loss).
+    # False keeps stage 1's GRU, and the waypoint loss reaches only the plan readout: trained in stage 2, the cpu
+    # model's GRU took #3's left turns at 9-10 m/s and left the route by 8-11 m in every eval case (stage 1's: 0 m)
+    stage2_trains_waypoint_decoder: bool = True
     max_objects: int = 64  # object nodes kept (the most probable cells above object_threshold)
     env_pool: int = 5  # environment nodes = M_fused average-pooled by this factor
     gat_layers: int = 2

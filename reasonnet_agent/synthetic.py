@@ -14,13 +14,16 @@ from .losses import Targets
 
 
 def synthetic_observation(
-    leading: tuple[int, ...], front: int = 224, side: int = 128, points: int = 16384, seed: int = 0
+    leading: tuple[int, ...], front: int = 224, side: int = 128, points: int = 16384, seed: int = 0,
+    focus: tuple[int, int] | None = None,
 ) -> dict[str, torch.Tensor]:
-    """Random observation dict with leading dims `leading` (e.g. (B,) or (B, T))."""
+    """Random observation dict with leading dims `leading` (e.g. (B,) or (B, T)); square cameras, the focus view
+    `focus` = (height, width) pixels when given (else `side` square)."""
     g = torch.Generator().manual_seed(seed)
 
-    def image(size: int) -> torch.Tensor:
-        return torch.randint(0, 256, (*leading, size, size, 3), dtype=torch.uint8, generator=g)
+    def image(size: int | tuple[int, int]) -> torch.Tensor:
+        h, w = (size, size) if isinstance(size, int) else size
+        return torch.randint(0, 256, (*leading, h, w, 3), dtype=torch.uint8, generator=g)
 
     def lidar() -> torch.Tensor:
         return torch.rand(*leading, points, 4, generator=g) * torch.tensor([60.0, 60.0, 4.0, 1.0]) - torch.tensor([25.0, 30.0, 2.0, 0.0])
@@ -31,7 +34,8 @@ def synthetic_observation(
     points_now = lidar()
     return {
         "front": image(front),
-        **{name: image(side) for name in ("left", "right", "rear", "focus")},
+        **{name: image(side) for name in ("left", "right", "rear")},
+        "focus": image(focus or side),
         "lidar": points_now,
         "lidar_mask": lidar_mask(),
         "speed": torch.rand(*leading, 1, generator=g) * 8,

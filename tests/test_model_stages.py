@@ -143,3 +143,15 @@ def test_the_motion_cue_reads_the_perception_of_motion_lag_frames_before():
             same = torch.allclose(first[:, t], second[:, t])
             assert same == (t > lag), (lag, t)
     torch.testing.assert_close(outputs[0], outputs[2])
+
+
+def test_stage2_keeps_stage1s_waypoint_gru_when_told_and_the_plan_still_learns_through_it():
+    torch.manual_seed(0)
+    cfg = get_config("tiny", object_threshold=0.0, plan_reads_reasoning=True, stage2_trains_waypoint_decoder=False)
+    model = ReasonNet(cfg, stage=2).train()
+    assert not any(p.requires_grad for p in model.waypoint_decoder.parameters())
+    wake_added_modules(model)
+    loss, _ = waypoint_only_loss(model, cfg, synthetic_observation((2, 6), front=64, side=32, points=2048))
+    loss.backward()
+    reached = {module_of(n) for n, p in model.named_parameters() if p.grad is not None and p.grad.abs().sum() > 0}
+    assert {"plan_readout", "temporal", "global_reasoning"} <= reached and "waypoint_decoder" not in reached

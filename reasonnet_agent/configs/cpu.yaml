@@ -3,11 +3,13 @@
 # 1.2 s at 10 Hz): #1's pedestrian and #3's oncoming car stay hidden 5-8 s between being seen and entering the
 # path. Written every tau = 10 frames (1 s), 4 short-term and 4 long-term frames hold evidence from 8 s back at
 # least (longer once the long-term buffer packs the selected cells of several evicted frames into one), on a
-# 10 x 10 grid of 5 m feature cells. The plan reads the reasoning (plan_reads_reasoning, a departure).
+# 10 x 10 grid of 5 m feature cells. The plan reads the reasoning (plan_reads_reasoning, a departure) through
+# stage 1's waypoint GRU, which stage 2 keeps (stage2_trains_waypoint_decoder: false).
 short_term_frames: 4
 long_term_frames: 4
 memory_every: 10
 plan_reads_reasoning: true
+stage2_trains_waypoint_decoder: false
 feature_stride: 5
 dim: 48
 key_dim: 16

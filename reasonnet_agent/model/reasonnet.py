@@ -5,8 +5,9 @@ one by one (perception, which has no temporal state, is batched over the clip in
 
 Stages (paper §3.5): stage 1 trains perception with the stage-1 BEV-map and sign heads (discarded
 afterwards) and the waypoint GRU; stage 2 freezes perception and trains the temporal and global
-reasoning modules, the final sign head and the waypoint GRU (so the waypoint and consistency losses
-of stage 2 have parameters to act on), and with `plan_reads_reasoning` the plan readout.
+reasoning modules, the final sign head, the waypoint GRU unless `stage2_trains_waypoint_decoder` is off (so
+the waypoint and consistency losses of stage 2 have parameters to act on), and with `plan_reads_reasoning` the
+plan readout.
 """
 
 from __future__ import annotations
@@ -67,7 +68,8 @@ class ReasonNet(nn.Module):
         if stage == 1:
             return [self.perception, self.stage1_bev_head, self.stage1_sign_head, self.waypoint_decoder]
         if stage == 2:
-            modules = (self.temporal, self.global_reasoning, self.plan_readout, self.sign_head, self.waypoint_decoder)
+            decoder = self.waypoint_decoder if self.cfg.stage2_trains_waypoint_decoder else None
+            modules = (self.temporal, self.global_reasoning, self.plan_readout, self.sign_head, decoder)
             return [m for m in modules if m is not None]
         raise ValueError(f"stage must be 1 or 2, got {stage}")
 
