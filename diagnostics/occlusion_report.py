@@ -5,7 +5,9 @@
     python diagnostics/occlusion_report.py --sensors '{"front": {"width": 160, "height": 64}}'
 
 Prints per scenario the share of cases whose hazard is hidden from every sensor for >= 1 s of the 3 s
-before it enters the ego's path, and the share where it was seen earlier (intermittent occlusion). "Seen" is
+before it enters the ego's path, the share where it was seen earlier (intermittent occlusion), and the share
+where it was seen inside the labels' BEV grid (30 m ahead) before its last occlusion, where an ego-centred
+grid memory could hold it (`--verbose`: the steps it was). "Seen" is
 decided by the sensor rig asked for (default: the env's default rig), the same ray caster whose flags gate
 an agent's perception view; the images themselves are not rendered.
 """
@@ -54,7 +56,7 @@ def main(argv: list[str] | None = None) -> None:
     rig = sensor_rig(args)
     source = f"the rig of {args.checkpoint}" if args.checkpoint else f"--sensors {json.dumps(args.sensors)}" if args.sensors else "default"
     print(f"rig: {source}")
-    print(f"{'scenario':<18} {'hidden>=1s of 3s':>17} {'seen earlier':>13} {'entered path':>13}")
+    print(f"{'scenario':<18} {'hidden>=1s of 3s':>17} {'seen earlier':>13} {'seen in grid':>13} {'entered path':>13}")
     for name, (env_id, number, _) in dos_envs.SCENARIOS.items():
         recipe = resolve_agent(args.agent)
         agent = recipe.build()
@@ -66,11 +68,13 @@ def main(argv: list[str] | None = None) -> None:
         if args.verbose:
             for r in records:
                 print(f"   case {r.case:2d} enter={r.enter_time} hidden={r.hidden_in_window:.1f}s "
-                      f"seen_before={r.seen_before_window} seen_in_window={r.seen_in_window}")
+                      f"seen_before={r.seen_before_window} seen_in_window={r.seen_in_window} seen_in_grid={r.seen_in_grid} steps")
         hidden = sum(r.occluded for r in records)
         seen = sum(r.seen_before_window for r in records)
+        in_grid = sum(r.seen_in_grid > 0 for r in records)
         entered = sum(r.enter_time is not None for r in records)
-        print(f"#{number} {name:<15} {100 * hidden / n:>16.0f}% {100 * seen / n:>12.0f}% {100 * entered / n:>12.0f}%")
+        print(f"#{number} {name:<15} {100 * hidden / n:>16.0f}% {100 * seen / n:>12.0f}% {100 * in_grid / n:>12.0f}% "
+              f"{100 * entered / n:>12.0f}%")
 
 
 if __name__ == "__main__":

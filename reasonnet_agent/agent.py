@@ -4,7 +4,8 @@
     dos-bench --agent reasonnet --agent-kwargs '{"checkpoint": "runs/cpu_stage2/model.pt"}'
     dos-bench --agent reasonnet-memory-wipe                              # the same, its memory emptied every frame
 
-It drives from the observation alone (it never reads `info`), streaming one frame per 10 Hz step with the
+It drives from the observation and one number of map knowledge, the route's speed limit (the perception
+view's `free_speed`, which caps the speed the controller asks for), streaming one frame per 10 Hz step with the
 model's memory reset in `reset()`. The env must render the sensors the checkpoint was trained with: the agent
 declares them (`env_config_for`, read by the runner), and an observation of another size is an error naming
 both. A checkpoint drives at the stage it was trained to: a stage-1 one from its single-frame plan and stage-1
@@ -19,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dos_envs.agent import Agent
+from dos_envs.agent import PERCEPTION_KEY, Agent
 from dos_envs.contract import CAMERA_NAMES
 
 from .checkpoint import load_model, read_checkpoint
@@ -72,7 +73,9 @@ class ReasonNetAgent(Agent):
         if self.wipe_memory:  # an inference-time intervention: every frame reads an empty memory bank
             self.model.memory = None
         self.outputs = self.model.step(obs)
-        return self.controller.step(self.outputs, speed=float(np.asarray(obs["speed"]).reshape(-1)[0]))
+        view = info.get(PERCEPTION_KEY)
+        return self.controller.step(self.outputs, speed=float(np.asarray(obs["speed"]).reshape(-1)[0]),
+                                    speed_limit=None if view is None else view.free_speed)
 
     def dashboard_panels(self, focus: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """The last step's predictions (BEV map, waypoints, signs, occupancy) and the memory attention of the

@@ -26,6 +26,11 @@ Rules on top, each a brake request with a reason (the strongest one brakes):
   comes when a stop is no longer possible; the demonstrator slows for a hidden pedestrian it has inferred
   (its passing rule) from as far as it can stop, so a model that has learned the occupancy of hidden actors
   needs a rule that reads it as early;
+- the route's speed limit (a departure; `speed_limit_factor`): the asked speed never exceeds it, when the agent
+  is given it (map knowledge in the perception view, `free_speed`). The paper's model has no speed-limit input
+  and CARLA's leaderboard does not score speeding; DOS does (`SpeedLimit`, 10 % over for 1 s), and a plan
+  regressed over routes of 8.5-11.5 m/s drifts above the slower ones' limits (speeding in 51 of the shipped
+  model.s 160 eval episodes before this cap);
 - creep (a departure, after TransFuser's unblocking): at rest for `creep_after_s` with only the waypoints
   asking to stay, drive at `creep_speed` for `creep_s`; the rules above still brake it.
 The output maps (acceleration, wheel angle) to the action with `dos_envs.contract.controls_to_action`.
@@ -67,6 +72,7 @@ class ControllerConfig:
     speed_kd: float = 0.1
     pid_window: int = 20  # steps the integral term averages
     max_speed: float = 14.0  # m/s, cap on the speed the waypoints ask for (the fastest free speed is 13.5)
+    speed_limit_factor: float | None = 1.0  # the asked speed stays within this times the route's limit (None: no cap)
     brake_speed: float = 0.4  # m/s: asked speeds below this are a stop
     brake_ratio: float = 1.1  # brake when the ego is this much faster than asked
     # segments of the plan whose speed the brake reads (1: InterFuser's first two waypoints; k: the strongest
@@ -266,8 +272,9 @@ class Controller:
             return cfg.stop_deceleration
         return min(speed**2 / (2.0 * left), MAX_DECELERATION)
 
-    def step(self, out: dict[str, torch.Tensor], speed: float) -> np.ndarray:
-        """out: the model's outputs of one frame (leading batch dim 1); speed: the ego's speed (m/s)."""
+    def step(self, out: dict[str, torch.Tensor], speed: float, speed_limit: float | None = None) -> np.ndarray:
+        """out: the model's outputs of one frame (leading batch dim 1); speed: the ego's speed (m/s);
+        speed_limit: the route's speed limit (m/s, map knowledge), None where the agent is not given it."""
         cfg, dt = self.cfg, 1.0 / self.cfg.frame_rate
         waypoints = out["waypoints"][0].detach().cpu().numpy().astype(np.float64)  # (T_f, 2) ego frame
         # lateral: heading to the aim point, counted from the ego's front (where the camera and bumper are)
@@ -277,6 +284,8 @@ class Controller:
         # longitudinal: the mean speed from the first waypoint to the second, speed + 1.5 a FUTURE_DT under a
         # constant acceleration a
         desired = min(float(np.hypot(*(waypoints[1] - waypoints[0]))) / FUTURE_DT, cfg.max_speed)
+        if speed_limit is not None and cfg.speed_limit_factor is not None:
+            desired = min(desired, cfg.speed_limit_factor * speed_limit)
         light = torch.softmax(out["light_logits"][0].float(), -1)
         stop_sign = float(torch.sigmoid(out["stop_logit"].float().reshape(-1)[0]))
         if self.creep_left_s > 0.0:  # look where the creep goes: straight ahead at creep_speed

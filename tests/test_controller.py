@@ -29,11 +29,11 @@ def prediction(speed_ahead: float = 8.0, curve: float = 0.0, light: int = 0, sto
             "stop_logit": torch.tensor([5.0 if stop else -5.0]), "occupancy": torch.zeros(1, 4, H, W)}
 
 
-def drive(controller: Controller, make, speed: float, steps: int, dt: float = 0.1):
+def drive(controller: Controller, make, speed: float, steps: int, dt: float = 0.1, speed_limit: float | None = None):
     """Integrate the ego's speed and travelled distance under the controller's actions."""
     speeds, distance = [], 0.0
     for i in range(steps):
-        accel, _ = action_to_controls(controller.step(make(i, distance), speed))
+        accel, _ = action_to_controls(controller.step(make(i, distance), speed, speed_limit))
         speed = max(speed + accel * dt, 0.0)
         distance += speed * dt
         speeds.append(speed)
@@ -43,6 +43,15 @@ def drive(controller: Controller, make, speed: float, steps: int, dt: float = 0.
 def test_clear_road_accelerates_to_the_target_speed_and_holds_it():
     speeds, _ = drive(Controller(CFG), lambda i, d: prediction(8.0), speed=0.0, steps=150)
     assert speeds[20] > 4.0 and abs(speeds[-50:] - 8.0).max() < 0.5
+
+
+def test_the_speed_asked_for_stays_within_the_routes_limit():
+    controller = Controller(CFG)
+    speeds, _ = drive(controller, lambda i, d: prediction(12.0), speed=8.0, steps=150, speed_limit=9.0)
+    assert controller.last["desired_speed"] == pytest.approx(9.0) and abs(speeds[-50:] - 9.0).max() < 0.3
+    unlimited = Controller(CFG, ControllerConfig(speed_limit_factor=None))
+    unlimited.step(prediction(12.0), 8.0, speed_limit=9.0)
+    assert unlimited.last["desired_speed"] == pytest.approx(12.0)
 
 
 def test_an_object_ahead_on_the_path_brakes_hard():

@@ -21,6 +21,8 @@ def _assert_hidden_before_entry(scenario: str, case: int) -> None:
     assert record.enter_time is not None, "the hazard never entered the ego's path"
     assert record.hidden_in_window >= 1.0, f"hidden only {record.hidden_in_window:.1f} s of the 3 s window"
     assert record.seen_before_window == (scenario in INTERMITTENT)
+    if scenario == "parked_cars":  # seen where a BEV-grid memory can hold it (the scene's design, envs/parked_cars.py)
+        assert record.seen_in_grid > 0
 
 
 @pytest.mark.parametrize("scenario", dos_envs.SCENARIOS)

@@ -3,7 +3,10 @@
 For one episode driven by some agent, the hazard "enters the ego's path" at the first step where a hazard
 actor's box reaches the ego's route corridor ahead of the ego. We report how long the hazard was hidden
 from every sensor in the `window` seconds before that, and whether it was seen before the window
-(intermittent occlusion, #1 and #3) or never (constant occlusion, #2 and #4).
+(intermittent occlusion, #1 and #3) or never (constant occlusion, #2 and #4). For a model whose memory is an
+ego-centred grid (the labels' BEV grid, `dos_envs.labels`), what counts is where it was seen: we also count
+the steps it was seen inside that grid before its last occlusion (the hidden stretch that ends nearest the
+entry), the sightings such a memory can hold.
 """
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from dos_envs.agent import Agent
+from dos_envs.labels import X_RANGE, Y_RANGE
 from dos_envs.rollout import Step, rollout
 from dos_envs.views import PrivilegedView
 
@@ -27,6 +31,7 @@ class HazardOcclusion:
     hidden_in_window: float  # [s] hidden from every sensor during the window before enter_time
     seen_before_window: bool  # visible at some step before the window
     seen_in_window: bool  # visible at some step of the window
+    seen_in_grid: int = 0  # steps visible inside the labels' BEV grid before the last hidden stretch before entry
 
     @property
     def occluded(self) -> bool:
@@ -51,7 +56,7 @@ def measure(env: gym.Env, agent: Agent, case: int | None = None, seed: int | Non
     """Drive one episode with `agent`, recording the hazard's visibility at every 10 Hz step (from the env's
     ground truth; the agent gets only what it declares) until 1 s after the hazard entered the path."""
     base = env.unwrapped
-    times, visible = [], []
+    times, visible, in_grid = [], [], []
     entered: float | None = None
 
     def observe(step: Step) -> bool:
@@ -60,7 +65,10 @@ def measure(env: gym.Env, agent: Agent, case: int | None = None, seed: int | Non
         if entered is not None and now > entered + 1.0:
             return True
         times.append(now)
-        visible.append(bool(np.any(p.visible[p.scene.actors.hazard])))
+        hazard = p.scene.actors.hazard
+        visible.append(bool(np.any(p.visible[hazard])))
+        x, y = p.scene.to_ego_frame(p.scene.actors.position[hazard]).reshape(-1, 2).T
+        in_grid.append(bool(np.any(p.visible[hazard] & (x >= X_RANGE[0]) & (x < X_RANGE[1]) & (y >= Y_RANGE[0]) & (y < Y_RANGE[1]))))
         if entered is None and hazard_in_path(p):
             entered = now
         return False
@@ -71,5 +79,12 @@ def measure(env: gym.Env, agent: Agent, case: int | None = None, seed: int | Non
     if entered is None:
         return HazardOcclusion(base.scenario, case, None, 0.0, bool(v.any()), False)
     in_window = (t >= entered - window) & (t < entered)
+    before = np.flatnonzero(t < entered)
+    hidden = before[~v[before]]
+    last_hidden_start = 0
+    if len(hidden):  # the start of the hidden run that ends at the last hidden step before entry
+        run = hidden[np.flatnonzero(np.diff(np.concatenate([[-2], hidden])) > 1)]
+        last_hidden_start = int(run[-1])
     return HazardOcclusion(base.scenario, case, entered, float(np.sum(~v[in_window]) * dt),
-                           bool(v[t < entered - window].any()), bool(v[in_window].any()))
+                           bool(v[t < entered - window].any()), bool(v[in_window].any()),
+                           int(np.sum(np.array(in_grid)[:last_hidden_start])))

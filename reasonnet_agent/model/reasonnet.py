@@ -117,8 +117,8 @@ class ReasonNet(nn.Module):
         """Stage-2 outputs of one frame (`obs`: its speed (B, 1) and target point (B, 2)); reads and (every tau
         frames) writes `memory`. `maps`, for the motion cue only: stage 1's BEV maps of this frame and of
         `motion_lag` frames before (the first frame's while the episode or clip is younger)."""
-        motion = None if maps is None else (*maps, obs["speed"].view(-1))
-        m_fused, m_p = self.temporal(feats, memory, write=frame % self.cfg.memory_every == 0, motion=motion)
+        m_fused, m_p = self.temporal(feats, memory, write=frame % self.cfg.memory_every == 0,
+                                     motion=_motion_cue(maps, obs["speed"]))
         target_point = obs["target_point"].float()
         out = {"bev_map": m_p}
         sign_feat, occupancy_cells = feats.sign, None
@@ -168,8 +168,8 @@ class ReasonNet(nn.Module):
 
         with torch.no_grad():
             for i in range(burn_in):
-                motion = None if maps is None else (*motion_maps(i), obs["speed"][:, i].view(-1))
-                self.temporal(_frame(features, b, i), memory, write=i % self.cfg.memory_every == 0, motion=motion,
+                self.temporal(_frame(features, b, i), memory, write=i % self.cfg.memory_every == 0,
+                              motion=_motion_cue(motion_maps(i), obs["speed"][:, i]),
                               present=None if present is None else present[:, i], remember_only=True)
         frames = [self._reason(_frame(features, b, i), {k: v[:, i] for k, v in obs.items()}, memory, i, motion_maps(i))
                   for i in range(burn_in, t)]
@@ -239,6 +239,11 @@ class ReasonNet(nn.Module):
 def _is_embedding(name: str) -> bool:
     """Learned embeddings and queries (2-D parameters that are not weights of a layer)."""
     return name.rsplit(".", 1)[-1] in ("sensor_embed", "sign_query", "waypoint_queries", "node_type", "queries", "token_type")
+
+
+def _motion_cue(maps: tuple[torch.Tensor, torch.Tensor] | None, speed: torch.Tensor):
+    """The temporal module's motion cue: stage 1's maps of now and `motion_lag` frames ago, and the speed (B,)."""
+    return None if maps is None else (*maps, speed.view(-1))
 
 
 def _frame(feats: PerceptionFeatures, b: int, t: int) -> PerceptionFeatures:
