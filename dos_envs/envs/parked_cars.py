@@ -84,6 +84,6 @@ class ParkedCarsEnv(DOSEnv):
         # Oncoming traffic starts 5 m past the crossing, so it has met the ego before the pedestrian runs: a driver
         # braking for the pedestrian while the van still hides it from the ego would give it away (the twin,
         # which has no pedestrian, would differ while it is hidden; tests/test_twins.py).
-        add_lane_traffic(world, layout.path(("e", "w", 0)), p["oncoming"], p["oncoming_speed"], rng,
-                         first_s=layout.path(("e", "w", 0)).length - xc + 5.0)
+        oncoming = layout.path(("e", "w", 0))
+        add_lane_traffic(world, oncoming, p["oncoming"], p["oncoming_speed"], rng, first_s=oncoming.length - xc + 5.0)
         return Episode(world, free_speed=p["free_speed"])
