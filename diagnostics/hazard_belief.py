@@ -1,19 +1,25 @@
-"""What a ReasonNet checkpoint believes about each case's hazard, while it sees it and while it is hidden.
+"""What a ReasonNet checkpoint believes about each case's hazard, while it sees it and while it is hidden,
+against the same spot in the case's twin.
 
     python diagnostics/hazard_belief.py --scenarios parked_cars --cases 5-24
     python diagnostics/hazard_belief.py --checkpoint runs/cpu_stage2/model.pt --scenarios parked_cars,left_turn
 
-Drives each hazard member with the checkpoint, once as it is and once with its memory emptied before every
-frame, and reads at every step the model's BEV map at the hazard's true position: the heat of the strongest
-predicted object centre within `--radius` metres of it whose predicted box is the hazard's size within a factor
-of 2 (so that a parked van beside a pedestrian does not count as the pedestrian). Per scenario it prints
-- "seen": the mean of that heat over the steps the hazard is visible inside the BEV grid (perception);
-- "held" and "held, wiped": its mean over the steps it is hidden inside the grid after it was seen there, with
-  and without the memory (what the memory keeps of it: the two differ only through the memory);
-- "occupancy": the mean of the predicted occupancy (any horizon) at the hazard's cell over those hidden steps;
-- "min speed": the ego's lowest speed while the hazard was hidden, with and without the memory.
-Both drives see the same frames until their actions differ, so "held" against "held, wiped" is an
-inference-time intervention on the memory alone.
+Drives each case three times with the checkpoint: the hazard member as it is, the hazard member with the memory
+emptied before every frame, and the twin (the same scene without the hazard). At every step it reads the
+model's BEV map at the hazard's true position, and in the twin at the same world point and step: the heat of
+the strongest predicted object centre within `--radius` metres of it, whatever its predicted size (the model
+may draw a pedestrian as a car; a van parked beside the spot is in both members and cancels in the comparison).
+Per scenario it prints
+- "seen" and "twin": the mean of that heat over the steps the hazard is visible inside the BEV grid, in the
+  hazard member and at the same spot in the twin (perception: what the hazard adds is their difference);
+- "held", "wiped" and "twin": its mean over the steps the hazard is hidden inside the grid after it was seen
+  there, with the memory, with it emptied, and in the twin (what the memory keeps of the hazard: "held" above
+  both "wiped" and "twin");
+- "occupancy" and "twin": the predicted occupancy (any horizon) at the hazard's cell over those hidden steps;
+- "min speed" and "wiped": the ego's lowest speed while the hazard was hidden, with and without the memory.
+The wiped drive sees the same frames as the full one until their actions differ, so "held" against "wiped" is
+an inference-time intervention on the memory alone; the twin is identical to every sensor while the hazard is
+hidden, so "held" against "twin" is the counterfactual the benchmark scores.
 """
 from __future__ import annotations
 
@@ -35,76 +41,104 @@ from reasonnet_agent.metrics import heat_peaks
 
 @dataclass
 class Args:
-    """What a ReasonNet checkpoint believes about each hazard, seen and hidden, with and without its memory."""
+    """What a ReasonNet checkpoint believes about each hazard, seen and hidden, with and without its memory,
+    against the same spot in the twin."""
 
     checkpoint: str = option(DEFAULT_CHECKPOINT, "the ReasonNet checkpoint")
     scenarios: str = option("parked_cars", "comma-separated scenario names, or all")
     cases: str = option("5-24", "case range a-b")
-    radius: float = option(2.0, "metres from the hazard's true centre within which a predicted object counts")
+    radius: float = option(1.5, "metres from the spot within which a predicted object centre counts")
 
 
 @dataclass
-class Belief:
-    seen: list[float]  # heat at the hazard while it is visible inside the grid
-    held: list[float]  # heat at the hazard while hidden inside the grid, after it was seen there
-    occupancy: list[float]  # predicted occupancy at the hazard's cell over those hidden steps
-    min_speed: float  # the ego's lowest speed while the hazard was hidden inside the grid
+class Reading:
+    """The model's belief at one spot and step (the hazard's position, or where it is in the other member)."""
+
+    heat: float  # the strongest predicted object centre within the radius
+    occupancy: float  # the predicted occupancy at the spot's cell, any horizon
+    speed: float  # the ego's
 
 
-def hazard_heat(bev: torch.Tensor, xy: np.ndarray, size: np.ndarray, cfg: ReasonNetConfig, radius: float) -> float:
-    """The heat of the strongest predicted object centre within `radius` of the ego-frame point `xy` whose
-    predicted (length, width) is `size` within a factor of 2; bev: (8, H, W) of one frame."""
+@dataclass
+class HazardStep:
+    """One step of a hazard member with the hazard inside the BEV grid."""
+
+    world: np.ndarray  # (2,) the hazard's world position
+    visible: bool
+    seen_before: bool  # it was visible inside the grid at an earlier step
+    reading: Reading
+
+    @property
+    def held(self) -> bool:
+        return not self.visible and self.seen_before
+
+
+def spot_heat(bev: torch.Tensor, xy: np.ndarray, cfg: ReasonNetConfig, radius: float) -> float:
+    """The heat of the strongest predicted object centre within `radius` of the ego-frame point `xy`;
+    bev: (8, H, W) of one frame."""
     peaks = heat_peaks(bev[None, 0])[0]
     rows, cols = peaks.nonzero(as_tuple=True)
-    if len(rows) == 0:
-        return 0.0
     x, y = cell_centre(rows, cols, cfg.bev_back, cfg.bev_w * cfg.bev_resolution, cfg.bev_resolution)
     x, y = x + bev[1, rows, cols], y + bev[2, rows, cols]
-    near = torch.hypot(x - float(xy[0]), y - float(xy[1])) < radius
-    ratio = bev[3:5, rows, cols].clamp(min=1e-3) / torch.as_tensor(size, dtype=bev.dtype)[:, None]
-    fits = ((ratio > 0.5) & (ratio < 2.0)).all(dim=0)
-    heat = bev[0, rows, cols][near & fits]
+    heat = bev[0, rows, cols][torch.hypot(x - float(xy[0]), y - float(xy[1])) < radius]
     return float(heat.max()) if len(heat) else 0.0
 
 
-def believe(env: gym.Env, agent: ReasonNetAgent, case: int, radius: float) -> Belief:
-    belief = Belief([], [], [], float("inf"))
-    cfg = agent.model.cfg
-    seen_in_grid = False
+def read_spot(step: Step, agent: ReasonNetAgent, world: np.ndarray, radius: float) -> Reading | None:
+    """The model's belief at the world point `world` after this step's frame, None where it is outside the grid."""
+    p, out, cfg = step.info["privileged"], agent.outputs, agent.model.cfg
+    xy = p.scene.to_ego_frame(world[None]).reshape(2)
+    if not out or not (X_RANGE[0] <= xy[0] < X_RANGE[1] and Y_RANGE[0] <= xy[1] < Y_RANGE[1]):
+        return None
+    row, col = ego_to_cell(torch.tensor(float(xy[0])), torch.tensor(float(xy[1])), cfg.bev_back,
+                           cfg.bev_w * cfg.bev_resolution, cfg.bev_resolution)
+    occupancy = float(out["occupancy"][0, :, int(row), int(col)].max()) if "occupancy" in out else float("nan")
+    return Reading(spot_heat(out["bev_map"][0].float(), xy, cfg, radius), occupancy, float(p.ego_speed))
+
+
+def drive_hazard_member(env: gym.Env, agent: ReasonNetAgent, case: int, radius: float) -> dict[int, HazardStep]:
+    """The hazard member's steps (by index) with the hazard ahead and inside the grid."""
+    steps: dict[int, HazardStep] = {}
+    seen = False
 
     def on_step(step: Step) -> bool:
-        nonlocal seen_in_grid
-        p, out = step.info["privileged"], agent.outputs
+        nonlocal seen
+        p = step.info["privileged"]
         hazard = np.flatnonzero(p.scene.actors.hazard)
-        if not out or len(hazard) == 0:
+        if len(hazard) == 0:
             return False
-        k = hazard[0]
-        xy = p.scene.to_ego_frame(p.scene.actors.position[k][None]).reshape(2)
-        if xy[0] < 0:  # passed: nothing ahead to believe in
+        world = p.scene.actors.position[hazard[0]].copy()
+        if p.scene.to_ego_frame(world[None]).reshape(2)[0] < 0:  # passed: nothing ahead to believe in
             return True
-        inside = X_RANGE[0] <= xy[0] < X_RANGE[1] and Y_RANGE[0] <= xy[1] < Y_RANGE[1]
-        if not inside:
-            return False
-        size = np.array([p.scene.actors.length[k], p.scene.actors.width[k]])
-        heat = hazard_heat(out["bev_map"][0].float(), xy, size, cfg, radius)
-        if p.visible[k]:
-            seen_in_grid = True
-            belief.seen.append(heat)
-        elif seen_in_grid:
-            belief.held.append(heat)
-            row, col = ego_to_cell(torch.tensor(float(xy[0])), torch.tensor(float(xy[1])), cfg.bev_back,
-                                   cfg.bev_w * cfg.bev_resolution, cfg.bev_resolution)
-            if "occupancy" in out:
-                belief.occupancy.append(float(out["occupancy"][0, :, int(row), int(col)].max()))
-            belief.min_speed = min(belief.min_speed, float(p.ego_speed))
+        reading = read_spot(step, agent, world, radius)
+        if reading is not None:
+            visible = bool(p.visible[hazard[0]])
+            steps[step.index] = HazardStep(world, visible, seen, reading)
+            seen |= visible
         return False
 
     rollout(env, agent, case=case, on_step=on_step)
-    return belief
+    return steps
+
+
+def drive_twin(env: gym.Env, agent: ReasonNetAgent, case: int, spots: dict[int, np.ndarray],
+               radius: float) -> dict[int, Reading]:
+    """The twin's belief at each step's spot (the hazard member's hazard position at the same step)."""
+    readings: dict[int, Reading] = {}
+
+    def on_step(step: Step) -> bool:
+        if step.index > max(spots, default=-1):
+            return True
+        if step.index in spots and (reading := read_spot(step, agent, spots[step.index], radius)) is not None:
+            readings[step.index] = reading
+        return False
+
+    rollout(env, agent, case=case, twin=True, on_step=on_step)
+    return readings
 
 
 def mean(values: list[float]) -> str:
-    return f"{np.mean(values):.2f}" if values else "  - "
+    return f"{np.mean(values):.2f}" if values else "-"
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -112,18 +146,34 @@ def main(argv: list[str] | None = None) -> None:
     lo, hi = (int(x) for x in args.cases.split("-"))
     names = list(dos_envs.SCENARIOS) if args.scenarios == "all" else args.scenarios.split(",")
     agents = {wiped: ReasonNetAgent(args.checkpoint, wipe_memory=wiped) for wiped in (False, True)}
-    print(f"checkpoint {args.checkpoint}; heat of a predicted object of the hazard's size within {args.radius} m")
-    print(f"{'scenario':<18} {'cases':>5} {'seen':>6} {'held':>6} {'held, wiped':>12} {'occupancy':>10} {'min speed':>10} {'wiped':>6}")
+    print(f"checkpoint {args.checkpoint}; heat of the strongest predicted object within {args.radius} m of the spot")
+    columns = ("seen", "twin", "held", "wiped", "twin", "occupancy", "twin", "min speed", "wiped")
+    print(f"{'scenario':<18} {'cases':>5} " + " ".join(f"{c:>9}" for c in columns))
     for name in names:
         env = gym.make(dos_envs.env_id(dos_envs.scenario_name(name)), config=ReasonNetAgent.env_config_for(args.checkpoint))
-        runs = {wiped: [believe(env, agent, k, args.radius) for k in range(lo, hi + 1)] for wiped, agent in agents.items()}
-        full, wiped = runs[False], runs[True]
-        held = [b for b in full if b.held]
-        print(f"{name:<18} {len(full):>5} {mean(sum((b.seen for b in full), [])):>6} "
-              f"{mean(sum((b.held for b in full), [])):>6} {mean(sum((b.held for b in wiped), [])):>12} "
-              f"{mean(sum((b.occupancy for b in full), [])):>10} "
-              f"{np.mean([b.min_speed for b in held]) if held else float('nan'):>10.1f} "
-              f"{np.mean([b.min_speed for b in wiped if b.held]) if held else float('nan'):>6.1f}")
+        rows: dict[str, list[float]] = {c: [] for c in ("seen", "seen_twin", "held", "held_wiped", "held_twin",
+                                                         "occupancy", "occupancy_twin", "min_speed", "min_speed_wiped")}
+        for case in range(lo, hi + 1):
+            full = drive_hazard_member(env, agents[False], case, args.radius)
+            wiped = drive_hazard_member(env, agents[True], case, args.radius)
+            twin = drive_twin(env, agents[False], case, {i: s.world for i, s in full.items()}, args.radius)
+            for i, s in full.items():
+                if s.visible:
+                    rows["seen"].append(s.reading.heat)
+                    if i in twin:
+                        rows["seen_twin"].append(twin[i].heat)
+                elif s.held:
+                    rows["held"].append(s.reading.heat)
+                    rows["occupancy"].append(s.reading.occupancy)
+                    if i in twin:
+                        rows["held_twin"].append(twin[i].heat)
+                        rows["occupancy_twin"].append(twin[i].occupancy)
+            rows["held_wiped"] += [s.reading.heat for s in wiped.values() if s.held]
+            for key, member in (("min_speed", full), ("min_speed_wiped", wiped)):
+                speeds = [s.reading.speed for s in member.values() if s.held]
+                if speeds:
+                    rows[key].append(min(speeds))
+        print(f"{name:<18} {hi - lo + 1:>5} " + " ".join(f"{mean(v):>9}" for v in rows.values()))
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""`diagnostics/hazard_belief.py`'s reading of the BEV map at a hazard: only an object of the hazard's size counts."""
+"""`diagnostics/hazard_belief.py`'s reading of the BEV map at a spot: the strongest object centre near it, whatever its size."""
 from __future__ import annotations
 
 import importlib.util
@@ -21,19 +21,21 @@ def load_script():
     return module
 
 
-def bev_with_object(cfg, x: float, y: float, heat: float, length: float, width: float) -> torch.Tensor:
-    """An (8, H, W) BEV map with one object centre at the ego-frame cell of (x, y)."""
-    bev = torch.zeros(8, cfg.bev_h, cfg.bev_w)
-    row, col = int((x + cfg.bev_back) // cfg.bev_resolution), int((y + cfg.bev_w * cfg.bev_resolution / 2) // cfg.bev_resolution)
-    bev[0, row, col], bev[3, row, col], bev[4, row, col], bev[6, row, col] = heat, length, width, 1.0
-    return bev
+def add_object(bev: torch.Tensor, cfg, cell_x: float, cell_y: float, heat: float, length: float, width: float,
+               dy: float = 0.0) -> None:
+    """One object centre in the cell of the ego-frame point (cell_x, cell_y) of an (8, H, W) BEV map, `dy` metres
+    left of that cell's centre."""
+    row, col = int((cell_x + cfg.bev_back) // cfg.bev_resolution), int((cell_y + cfg.bev_w * cfg.bev_resolution / 2) // cfg.bev_resolution)
+    bev[0, row, col], bev[2, row, col], bev[3, row, col], bev[4, row, col], bev[6, row, col] = heat, dy, length, width, 1.0
 
 
-def test_the_heat_of_an_object_of_the_hazards_size_near_it_counts_and_a_van_beside_it_does_not():
+def test_the_strongest_object_centre_near_the_spot_counts_whatever_its_size():
     belief, cfg = load_script(), get_config("cpu")
-    pedestrian = np.array([0.5, 0.5])
-    ped = bev_with_object(cfg, 20.0, -5.0, 0.7, 0.6, 0.5)
-    assert belief.hazard_heat(ped, np.array([20.3, -5.2]), pedestrian, cfg, 2.0) == np.float32(0.7)
-    assert belief.hazard_heat(ped, np.array([25.0, -5.2]), pedestrian, cfg, 2.0) == 0.0  # too far from it
-    van = bev_with_object(cfg, 20.0, -4.0, 0.9, 5.2, 2.0)
-    assert belief.hazard_heat(van, np.array([20.3, -5.2]), pedestrian, cfg, 2.0) == 0.0
+    bev = torch.zeros(8, cfg.bev_h, cfg.bev_w)
+    assert belief.spot_heat(bev, np.array([20.3, -5.2]), cfg, 1.5) == 0.0
+    add_object(bev, cfg, 20.0, -5.0, 0.4, 0.6, 0.5)  # a pedestrian
+    add_object(bev, cfg, 20.0, -3.0, 0.7, 4.5, 1.8, dy=-1.5)  # drawn as a car, 1.2 m away (two cells over)
+    add_object(bev, cfg, 26.0, -5.0, 0.9, 5.2, 2.0)  # a van 6 m away
+    assert belief.spot_heat(bev, np.array([20.3, -5.2]), cfg, 1.5) == np.float32(0.7)
+    assert belief.spot_heat(bev, np.array([20.3, -5.2]), cfg, 0.8) == np.float32(0.4)
+    assert belief.spot_heat(bev, np.array([14.0, -5.2]), cfg, 1.5) == 0.0
