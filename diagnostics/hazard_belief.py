@@ -49,6 +49,14 @@ class Args:
     cases: str = option("5-24", "case range a-b")
     radius: float = option(1.5, "metres from the spot within which a predicted object centre counts")
 
+    def __post_init__(self) -> None:
+        lo, _, hi = self.cases.partition("-")
+        if not (lo.isdigit() and hi.isdigit() and int(lo) <= int(hi)):
+            raise ValueError(f"--cases must be a range a-b, got {self.cases!r}")
+        self.case_range = range(int(lo), int(hi) + 1)
+        names = dos_envs.SCENARIOS if self.scenarios == "all" else self.scenarios.split(",")
+        self.scenario_names = [dos_envs.scenario_name(name) for name in names]  # a bad name: ValueError naming the valid ones
+
 
 @dataclass
 class Reading:
@@ -143,17 +151,15 @@ def mean(values: list[float]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(Args, argv, description=__doc__)
-    lo, hi = (int(x) for x in args.cases.split("-"))
-    names = list(dos_envs.SCENARIOS) if args.scenarios == "all" else args.scenarios.split(",")
     agents = {wiped: ReasonNetAgent(args.checkpoint, wipe_memory=wiped) for wiped in (False, True)}
     print(f"checkpoint {args.checkpoint}; heat of the strongest predicted object within {args.radius} m of the spot")
     columns = ("seen", "twin", "held", "wiped", "twin", "occupancy", "twin", "min speed", "wiped")
     print(f"{'scenario':<18} {'cases':>5} " + " ".join(f"{c:>9}" for c in columns))
-    for name in names:
-        env = gym.make(dos_envs.env_id(dos_envs.scenario_name(name)), config=ReasonNetAgent.env_config_for(args.checkpoint))
+    for name in args.scenario_names:
+        env = gym.make(dos_envs.env_id(name), config=ReasonNetAgent.env_config_for(args.checkpoint))
         rows: dict[str, list[float]] = {c: [] for c in ("seen", "seen_twin", "held", "held_wiped", "held_twin",
                                                          "occupancy", "occupancy_twin", "min_speed", "min_speed_wiped")}
-        for case in range(lo, hi + 1):
+        for case in args.case_range:
             full = drive_hazard_member(env, agents[False], case, args.radius)
             wiped = drive_hazard_member(env, agents[True], case, args.radius)
             twin = drive_twin(env, agents[False], case, {i: s.world for i, s in full.items()}, args.radius)
@@ -173,7 +179,7 @@ def main(argv: list[str] | None = None) -> None:
                 speeds = [s.reading.speed for s in member.values() if s.held]
                 if speeds:
                     rows[key].append(min(speeds))
-        print(f"{name:<18} {hi - lo + 1:>5} " + " ".join(f"{mean(v):>9}" for v in rows.values()))
+        print(f"{name:<18} {len(args.case_range):>5} " + " ".join(f"{mean(v):>9}" for v in rows.values()))
 
 
 if __name__ == "__main__":
