@@ -1,7 +1,7 @@
 """The one interface every agent the benchmark runs implements (design §8), and what it is handed.
 
 Per 10 Hz step an agent gets the observation (the enabled sensors plus the measurements `speed`, `command`,
-`target_point`) and an `info` dict made by `agent_info` from the env's own info:
+`target_point`, `ego_pose`) and an `info` dict made by `agent_info` from the env's own info:
 
 - every agent: the public bookkeeping `time`, `route_completion`, `infractions` and, at the episode's end,
   `metrics` (`PUBLIC_INFO_KEYS`);

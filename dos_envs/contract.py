@@ -25,7 +25,9 @@ LIGHT_LABEL_RANGE, STOP_SIGN_LABEL_RANGE = 60.0, 30.0
 
 CAMERA_NAMES: tuple[str, ...] = ("front", "left", "right", "rear", "focus")
 LIDAR_NAME = "lidar"
-MEASUREMENT_KEYS: tuple[str, ...] = ("speed", "command", "target_point")
+# `ego_pose` is (x, y, heading) in the episode's world frame (m, m, rad), as a GNSS receiver and a compass give
+# (CARLA's leaderboard agents have both): the ego's own motion, which a memory of earlier frames needs to place them
+MEASUREMENT_KEYS: tuple[str, ...] = ("speed", "command", "target_point", "ego_pose")
 
 # How a careful driver drives, shared by the expert that plans with it and the minimum-speed rule that judges
 # by it (dos_envs.scoring.criteria): planned braking, comfortable cornering, and how close to the route's centre line

@@ -1,7 +1,7 @@
 """Observation types, chosen by the env config's `observation: {"type": ...}` as in highway-env.
 
 - `"sensors"` (the default, the benchmark's): the enabled cameras and LiDAR plus the measurements `speed`,
-  `command` and `target_point`.
+  `command`, `target_point` and `ego_pose` (dos_envs.contract).
 - `"kinematics"`: `{"ego": (EGO_FEATURES,), "actors": (K, ACTOR_FEATURES)}` float32 in [-1, 1], the K nearest
   actors the sensors see now within `range` metres, nearest first, absent rows all zero.
 - `"bev"`: `{"ego": (EGO_FEATURES,), "bev": (BEV_CHANNELS, 50, 50)}`, a uint8 raster of what the sensors see
@@ -28,6 +28,7 @@ from gymnasium import spaces
 from dos_envs.contract import COMMANDS, EGO_LENGTH
 from dos_envs.labels import BEV_SIZE, OCCUPANCY_SUBSAMPLES, cell_centres, grid_index, objects, occupancy
 from dos_envs.plumbing.schema import Choice, Integer, Positive, Section
+from dos_envs.simulation.geometry import wrap_angle
 from dos_envs.simulation.scene import ActorKind, Ground, LightState, RoadMap
 from dos_envs.views import PerceptionView, PrivilegedView
 
@@ -75,7 +76,7 @@ class ObservationType:
 
 
 class SensorObservation(ObservationType):
-    """The benchmark's observation: the enabled sensors plus speed, command and target point."""
+    """The benchmark's observation: the enabled sensors plus speed, command, target point and ego pose."""
 
     renders_sensors = True
 
@@ -85,11 +86,14 @@ class SensorObservation(ObservationType):
             "speed": spaces.Box(0.0, 50.0, (1,), np.float32),
             "command": spaces.Discrete(len(COMMANDS)),
             "target_point": spaces.Box(-200.0, 200.0, (2,), np.float32),
+            # a town is a few hundred metres across; the heading is wrapped to [-pi, pi)
+            "ego_pose": spaces.Box(np.array([-1e4, -1e4, -np.pi], np.float32), np.array([1e4, 1e4, np.pi], np.float32)),
         })
 
     def observe(self, truth, roadmap, sensor_obs):
         return {**sensor_obs, "speed": np.array([truth.ego_speed], np.float32), "command": truth.command,
-                "target_point": np.asarray(truth.target_point, np.float32)}
+                "target_point": np.asarray(truth.target_point, np.float32),
+                "ego_pose": np.array([*truth.scene.ego_position, wrap_angle(truth.scene.ego_heading)], np.float32)}
 
 
 def ego_features(view: PerceptionView) -> np.ndarray:

@@ -69,6 +69,12 @@ class ReasonNetConfig:
     # frames between the two perception maps stage 2's motion cue compares (0: none, the paper, whose memory
     # readout matches features by content and keeps no place; model/temporal.py MotionCue, a departure)
     motion_lag: int = 0
+    # > 0: the readout also weighs each memory cell by how far from the query's place it was written, in the world
+    # frame (the `ego_pose` measurement): -d^2 / (2 sigma^2) added to the logits, sigma in metres, and a zero key
+    # 2 sigma away that takes the weight where no written cell lies near (a departure: the paper's readout matches by
+    # content alone, and once the ego has driven on, the cell a pedestrian was seen in matches no query of the
+    # place it stands hidden in; model/temporal.py l2_readout). 0: content alone, the paper.
+    memory_alignment_sigma: float = 0.0
 
     # --- global reasoning ---
     use_global_reasoning: bool = True
@@ -123,6 +129,8 @@ class ReasonNetConfig:
             raise ValueError("memory sizes must be >= 0 and memory_every >= 1")
         if self.lidar_past_frames < 0:
             raise ValueError(f"lidar_past_frames must be >= 0 (0: one sweep), got {self.lidar_past_frames}")
+        if self.memory_alignment_sigma < 0:
+            raise ValueError(f"memory_alignment_sigma must be >= 0 (0: content alone), got {self.memory_alignment_sigma}")
         if self.motion_lag < 0:
             raise ValueError(f"motion_lag must be >= 0 (0: no motion cue), got {self.motion_lag}")
         if self.dim % self.heads or (self.dim % self.gat_heads):

@@ -153,11 +153,12 @@ def balance_lights_at_rest(ds: ClipDataset, max_repeat: int = 4) -> None:
 def to_model(batch: Mapping[str, Any], burn_in: int = 0) -> tuple[dict[str, torch.Tensor], Targets]:
     """A ClipDataset batch (B, T, ...) -> (observations (B, T, ...), Targets of frames burn_in..T-1).
 
-    The dataset stores speed as (B, T); the model's observation is (B, T, 1) like the env's. Waypoint
-    targets count only where the frame's future was driven without injected noise (`label_clean`) and
-    the step lies inside the episode (`future_valid`)."""
+    The dataset stores speed as (B, T); the model's observation is (B, T, 1) like the env's, and its ego pose
+    (B, T, 3) is the stored ego position and heading. Waypoint targets count only where the frame's future was
+    driven without injected noise (`label_clean`) and the step lies inside the episode (`future_valid`)."""
     obs = {k: batch[k] for k in SENSOR_KEYS if k in batch}
-    obs.update(speed=batch["speed"][..., None], command=batch["command"], target_point=batch["target_point"])
+    obs.update(speed=batch["speed"][..., None], command=batch["command"], target_point=batch["target_point"],
+               ego_pose=torch.cat([batch["ego_position"], batch["ego_heading"][..., None]], dim=-1).float())
     t = slice(burn_in, None)
     valid = batch["future_valid"][:, t].bool()
     targets = Targets(

@@ -41,6 +41,8 @@ def synthetic_observation(
         "speed": torch.rand(*leading, 1, generator=g) * 8,
         "command": torch.randint(0, 4, leading, generator=g),
         "target_point": torch.rand(*leading, 2, generator=g) * torch.tensor([30.0, 10.0]) - torch.tensor([0.0, 5.0]),
+        # a pose somewhere in a town, heading anywhere (rad)
+        "ego_pose": torch.rand(*leading, 3, generator=g) * torch.tensor([400.0, 400.0, 2 * math.pi]) - torch.tensor([200.0, 200.0, math.pi]),
         "lidar_past": lidar(),  # read by models with lidar_past_frames only (a dataset's earlier sweep)
         "lidar_mask_past": lidar_mask(),
     }

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from dos_envs import scenario_name
+from dos_envs.contract import MEASUREMENT_KEYS
 from dos_envs.envs.base import ENV_SCHEMA, resolve_env_config
 from dos_envs.plumbing.schema import Flag, Number, Section
 
@@ -66,7 +67,7 @@ def test_sensors_enabled_true_is_the_default_rig():
 
 def test_sensors_master_switch_off_keeps_a_sensor_enabled_explicitly():
     env = make({"sensors": {"enabled": False, "lidar": {"enabled": True}}})
-    assert set(env.observation_space.spaces) == {"lidar", "lidar_mask", "speed", "command", "target_point"}
+    assert set(env.observation_space.spaces) == {"lidar", "lidar_mask", *MEASUREMENT_KEYS}
 
 
 def test_resolved_config_is_plain_python_and_json_serialisable():

@@ -13,6 +13,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import dos_envs
 from dos_envs import ENV_IDS, EVAL_CASES, SCENARIOS, TRAIN_CASES
+from dos_envs.contract import MEASUREMENT_KEYS
 from dos_envs.simulation.scene import ActorKind, LightState
 from experts.expert import PrivilegedExpert
 
@@ -145,7 +146,7 @@ def test_sb3_check_env(env_id):
 def test_spaces_and_timing():
     env = make("parked_cars")
     assert env.action_space == gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
-    assert set(env.observation_space.spaces) == {"speed", "command", "target_point"}  # sensors off
+    assert set(env.observation_space.spaces) == set(MEASUREMENT_KEYS)  # sensors off
     cfg = env.unwrapped.config
     assert cfg["policy_frequency"] == 10 and cfg["simulation_frequency"] >= 20
     obs, info = env.reset(options={"case": 0})

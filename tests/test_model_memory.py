@@ -1,9 +1,12 @@
 """Memory bank: FIFO eviction, long-term selection criteria, packing, bounded size; L2 readout."""
 
+import math
+
 import pytest
 import torch
 
 from reasonnet_agent import MemoryBank, ReasonNet, get_config, l2_readout
+from reasonnet_agent.model.temporal import Placement
 from reasonnet_agent.synthetic import synthetic_observation
 
 N, CK, CV = 6, 4, 3  # cells per frame and widths of the hand-built memories
@@ -131,6 +134,37 @@ def test_l2_readout_is_a_per_frame_distribution_favouring_near_keys():
     assert weights.argmax() == 1 and weights.sum().item() == pytest.approx(1.0)
     assert readout[0, 0, 0, 0].item() == pytest.approx((weights * values[0, 0, :, 0]).sum().item())
     assert readout[0, 1].abs().sum() == 0  # an empty frame reads out zeros
+
+
+def test_placement_reads_what_lay_at_the_query_s_place_and_nothing_where_nothing_was_written():
+    keys = torch.zeros(1, 1, 3, 2)  # one frame of three cells whose content is alike: only the place tells them apart
+    values = torch.tensor([[[[1.0], [2.0], [3.0]]]])
+    mask = torch.ones(1, 1, 3, dtype=torch.bool)
+    written_at = torch.tensor([[[[0.0, 0.0], [5.0, 0.0], [10.0, 0.0]]]])  # (B, F, N, 2), relative to the ego now
+    query = torch.zeros(1, 2, 2)
+    placement = Placement(torch.tensor([[[5.5, 0.0], [60.0, 0.0]]]), written_at, sigma=2.5)
+    readout, _, weights = l2_readout(query, keys, values, mask, placement)
+    near, far = weights[0, 0]
+    assert near.argmax() == 1 and near.sum() > 0.8  # the cell written 0.5 m away
+    assert far.sum() < 1e-6 and readout[0, 0, 1].abs().item() < 1e-5  # 50 m from every cell: the zero key takes it
+    plain, _, _ = l2_readout(query, keys, values, mask)
+    assert torch.allclose(plain[0, 0, :, 0], torch.full((2,), 2.0))  # by content alone, both read the mean
+
+
+def test_memory_cells_keep_the_world_place_they_were_written_at():
+    """Written at one pose and read after the ego drove one feature cell forward, a cell is read by the query of
+    the cell behind it: the same place in the world."""
+    cfg = get_config("tiny", memory_alignment_sigma=1.0, short_term_frames=2, long_term_frames=0)
+    temporal = ReasonNet(cfg).temporal
+    cell = cfg.bev_resolution * cfg.feature_stride
+    heading = 0.7
+    start = torch.tensor([[100.0, -40.0, heading]])
+    moved = start + torch.tensor([[cell * math.cos(heading), cell * math.sin(heading), 0.0]])
+    then = start[:, None, :2] + temporal._cell_offsets(start)  # world positions, (1, N, 2)
+    now = moved[:, None, :2] + temporal._cell_offsets(moved)
+    w = cfg.grid_w
+    # the cell in row r + 1 then lies where the cell in row r lies now
+    torch.testing.assert_close(now[0, : -w], then[0, w:], atol=1e-4, rtol=0)
 
 
 def test_memory_is_written_every_tau_frames():

@@ -9,7 +9,7 @@ from reasonnet_agent.synthetic import synthetic_observation
 
 @pytest.mark.parametrize("overrides", [{}, {"long_term_selection": "usage", "memory_every": 2}, {"use_global_reasoning": False},
                                        {"plan_reads_reasoning": True}, {"motion_lag": 3, "plan_reads_reasoning": True},
-                                       {"lidar_past_frames": 2}])
+                                       {"lidar_past_frames": 2}, {"memory_alignment_sigma": 2.5}])
 def test_clip_forward_equals_streaming(overrides):
     torch.manual_seed(0)
     # object_threshold 0.3 keeps some (not all) cells as objects, so selection and object nodes matter.
@@ -21,6 +21,9 @@ def test_clip_forward_equals_streaming(overrides):
         torch.nn.init.normal_(model.temporal.motion.net[-1].weight, std=0.5)
     clip_len = 7  # long enough to fill the short-term buffer and move frames to the long-term one
     obs = synthetic_observation((2, clip_len), front=64, side=32, points=2048, seed=3)
+    # a drive: 1 m a frame, turning 0.1 rad a frame, so that placed readouts find earlier cells near and far
+    t = torch.arange(clip_len, dtype=torch.float32)
+    obs["ego_pose"] = torch.stack([t * torch.cos(0.1 * t), t * torch.sin(0.1 * t), 0.1 * t], dim=-1).expand(2, -1, -1)
     if cfg.lidar_past_frames:  # a clip's earlier sweeps as a dataset gives them: frame t - k's, none before frame k
         k = cfg.lidar_past_frames
         for key in ("lidar", "lidar_mask"):

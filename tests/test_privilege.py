@@ -77,6 +77,8 @@ def test_a_non_privileged_agent_never_sees_what_is_hidden(env_id):
     hidden_steps = lights_read = 0
     for (obs, info), p in zip(handed, truth):
         assert set(obs) == set(MEASUREMENT_KEYS)  # sensors off: the measurements only
+        assert np.allclose(obs["ego_pose"][:2], p.scene.ego_position, atol=1e-3)  # GNSS
+        assert np.isclose(np.exp(1j * obs["ego_pose"][2]), np.exp(1j * p.scene.ego_heading), atol=1e-5)  # compass (wrapped)
         assert PRIVILEGED_KEY not in info and set(info) <= {*PUBLIC_INFO_KEYS, PERCEPTION_KEY}
         view = info[PERCEPTION_KEY]
         assert isinstance(view, PerceptionView)

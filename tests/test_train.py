@@ -75,6 +75,8 @@ def test_a_real_batch_goes_through_both_stages_and_the_loss(root):
     assert obs["front"].shape == (b, t, 48, 48, 3) and obs["left"].shape == (b, t, 32, 32, 3)
     assert obs["lidar"].shape == (b, t, 1024, 4) and obs["lidar_mask"].shape == (b, t, 1024)
     assert obs["speed"].shape == (b, t, 1) and obs["command"].shape == (b, t) and obs["target_point"].shape == (b, t, 2)
+    # the pose the env observes: the stored ego position and heading
+    torch.testing.assert_close(obs["ego_pose"], torch.cat([batch["ego_position"], batch["ego_heading"][..., None]], -1).float())
     n = loss_frames
     assert targets.waypoints.shape == (b, n, tf, 2) and targets.waypoint_valid.shape == (b, n, tf)
     assert targets.bev_map.shape == (b, n, BEV_CHANNELS, h, w) and targets.occupancy.shape == (b, n, tf, h, w)

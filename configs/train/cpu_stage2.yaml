@@ -10,9 +10,11 @@ model: cpu
 # The cells of actors hidden from the sensors weigh 10 times another in the occupancy loss: they are a few cells in
 # 2,500, and finding them is what the memory and the graph are for (the shipped model before this reached an AP
 # of 0.025 on them).
-# Stage 1's waypoint GRU is kept (reasonnet_agent/config.py, stage2_trains_waypoint_decoder; stage 1 was trained
-# before that field existed, so its checkpoint says the default).
-model_overrides: {occupancy_loss: focal, occupancy_hidden_weight: 10, stage2_trains_waypoint_decoder: false}
+# Stage 1's waypoint GRU is kept (reasonnet_agent/config.py, stage2_trains_waypoint_decoder), and the memory readout
+# is placed by the ego pose (memory_alignment_sigma); the shipped stage 1 was trained before either field existed,
+# so its checkpoint says the defaults (a stage-2 run takes its init checkpoint's model config).
+model_overrides: {occupancy_loss: focal, occupancy_hidden_weight: 10, stage2_trains_waypoint_decoder: false,
+                  memory_alignment_sigma: 2.5}
 init: runs/cpu_stage1/model.pt
 data: data
 out: runs/cpu_stage2

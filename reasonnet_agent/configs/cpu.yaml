@@ -6,10 +6,13 @@
 # feature cells. tau is not 10: #1's pedestrian is seen inside the grid for only 5-11 frames before the van hides
 # it, so a write every 10 frames missed it in about half the cases. The plan reads the reasoning
 # (plan_reads_reasoning, a departure) through stage 1's waypoint GRU, which stage 2 keeps
-# (stage2_trains_waypoint_decoder: false).
+# (stage2_trains_waypoint_decoder: false). The readout weighs memory cells by where they were written (sigma half a
+# feature cell, a departure, model/temporal.py): by content alone the shipped model held no more of #1's hidden
+# pedestrian than of the empty spot in its twin.
 short_term_frames: 8
 long_term_frames: 8
 memory_every: 5
+memory_alignment_sigma: 2.5
 plan_reads_reasoning: true
 stage2_trains_waypoint_decoder: false
 feature_stride: 5

@@ -32,12 +32,12 @@ Outputs = dict[str, torch.Tensor]
 # checked against it exactly, so a missing or extra dimension is an error, never a broadcast.
 FRAME_SHAPES: dict[str, tuple[int | None, ...]] = {
     **{name: (None, None, 3) for name in CAMERA_NAMES},  # uint8 H x W x RGB
-    "lidar": (None, 4), "lidar_mask": (None,), "speed": (1,), "command": (), "target_point": (2,),
+    "lidar": (None, 4), "lidar_mask": (None,), "speed": (1,), "command": (), "target_point": (2,), "ego_pose": (3,),
     "lidar_past": (None, 4), "lidar_mask_past": (None,),  # lidar_past_frames > 0 only; streaming keeps them itself
 }  # fmt: skip
 PAST_SWEEP = ("lidar_past", "lidar_mask_past")
 SENSED = tuple(k for k in FRAME_SHAPES if k not in PAST_SWEEP)  # what the env gives a streaming step
-MEASUREMENTS = ("speed", "target_point")  # what a forward from cached perception features still reads
+MEASUREMENTS = ("speed", "target_point", "ego_pose")  # what a forward from cached perception features still reads
 
 
 class ReasonNet(nn.Module):
@@ -114,11 +114,11 @@ class ReasonNet(nn.Module):
 
     def _reason(self, feats: PerceptionFeatures, obs: dict[str, torch.Tensor], memory: MemoryBank, frame: int,
                 maps: tuple[torch.Tensor, torch.Tensor] | None = None) -> Outputs:
-        """Stage-2 outputs of one frame (`obs`: its speed (B, 1) and target point (B, 2)); reads and (every tau
+        """Stage-2 outputs of one frame (`obs`: its speed (B, 1), target point (B, 2) and ego pose (B, 3)); reads and (every tau
         frames) writes `memory`. `maps`, for the motion cue only: stage 1's BEV maps of this frame and of
         `motion_lag` frames before (the first frame's while the episode or clip is younger)."""
         m_fused, m_p = self.temporal(feats, memory, write=frame % self.cfg.memory_every == 0,
-                                     motion=_motion_cue(maps, obs["speed"]))
+                                     motion=_motion_cue(maps, obs["speed"]), pose=obs["ego_pose"])
         target_point = obs["target_point"].float()
         out = {"bev_map": m_p}
         sign_feat, occupancy_cells = feats.sign, None
@@ -170,7 +170,8 @@ class ReasonNet(nn.Module):
             for i in range(burn_in):
                 self.temporal(_frame(features, b, i), memory, write=i % self.cfg.memory_every == 0,
                               motion=_motion_cue(motion_maps(i), obs["speed"][:, i]),
-                              present=None if present is None else present[:, i], remember_only=True)
+                              present=None if present is None else present[:, i], remember_only=True,
+                              pose=obs["ego_pose"][:, i])
         frames = [self._reason(_frame(features, b, i), {k: v[:, i] for k, v in obs.items()}, memory, i, motion_maps(i))
                   for i in range(burn_in, t)]
         return {k: torch.stack([f[k] for f in frames], dim=1) for k in frames[0]}

@@ -9,6 +9,16 @@ to one over (i, j)); the exponential normalisation of the *negative* distance ma
 more. ||q||^2 is constant over (i, j) and cancels in the softmax, so the logits are
 (2 q.k - ||k||^2) / sqrt(C_k), one matrix product (STCN's formulation). Eq. 2 (the readout
 M_t = sum_{i,j} v_{t,i,j} S) is then a weighted sum of the frame's values.
+
+Placement (`memory_alignment_sigma` > 0, a departure). Content alone cannot find a place again once the ego has
+driven on: #1's pedestrian, seen 25 m ahead and then hidden behind a van, was written into a cell whose key says
+"a return among parked cars", and the query of the cell it stands in now says "shadow"; the shipped model held no
+more of it than of the empty spot in its twin (diagnostics/hazard_belief.py). Every memory cell therefore keeps
+the world position it was written at (from the `ego_pose` measurement), and the logits add
+-||p_cell - p_query||^2 / (2 sigma^2): a query reads, in each remembered frame, what lay at its own place then,
+as BEVDet4D aligns past BEV features by the ego's motion, softly. A zero key placed 2 sigma from every query joins
+each frame's softmax with a zero value: where no written cell lies near (the grid ahead of an old frame's reach),
+the readout fades to zero instead of returning the nearest edge cell.
 """
 
 from __future__ import annotations
@@ -20,16 +30,27 @@ import torch
 from torch import nn
 
 from ..config import ReasonNetConfig
+from ..bev_grid import cell_centre
 from .heads import BEV_CHANNELS, BEVMapHead, cell_objectness
 from .perception import PerceptionFeatures
 
 SPEED_SCALE = 10.0  # m/s per unit of the motion cue's speed channel (DOS speeds are 0-14 m/s)
 
 
+@dataclass
+class Placement:
+    """Where the cells of a readout lie, for the placement term (module docstring): the query cells' positions
+    (B, Nq, 2) and the memory cells' (B, F, N, 2), both relative to the current ego position (world axes, m)."""
+
+    query: torch.Tensor
+    memory: torch.Tensor
+    sigma: float
+
+
 def l2_readout(
-    query: torch.Tensor, keys: torch.Tensor, values: torch.Tensor, mask: torch.Tensor
+    query: torch.Tensor, keys: torch.Tensor, values: torch.Tensor, mask: torch.Tensor, placement: Placement | None = None
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Per-frame STCN L2 readout (Eq. 1-2).
+    """Per-frame STCN L2 readout (Eq. 1-2), with the placement term when `placement` is given.
 
     query: (B, Nq, Ck); keys: (B, F, N, Ck); values: (B, F, N, Cv); mask: (B, F, N) bool, False for
     empty long-term slots. Returns readout (B, F, Nq, Cv), usage (B, F, N): the similarity each
@@ -42,7 +63,15 @@ def l2_readout(
     bias = -keys.pow(2).sum(-1) * scale - (~mask).float() * 1e9  # (B, F, N)
     q = (2 * scale * query).repeat_interleave(f, dim=0)  # (B*F, Nq, Ck)
     logits = torch.baddbmm(bias.view(b * f, 1, n), q, keys.reshape(b * f, n, ck).transpose(1, 2))
-    weights = torch.softmax(logits, dim=-1)  # (B*F, Nq, N)
+    if placement is not None:
+        where = placement.query.repeat_interleave(f, dim=0)  # (B*F, Nq, 2)
+        distance2 = torch.cdist(where, placement.memory.reshape(b * f, n, 2)).pow(2)  # (B*F, Nq, N)
+        logits = logits - distance2 / (2 * placement.sigma**2)
+        # the zero key 2 sigma away: content logit 0, placement logit -2; its zero value is dropped with it
+        logits = torch.cat([logits, logits.new_full((*logits.shape[:2], 1), -2.0)], dim=-1)
+        weights = torch.softmax(logits, dim=-1)[..., :n]
+    else:
+        weights = torch.softmax(logits, dim=-1)  # (B*F, Nq, N)
     readout = torch.bmm(weights, values.reshape(b * f, n, -1))
     return readout.view(b, f, -1, values.shape[-1]), weights.sum(dim=1).view(b, f, n), weights.view(b, f, -1, n)
 
@@ -53,6 +82,7 @@ class ShortTermEntry:
     values: torch.Tensor  # (B, N, Cv) value-encoder output
     objectness: torch.Tensor  # (B, N) M_p object probability when written
     usage: torch.Tensor  # (B, N) cumulative normalised similarity (no grad)
+    positions: torch.Tensor  # (B, N, 2) world position of each cell when written (zeros without placement)
     present: torch.Tensor  # (B,) bool: False where the frame lies before the sample's episode (a padded clip)
 
 
@@ -95,6 +125,7 @@ class MemoryBank:
         self.short: list[ShortTermEntry] = []
         self.long_keys: list[torch.Tensor] = []  # per sample (n_b, Ck)
         self.long_values: list[torch.Tensor] = []  # per sample (n_b, Cv)
+        self.long_positions: list[torch.Tensor] = []  # per sample (n_b, 2)
         self.cells = 0  # N, known after the first write
 
     def long_term_frames(self) -> int:
@@ -116,21 +147,28 @@ class MemoryBank:
             self.cells = query.shape[1]
             self.long_keys = [query.new_zeros(0, ck) for _ in range(b)]
             self.long_values = [query.new_zeros(0, cfg.dim) for _ in range(b)]
-        n, dim = self.cells, self.long_values[0].shape[-1]
-        n_long = cfg.long_term_frames * n
-
-        def pack(per_sample: list[torch.Tensor]) -> torch.Tensor:  # zero-pad to T_l whole frames
-            padded = [nn.functional.pad(x, (0, 0, 0, n_long - x.shape[0])) for x in per_sample]
-            return torch.stack(padded).view(b, cfg.long_term_frames, n, per_sample[0].shape[-1])
-
+            self.long_positions = [query.new_zeros(0, 2) for _ in range(b)]
+        n = self.cells
         fill = torch.tensor([k.shape[0] for k in self.long_keys], device=query.device)
-        long_mask = (torch.arange(n_long, device=query.device)[None] < fill[:, None]).view(b, -1, n)
+        long_mask = (torch.arange(cfg.long_term_frames * n, device=query.device)[None] < fill[:, None]).view(b, -1, n)
         empty = cfg.short_term_frames - len(self.short)
-        keys = torch.cat([pack(self.long_keys), query.new_zeros(b, empty, n, ck), *(e.keys[:, None] for e in self.short)], dim=1)
-        values = torch.cat([pack(self.long_values), query.new_zeros(b, empty, n, dim), *(e.values[:, None] for e in self.short)], dim=1)
         short_present = torch.cat([torch.zeros(b, empty, dtype=torch.bool, device=query.device),
                                    *(e.present[:, None] for e in self.short)], dim=1)
-        return keys, values, torch.cat([long_mask, short_present[..., None].expand(b, -1, n)], dim=1)
+        mask = torch.cat([long_mask, short_present[..., None].expand(b, -1, n)], dim=1)
+        return self._slots(self.long_keys, "keys"), self._slots(self.long_values, "values"), mask
+
+    def positions(self) -> torch.Tensor:
+        """The world positions (B, F, N, 2) of the cells of `frames()` (call it after `frames()`)."""
+        return self._slots(self.long_positions, "positions")
+
+    def _slots(self, long: list[torch.Tensor], field: str) -> torch.Tensor:
+        """One field of every frame slot (B, F, N, D): the long-term cells zero-padded to T_l whole frames, the
+        empty short-term slots zero, then the short-term entries' `field`."""
+        b, n, width = len(long), self.cells, long[0].shape[-1]
+        n_long = self.cfg.long_term_frames * n
+        packed = torch.stack([nn.functional.pad(x, (0, 0, 0, n_long - x.shape[0])) for x in long])
+        empty = long[0].new_zeros(b, self.cfg.short_term_frames - len(self.short), n, width)
+        return torch.cat([packed.view(b, -1, n, width), empty, *(getattr(e, field)[:, None] for e in self.short)], dim=1)
 
     def record_usage(self, usage: torch.Tensor) -> None:
         """Accumulate the (B, F, N) usage of a readout of `frames()` into the short-term entries."""
@@ -138,19 +176,22 @@ class MemoryBank:
             entry.usage = entry.usage + u.detach()
 
     def write(self, keys: torch.Tensor, values: torch.Tensor, objectness: torch.Tensor,
-              present: torch.Tensor | None = None) -> None:
-        """Append a frame (keys (B, N, Ck), values (B, N, Cv), objectness (B, N)); evict and select. `present`
-        (B,) bool: False for a sample whose clip has not reached its episode's first frame yet (stored as an
-        empty slot, never moved to the long-term buffer)."""
+              present: torch.Tensor | None = None, positions: torch.Tensor | None = None) -> None:
+        """Append a frame (keys (B, N, Ck), values (B, N, Cv), objectness (B, N), the cells' world positions
+        (B, N, 2) or None); evict and select. `present` (B,) bool: False for a sample whose clip has not reached
+        its episode's first frame yet (stored as an empty slot, never moved to the long-term buffer)."""
         b, self.cells = keys.shape[:2]
         if not self.long_keys:
             self.long_keys = [keys.new_zeros(0, keys.shape[-1]) for _ in range(b)]
             self.long_values = [values.new_zeros(0, values.shape[-1]) for _ in range(b)]
+            self.long_positions = [keys.new_zeros(0, 2) for _ in range(b)]
+        if positions is None:
+            positions = keys.new_zeros(b, self.cells, 2)
         if present is None:
             present = torch.ones(b, dtype=torch.bool, device=keys.device)
         else:  # an empty slot holds zeros, as a slot not yet filled
             keys, values = keys * present[:, None, None], values * present[:, None, None]
-        self.short.append(ShortTermEntry(keys, values, objectness.detach(), keys.new_zeros(b, self.cells), present))
+        self.short.append(ShortTermEntry(keys, values, objectness.detach(), keys.new_zeros(b, self.cells), positions, present))
         while len(self.short) > self.cfg.short_term_frames:
             self._to_long_term(self.short.pop(0))
 
@@ -162,8 +203,9 @@ class MemoryBank:
         for i in range(keep.shape[0]):
             k = torch.cat([self.long_keys[i], entry.keys[i][keep[i]]])
             v = torch.cat([self.long_values[i], entry.values[i][keep[i]]])
-            excess_frames = math.ceil(max(k.shape[0] - capacity, 0) / self.cells)
-            self.long_keys[i], self.long_values[i] = k[excess_frames * self.cells :], v[excess_frames * self.cells :]
+            p = torch.cat([self.long_positions[i], entry.positions[i][keep[i]]])
+            drop = math.ceil(max(k.shape[0] - capacity, 0) / self.cells) * self.cells
+            self.long_keys[i], self.long_values[i], self.long_positions[i] = k[drop:], v[drop:], p[drop:]
 
 
 class MotionCue(nn.Module):
@@ -225,19 +267,44 @@ class TemporalReasoning(nn.Module):
                 nn.Conv2d(cfg.dim + BEV_CHANNELS * s2, cfg.dim, 3, padding=1), nn.ReLU(inplace=True),
                 nn.Conv2d(cfg.dim, cfg.dim, 3, padding=1)
             )
+        # the feature cells' centres in the ego frame (N, 2), row-major as the grid is flattened; not a parameter
+        cell = cfg.bev_resolution * cfg.feature_stride
+        rows, cols = torch.meshgrid(torch.arange(cfg.grid_h), torch.arange(cfg.grid_w), indexing="ij")
+        x, y = cell_centre(rows.flatten(), cols.flatten(), cfg.bev_back, cfg.bev_w * cfg.bev_resolution, cell)
+        self.register_buffer("cell_centres", torch.stack([x, y], dim=-1).float(), persistent=False)
+
+    def _cell_offsets(self, pose: torch.Tensor) -> torch.Tensor:
+        """The feature cells' positions relative to the ego (B, N, 2), on world axes, at `pose` (B, 3)."""
+        c, s = pose[:, 2].cos()[:, None], pose[:, 2].sin()[:, None]
+        x, y = self.cell_centres[:, 0], self.cell_centres[:, 1]
+        return torch.stack([c * x - s * y, s * x + c * y], dim=-1)
+
+    def _read(self, query: torch.Tensor, memory: MemoryBank, pose: torch.Tensor | None):
+        """`l2_readout` of `memory` by `query`, with the placement term when the config asks for it."""
+        keys, values, mask = memory.frames(query)
+        placement = None
+        if self.cfg.memory_alignment_sigma:
+            if pose is None:
+                raise ValueError("memory_alignment_sigma > 0: the temporal module needs the ego_pose measurement")
+            here = pose[:, None, None, :2]
+            placement = Placement(self._cell_offsets(pose), memory.positions() - here, self.cfg.memory_alignment_sigma)
+        return l2_readout(query, keys, values, mask, placement)
 
     def forward(self, feats: PerceptionFeatures, memory: MemoryBank, write: bool,
                 motion: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
-                present: torch.Tensor | None = None, remember_only: bool = False) -> tuple[torch.Tensor, torch.Tensor] | None:
+                present: torch.Tensor | None = None, remember_only: bool = False,
+                pose: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Returns M_fused (B, C, h, w) and M_p (B, 8, H, W); updates `memory` in place. `motion`: the motion
         cue's input (stage-1 BEV maps now and `motion_lag` frames ago, (B, 8, H, W) each, and the speed (B,)).
         `present` (B,) bool: False for samples whose clip has not reached its episode yet (nothing written).
         `remember_only` (a clip's burn-in): only what changes the memory is computed, and None returned; a frame
-        that does not write then only reads (its readout's usage feeds the long-term selection)."""
+        that does not write then only reads (its readout's usage feeds the long-term selection). `pose` (B, 3):
+        the ego_pose measurement, which the placement term reads (`memory_alignment_sigma` > 0)."""
+        pose = None if pose is None else pose.float()
         if remember_only and not write:
             if self.remembers:
                 query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)
-                memory.record_usage(l2_readout(query, *memory.frames(query))[1])
+                memory.record_usage(self._read(query, memory, pose)[1])
             return None
         b, c, h, w = feats.bev.shape
         current = feats.bev
@@ -249,9 +316,7 @@ class TemporalReasoning(nn.Module):
         self.attention = None
         if self.remembers:
             query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)  # (B, N, Ck)
-        if self.remembers:
-            keys, values, mask = memory.frames(query)
-            readout, usage, weights = l2_readout(query, keys, values, mask)  # (B, F, N, C)
+            readout, usage, weights = self._read(query, memory, pose)  # (B, F, N, C)
             self.attention = weights.detach()
             memory.record_usage(usage)
             steps.insert(0, readout)
@@ -263,5 +328,6 @@ class TemporalReasoning(nn.Module):
             s = self.cfg.feature_stride
             objectness = cell_objectness(m_p, s)
             value = self.value_encoder(torch.cat([m_fused, nn.functional.pixel_unshuffle(m_p, s)], dim=1))
-            memory.write(query, value.flatten(2).transpose(1, 2), objectness, present)
+            positions = None if pose is None else pose[:, None, :2] + self._cell_offsets(pose)  # world, (B, N, 2)
+            memory.write(query, value.flatten(2).transpose(1, 2), objectness, present, positions)
         return None if remember_only else (m_fused, m_p)
