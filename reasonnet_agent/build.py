@@ -119,4 +119,5 @@ class RunData:
         if feats is not None:
             feats = feats.map(lambda x: x.to(self.device))
         present = batch["present"].to(self.device) if self.burn_in else None
-        return net(obs, burn_in=self.burn_in, features=feats, present=present), targets.to(self.device)
+        return (net(obs, burn_in=self.burn_in, features=feats, present=present, burn_in_grad=self.tc.burn_in_grad),
+                targets.to(self.device))

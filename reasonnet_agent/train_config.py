@@ -39,6 +39,9 @@ class TrainConfig:
     weight_decay: float = 0.07
     grad_clip: float = 10.0
     loss_frames: int = 8  # stage 2: supervised frames per clip after the burn-in
+    # stage 2: the memory writes of the burn-in's last this many frames carry the loss's gradient (0: none, truncated
+    # back-propagation through the supervised frames only)
+    burn_in_grad: int = 0
     frame_stride: int = 1  # stage 1: train on every frame_stride-th frame (neighbours at 10 Hz are near-copies)
     augment: bool = True  # stage 1: random scale 0.9-1.1 and colour jitter of the camera images
     balance_lights_at_rest: bool = False  # stage 1: as many green as red frames at rest (data.balance_lights_at_rest)
@@ -54,7 +57,7 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         checks = {"stage": self.stage in (1, 2), "epochs": self.epochs >= 1, "batch_size": self.batch_size >= 1,
-                  "loss_frames": self.loss_frames >= 1, "frame_stride": self.frame_stride >= 1, "warmup_epochs": 0 <= self.warmup_epochs < self.epochs,
+                  "loss_frames": self.loss_frames >= 1, "burn_in_grad": self.burn_in_grad >= 0, "frame_stride": self.frame_stride >= 1, "warmup_epochs": 0 <= self.warmup_epochs < self.epochs,
                   "lr": self.lr > 0, "lr_image_backbone": self.lr_image_backbone > 0, "lr_reference_batch": self.lr_reference_batch >= 1,
                   "weight_decay": self.weight_decay >= 0, "grad_clip": self.grad_clip > 0, "checkpoint_every": self.checkpoint_every >= 1,
                   "log_every": self.log_every >= 1, "workers": self.workers >= 0, "threads": self.threads >= 1,

@@ -69,3 +69,22 @@ def test_a_clip_padded_before_its_episode_equals_streaming_from_the_episode_star
         for key, value in clip.items():
             streamed = torch.cat([s[key] for s in steps[burn_in - first :]], dim=0)
             torch.testing.assert_close(value[sample], streamed, rtol=1e-4, atol=1e-5, msg=f"{key}, sample {sample}")
+
+
+def test_burn_in_grad_reaches_the_writes_before_the_supervised_frames_and_changes_no_output():
+    """With `burn_in_grad`, the loss of a clip's supervised frames trains the value encoder through what the
+    burn-in wrote; without, only through the supervised frames' own writes (none here: one supervised frame,
+    whose write comes after its outputs). The outputs are the same either way."""
+    torch.manual_seed(0)
+    cfg = get_config("tiny", memory_every=2)
+    model = ReasonNet(cfg).train()
+    obs = synthetic_observation((2, cfg.burn_in + 1), front=64, side=32, points=1024, seed=5)
+    grads, outputs = [], []
+    for burn_in_grad in (0, 4):
+        model.zero_grad()
+        out = model.forward_clip(obs, burn_in=cfg.burn_in, burn_in_grad=burn_in_grad)
+        out["bev_map"].sum().backward()
+        grads.append(sum(float(p.grad.abs().sum()) for p in model.temporal.value_encoder.parameters() if p.grad is not None))
+        outputs.append(out["bev_map"].detach())
+    assert grads[0] == 0 and grads[1] > 0
+    torch.testing.assert_close(outputs[0], outputs[1])

@@ -133,13 +133,14 @@ class ReasonNet(nn.Module):
 
     # ----- training: clips -----
     def forward_clip(self, batch: Batch, burn_in: int = 0, features: PerceptionFeatures | None = None,
-                     present: torch.Tensor | None = None) -> Outputs:
+                     present: torch.Tensor | None = None, burn_in_grad: int = 0) -> Outputs:
         """Training forward over clips. batch: observations with leading (B, T) dims (extra keys are
         ignored); with `features` (the frozen perception's output for every frame, leading dims flattened
         to B*T, e.g. from the stage-2 cache) only `target_point` is read from it.
 
-        The memory starts empty at frame 0; the first `burn_in` frames only fill it (no outputs, no
-        gradient: truncated back-propagation, and only what changes the memory is computed). `present`
+        The memory starts empty at frame 0; the first `burn_in` frames only fill it (no outputs, and only what
+        changes the memory is computed); their writes carry no gradient (truncated back-propagation) except those
+        of the last `burn_in_grad` frames, through which the loss reaches what the memory writes seconds before. `present`
         (B, T) bool marks the burn-in frames of a clip that starts before its episode as absent (False): they
         write nothing, so the clip's first episode frame reads the memory a streaming episode starts with.
         Frame i writes when i % tau == 0, so a clip equals streaming when it starts at a multiple of tau.
@@ -166,9 +167,11 @@ class ReasonNet(nn.Module):
         def motion_maps(i: int) -> tuple[torch.Tensor, torch.Tensor] | None:
             return None if maps is None else (maps[:, i], maps[:, max(i - self.cfg.motion_lag, 0)])
 
-        with torch.no_grad():
-            for i in range(burn_in):
-                self.temporal(_frame(features, b, i), memory, write=i % self.cfg.memory_every == 0,
+        grad = torch.is_grad_enabled()
+        for i in range(burn_in):
+            write = i % self.cfg.memory_every == 0
+            with torch.set_grad_enabled(grad and write and i >= burn_in - burn_in_grad):
+                self.temporal(_frame(features, b, i), memory, write=write,
                               motion=_motion_cue(motion_maps(i), obs["speed"][:, i]),
                               present=None if present is None else present[:, i], remember_only=True,
                               pose=obs["ego_pose"][:, i])
