@@ -69,9 +69,7 @@ def l2_readout(
         logits = logits - distance2 / (2 * placement.sigma**2)
         # the zero key 2 sigma away: content logit 0, placement logit -2; its zero value is dropped with it
         logits = torch.cat([logits, logits.new_full((*logits.shape[:2], 1), -2.0)], dim=-1)
-        weights = torch.softmax(logits, dim=-1)[..., :n]
-    else:
-        weights = torch.softmax(logits, dim=-1)  # (B*F, Nq, N)
+    weights = torch.softmax(logits, dim=-1)[..., :n]  # (B*F, Nq, N)
     readout = torch.bmm(weights, values.reshape(b * f, n, -1))
     return readout.view(b, f, -1, values.shape[-1]), weights.sum(dim=1).view(b, f, n), weights.view(b, f, -1, n)
 
@@ -273,21 +271,23 @@ class TemporalReasoning(nn.Module):
         x, y = cell_centre(rows.flatten(), cols.flatten(), cfg.bev_back, cfg.bev_w * cfg.bev_resolution, cell)
         self.register_buffer("cell_centres", torch.stack([x, y], dim=-1).float(), persistent=False)
 
-    def _cell_offsets(self, pose: torch.Tensor) -> torch.Tensor:
-        """The feature cells' positions relative to the ego (B, N, 2), on world axes, at `pose` (B, 3)."""
+    def _cell_offsets(self, pose: torch.Tensor | None) -> torch.Tensor | None:
+        """The feature cells' positions relative to the ego (B, N, 2), on world axes, at `pose` (B, 3); None
+        without the placement term (`memory_alignment_sigma` 0)."""
+        if not self.cfg.memory_alignment_sigma:
+            return None
+        if pose is None:
+            raise ValueError("memory_alignment_sigma > 0: the temporal module needs the ego_pose measurement")
         c, s = pose[:, 2].cos()[:, None], pose[:, 2].sin()[:, None]
         x, y = self.cell_centres[:, 0], self.cell_centres[:, 1]
         return torch.stack([c * x - s * y, s * x + c * y], dim=-1)
 
-    def _read(self, query: torch.Tensor, memory: MemoryBank, pose: torch.Tensor | None):
-        """`l2_readout` of `memory` by `query`, with the placement term when the config asks for it."""
+    def _read(self, query: torch.Tensor, memory: MemoryBank, pose: torch.Tensor | None, offsets: torch.Tensor | None):
+        """`l2_readout` of `memory` by `query`, placed when `offsets` (`_cell_offsets(pose)`) are given."""
         keys, values, mask = memory.frames(query)
         placement = None
-        if self.cfg.memory_alignment_sigma:
-            if pose is None:
-                raise ValueError("memory_alignment_sigma > 0: the temporal module needs the ego_pose measurement")
-            here = pose[:, None, None, :2]
-            placement = Placement(self._cell_offsets(pose), memory.positions() - here, self.cfg.memory_alignment_sigma)
+        if offsets is not None:
+            placement = Placement(offsets, memory.positions() - pose[:, None, None, :2], self.cfg.memory_alignment_sigma)
         return l2_readout(query, keys, values, mask, placement)
 
     def forward(self, feats: PerceptionFeatures, memory: MemoryBank, write: bool,
@@ -301,10 +301,11 @@ class TemporalReasoning(nn.Module):
         that does not write then only reads (its readout's usage feeds the long-term selection). `pose` (B, 3):
         the ego_pose measurement, which the placement term reads (`memory_alignment_sigma` > 0)."""
         pose = None if pose is None else pose.float()
+        offsets = self._cell_offsets(pose) if self.remembers else None
         if remember_only and not write:
             if self.remembers:
                 query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)
-                memory.record_usage(self._read(query, memory, pose)[1])
+                memory.record_usage(self._read(query, memory, pose, offsets)[1])
             return None
         b, c, h, w = feats.bev.shape
         current = feats.bev
@@ -316,7 +317,7 @@ class TemporalReasoning(nn.Module):
         self.attention = None
         if self.remembers:
             query = self.query_encoder(feats.lidar).flatten(2).transpose(1, 2)  # (B, N, Ck)
-            readout, usage, weights = self._read(query, memory, pose)  # (B, F, N, C)
+            readout, usage, weights = self._read(query, memory, pose, offsets)  # (B, F, N, C)
             self.attention = weights.detach()
             memory.record_usage(usage)
             steps.insert(0, readout)
@@ -328,6 +329,6 @@ class TemporalReasoning(nn.Module):
             s = self.cfg.feature_stride
             objectness = cell_objectness(m_p, s)
             value = self.value_encoder(torch.cat([m_fused, nn.functional.pixel_unshuffle(m_p, s)], dim=1))
-            positions = None if pose is None else pose[:, None, :2] + self._cell_offsets(pose)  # world, (B, N, 2)
+            positions = None if offsets is None else pose[:, None, :2] + offsets  # world, (B, N, 2)
             memory.write(query, value.flatten(2).transpose(1, 2), objectness, present, positions)
         return None if remember_only else (m_fused, m_p)
