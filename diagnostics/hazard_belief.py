@@ -16,6 +16,8 @@ Per scenario it prints
   there, with the memory, with it emptied, and in the twin (what the memory keeps of the hazard: "held" above
   both "wiped" and "twin");
 - "occupancy" and "twin": the predicted occupancy (any horizon) at the hazard's cell over those hidden steps;
+- "recalled" and "twin": over the same steps, the memory's recalled object heat (a checkpoint with
+  `memory_object_map`; "-" without) at its hottest within `--radius` of the spot;
 - "min speed" and "wiped": the ego's lowest speed while the hazard was hidden, with and without the memory.
 The wiped drive sees the same frames as the full one until their actions differ, so "held" against "wiped" is
 an inference-time intervention on the memory alone; the twin is identical to every sensor while the hazard is
@@ -64,6 +66,7 @@ class Reading:
 
     heat: float  # the strongest predicted object centre within the radius
     occupancy: float  # the predicted occupancy at the spot's cell, any horizon
+    recalled: float | None  # the memory's recalled object heat near the spot (None without memory_object_map)
     speed: float  # the ego's
 
 
@@ -101,7 +104,11 @@ def read_spot(step: Step, agent: ReasonNetAgent, world: np.ndarray, radius: floa
     row, col = ego_to_cell(torch.tensor(float(xy[0])), torch.tensor(float(xy[1])), cfg.bev_back,
                            cfg.bev_w * cfg.bev_resolution, cfg.bev_resolution)
     occupancy = float(out["occupancy"][0, :, int(row), int(col)].max()) if "occupancy" in out else float("nan")
-    return Reading(spot_heat(out["bev_map"][0].float(), xy, cfg, radius), occupancy, float(p.ego_speed))
+    recalled = agent.model.temporal.recalled
+    if recalled is not None:  # the hottest recalled pixel within the radius (a square of it: a few pixels)
+        r = int(np.ceil(radius / cfg.bev_resolution))
+        recalled = float(recalled[0, 0, max(int(row) - r, 0):int(row) + r + 1, max(int(col) - r, 0):int(col) + r + 1].max())
+    return Reading(spot_heat(out["bev_map"][0].float(), xy, cfg, radius), occupancy, recalled, float(p.ego_speed))
 
 
 def drive_hazard_member(env: gym.Env, agent: ReasonNetAgent, case: int, radius: float) -> dict[int, HazardStep]:
@@ -153,12 +160,13 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(Args, argv, description=__doc__)
     agents = {wiped: ReasonNetAgent(args.checkpoint, wipe_memory=wiped) for wiped in (False, True)}
     print(f"checkpoint {args.checkpoint}; heat of the strongest predicted object within {args.radius} m of the spot")
-    columns = ("seen", "twin", "held", "wiped", "twin", "occupancy", "twin", "min speed", "wiped")
+    columns = ("seen", "twin", "held", "wiped", "twin", "occupancy", "twin", "recalled", "twin", "min speed", "wiped")
     print(f"{'scenario':<18} {'cases':>5} " + " ".join(f"{c:>9}" for c in columns))
     for name in args.scenario_names:
         env = gym.make(dos_envs.env_id(name), config=ReasonNetAgent.env_config_for(args.checkpoint))
         rows: dict[str, list[float]] = {c: [] for c in ("seen", "seen_twin", "held", "held_wiped", "held_twin",
-                                                         "occupancy", "occupancy_twin", "min_speed", "min_speed_wiped")}
+                                                         "occupancy", "occupancy_twin", "recalled", "recalled_twin",
+                                                         "min_speed", "min_speed_wiped")}
         for case in args.case_range:
             full = drive_hazard_member(env, agents[False], case, args.radius)
             wiped = drive_hazard_member(env, agents[True], case, args.radius)
@@ -171,9 +179,13 @@ def main(argv: list[str] | None = None) -> None:
                 elif s.held:
                     rows["held"].append(s.reading.heat)
                     rows["occupancy"].append(s.reading.occupancy)
+                    if s.reading.recalled is not None:
+                        rows["recalled"].append(s.reading.recalled)
                     if i in twin:
                         rows["held_twin"].append(twin[i].heat)
                         rows["occupancy_twin"].append(twin[i].occupancy)
+                        if twin[i].recalled is not None:
+                            rows["recalled_twin"].append(twin[i].recalled)
             rows["held_wiped"] += [s.reading.heat for s in wiped.values() if s.held]
             for key, member in (("min_speed", full), ("min_speed_wiped", wiped)):
                 speeds = [s.reading.speed for s in member.values() if s.held]

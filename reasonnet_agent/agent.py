@@ -78,9 +78,10 @@ class ReasonNetAgent(Agent):
                                     speed_limit=None if view is None else view.free_speed)
 
     def dashboard_panels(self, focus: np.ndarray | None = None) -> dict[str, np.ndarray]:
-        """The last step's predictions (BEV map, waypoints, signs, occupancy) and the memory attention of the
-        BEV cell at the ego-frame point `focus` (`panels.py`)."""
-        return prediction_panels(self.outputs, self.model.cfg, self.model.temporal.attention, focus)
+        """The last step's predictions (BEV map, waypoints, signs, occupancy), the memory attention of the
+        BEV cell at the ego-frame point `focus` and the recalled object heat (`panels.py`)."""
+        temporal = self.model.temporal
+        return prediction_panels(self.outputs, self.model.cfg, temporal.attention, focus, temporal.recalled)
 
 
 class MemoryWipedReasonNetAgent(ReasonNetAgent):

@@ -2,7 +2,8 @@
 
 Every panel is drawn as the dashboard draws the labels beside it: forward up, the ego's left on the left (the
 grids of `bev_grid.py` flipped on both axes). The memory panel shows, for one BEV cell (the dashboard passes
-the hidden hazard's position), the readout's attention over each memory frame's cells, oldest frame first.
+the hidden hazard's position), the readout's attention over each memory frame's cells, oldest frame first; the
+recall panel (`memory_object_map`), the object heat the memory brings back to this frame's grid.
 """
 from __future__ import annotations
 
@@ -37,9 +38,10 @@ def _heat_rgb(heat: np.ndarray) -> np.ndarray:
 
 
 def prediction_panels(out: dict[str, torch.Tensor], cfg: ReasonNetConfig, attention: torch.Tensor | None,
-                      focus: np.ndarray | None) -> dict[str, np.ndarray]:
+                      focus: np.ndarray | None, recalled: torch.Tensor | None = None) -> dict[str, np.ndarray]:
     """out: one frame's outputs (batch 1); attention: the temporal module's (1, F, N, N) weights or None;
-    focus: an ego-frame (x, y) point for the attention panel. Title -> image."""
+    focus: an ego-frame (x, y) point for the attention panel and the recall panel's mark; recalled: the memory's
+    recalled object heat (1, 1, H, W) or None. Title -> image."""
     panels: dict[str, np.ndarray] = {}
     bev = out["bev_map"][0, 0].float().numpy()  # (H, W) object probability
     image = _heat_rgb(bev)
@@ -56,6 +58,11 @@ def prediction_panels(out: dict[str, torch.Tensor], cfg: ReasonNetConfig, attent
     if "occupancy" in out:
         occupancy = out["occupancy"][0].float().numpy()  # (T_f, H, W)
         panels["prediction: occupancy +0.5..+2 s"] = np.concatenate([_shown(o) for o in occupancy], axis=1)
+    if recalled is not None:
+        image = _heat_rgb(recalled[0, 0].float().numpy())
+        if focus is not None and (cell := _cell(focus, cfg, cfg.bev_resolution)) is not None:
+            image[cell] = FOCUS_RGB
+        panels["memory: recalled object heat"] = _shown(image)
     if attention is not None and focus is not None:
         cell = _cell(focus, cfg, cfg.bev_resolution * cfg.feature_stride)
         if cell is not None:

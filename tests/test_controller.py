@@ -288,3 +288,18 @@ def test_occupancy_predicted_ahead_caps_the_speed_so_that_the_ego_stops_short_of
                      (occupancy_at(20.0), ControllerConfig(occupancy_cap_threshold=None))):
         accel, _ = action_to_controls(Controller(CFG, cfg).step(out, speed=8.0))
         assert accel >= 0
+
+
+def test_the_recall_panel_shows_the_recalled_heat_with_the_focus_marked():
+    from reasonnet_agent.panels import FOCUS_RGB, prediction_panels
+
+    recalled = torch.zeros(1, 1, H, W)
+    recalled[0, 0, 30, 10] = 1.0  # 10 m ahead, 15 m to the right
+    panels = prediction_panels(prediction(), CFG, None, np.array([5.5, 0.5]), recalled)  # focus: row 25, col 25
+    image = panels["memory: recalled object heat"]
+    assert image.shape == (H, W, 3)
+    # forward up and the ego's left on the left: (row, col) is drawn at (H - 1 - row, W - 1 - col)
+    assert tuple(image[H - 1 - 30, W - 1 - 10]) == (200, 200, 200)
+    assert tuple(image[H - 1 - 25, W - 1 - 25]) == FOCUS_RGB
+    assert image.sum() == 3 * 200 + sum(FOCUS_RGB)
+    assert "memory: recalled object heat" not in prediction_panels(prediction(), CFG, None, None)

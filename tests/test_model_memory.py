@@ -176,3 +176,30 @@ def test_memory_is_written_every_tau_frames():
         model.step(synthetic_observation((1,), front=32, side=32, points=256))
         written.append(len(model.memory.short))
     assert written == [1, 1, 2, 2, 3, 3, 4]  # frames 0, 2, 4, 6 write; each frame reads first
+
+
+def test_recalled_heat_stays_at_the_world_point_it_was_seen_at():
+    """A hot pixel written at one pose is recalled, after the ego drove 3 m on and turned 0.3 rad, at the pixel that
+    holds the same world point now; a frame written by an absent sample recalls nothing."""
+    cfg = get_config("tiny", memory_object_map=True, short_term_frames=2, long_term_frames=0)
+    temporal = ReasonNet(cfg).temporal
+    bank = MemoryBank(cfg)
+    n = cfg.grid_h * cfg.grid_w
+    heat = torch.zeros(2, cfg.bev_h, cfg.bev_w)
+    row, col = 30, 20  # a pixel ahead and to the right
+    heat[:, row, col] = 1.0
+    start = torch.tensor([[10.0, 5.0, 0.4]]).expand(2, -1)
+    bank.write(torch.zeros(2, n, cfg.key_dim), torch.zeros(2, n, cfg.dim), torch.zeros(2, n),
+               present=torch.tensor([True, False]), heat=heat, pose=start)
+    point = temporal.pixel_centres[row, col]  # ego frame then
+    c, s = math.cos(0.4), math.sin(0.4)
+    world = start[0, :2] + torch.stack([c * point[0] - s * point[1], s * point[0] + c * point[1]])
+    moved = torch.tensor([[10.0 + 3 * c, 5.0 + 3 * s, 0.7]]).expand(2, -1)
+    recalled = bank.recalled_heat(moved, temporal.pixel_centres)  # (2, 1, H, W)
+    c, s = math.cos(0.7), math.sin(0.7)
+    d = world - moved[0, :2]
+    x, y = c * d[0] + s * d[1], -s * d[0] + c * d[1]  # the world point in the ego frame now
+    hottest = divmod(recalled[0, 0].argmax().item(), cfg.bev_w)
+    expected = (int((x + cfg.bev_back) // cfg.bev_resolution), int((y + cfg.bev_w * cfg.bev_resolution / 2) // cfg.bev_resolution))
+    assert expected != (row, col) and hottest == expected and recalled[0].max() > 0.2
+    assert recalled[1].abs().sum() == 0

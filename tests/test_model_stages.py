@@ -13,16 +13,17 @@ def module_of(name):
     return name.split(".")[0]
 
 
-# the departures that add stage-2 modules (a plan readout; a motion cue, part of the temporal module)
-ADDED = {"plan_reads_reasoning": True, "motion_lag": 2}
+# the departures that add stage-2 modules (a plan readout; a motion cue and an object recall, parts of the temporal module)
+ADDED = {"plan_reads_reasoning": True, "motion_lag": 2, "memory_object_map": True}
 
 
 def wake_added_modules(model):
     """Their zero-initialised output layers, as after some training (at zero their input layers get no gradient)."""
     if model.plan_readout is not None:
         torch.nn.init.normal_(model.plan_readout.out.weight, std=0.1)
-    if model.temporal.motion is not None:
-        torch.nn.init.normal_(model.temporal.motion.net[-1].weight, std=0.1)
+    for cue in (model.temporal.motion and model.temporal.motion.net, model.temporal.recall):
+        if cue is not None:
+            torch.nn.init.normal_(cue[-1].weight, std=0.1)
 
 
 @pytest.mark.parametrize(
@@ -41,6 +42,7 @@ def test_gradients_reach_exactly_the_stage_parameters(stage, added, trained):
     model = ReasonNet(cfg, stage=stage).train()
     wake_added_modules(model)
     obs = synthetic_observation((2, 3), front=64, side=32, points=2048)
+    obs["ego_pose"] = (torch.tensor([[1.0, 0.0, 0.0]]) * torch.arange(3.0)[:, None]).expand(2, -1, -1)  # 1 m a frame: the recall finds earlier frames
     loss, _ = reasonnet_loss(model.forward_clip(obs), synthetic_labels(cfg, (2, 3)), cfg)
     loss.backward()
     names = dict(model.named_parameters())

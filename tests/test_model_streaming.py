@@ -9,7 +9,8 @@ from reasonnet_agent.synthetic import synthetic_observation
 
 @pytest.mark.parametrize("overrides", [{}, {"long_term_selection": "usage", "memory_every": 2}, {"use_global_reasoning": False},
                                        {"plan_reads_reasoning": True}, {"motion_lag": 3, "plan_reads_reasoning": True},
-                                       {"lidar_past_frames": 2}, {"memory_alignment_sigma": 2.5}])
+                                       {"lidar_past_frames": 2}, {"memory_alignment_sigma": 2.5},
+                                       {"memory_object_map": True, "memory_alignment_sigma": 2.5}])
 def test_clip_forward_equals_streaming(overrides):
     torch.manual_seed(0)
     # object_threshold 0.3 keeps some (not all) cells as objects, so selection and object nodes matter.
@@ -17,8 +18,9 @@ def test_clip_forward_equals_streaming(overrides):
     model = ReasonNet(cfg).eval()
     if model.plan_readout is not None:  # as after training: its zero-initialised output would hide the readout
         torch.nn.init.normal_(model.plan_readout.out.weight, std=0.5)
-    if model.temporal.motion is not None:  # likewise the motion cue's
-        torch.nn.init.normal_(model.temporal.motion.net[-1].weight, std=0.5)
+    for cue in (model.temporal.motion and model.temporal.motion.net, model.temporal.recall):  # likewise the cues'
+        if cue is not None:
+            torch.nn.init.normal_(cue[-1].weight, std=0.5)
     clip_len = 7  # long enough to fill the short-term buffer and move frames to the long-term one
     obs = synthetic_observation((2, clip_len), front=64, side=32, points=2048, seed=3)
     # a drive: 1 m a frame, turning 0.1 rad a frame, so that placed readouts find earlier cells near and far

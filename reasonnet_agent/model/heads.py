@@ -57,6 +57,12 @@ def cell_objectness(bev_map: torch.Tensor, stride: int) -> torch.Tensor:
     return nn.functional.max_pool2d(bev_map[:, :1], stride).flatten(1)
 
 
+def centre_heat(heat: torch.Tensor) -> torch.Tensor:
+    """(B, H, W) object heat -> the heat of the objects' centres (the 3 x 3 local maxima), zero elsewhere: a van's
+    Gaussian halo reaches the pedestrian standing at its end, and in the heat map itself outshines it."""
+    return heat * (heat == nn.functional.max_pool2d(heat[:, None], 3, 1, 1)[:, 0])
+
+
 class SignHead(nn.Module):
     """2-layer MLP traffic-sign classifier: light-state logits (B, 4) and stop-sign logit (B,)."""
 

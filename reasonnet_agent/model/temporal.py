@@ -19,6 +19,15 @@ the world position it was written at (from the `ego_pose` measurement), and the 
 as BEVDet4D aligns past BEV features by the ego's motion, softly. A zero key placed 2 sigma from every query joins
 each frame's softmax with a zero value: where no written cell lies near (the grid ahead of an old frame's reach),
 the readout fades to zero instead of returning the nearest edge cell.
+
+Recalled object heat (`memory_object_map`, a departure). Placement finds the 5 m cell again, not the place inside
+it: with the placed readout the cells near #1's hidden pedestrian still read out within 3-6 % of its twin's. So
+each short-term frame also keeps M_p's object centres on the 1 m grid (the heat of its local maxima, `centre_heat`:
+the whole heat map recalled a van's halo over the pedestrian beside it, 0.50 against 0.44 in the twin) with the
+pose it was written at, and every frame reads back the hottest of them at each of its pixels, resampled into its
+own ego frame (`MemoryBank.recalled_heat`): a pedestrian seen at a pixel stays a hot pixel at the same world point
+while it is hidden, as a tracker keeps an actor it saw. The map enters the current value through a small
+convolution that starts at zero (`bev_cue`); what the fused features, M_p and the occupancy make of it is learnt.
 """
 
 from __future__ import annotations
@@ -30,8 +39,8 @@ import torch
 from torch import nn
 
 from ..config import ReasonNetConfig
-from ..bev_grid import cell_centre
-from .heads import BEV_CHANNELS, BEVMapHead, cell_objectness
+from ..bev_grid import cell_centre, ego_to_sample_grid
+from .heads import BEV_CHANNELS, BEVMapHead, cell_objectness, centre_heat
 from .perception import PerceptionFeatures
 
 SPEED_SCALE = 10.0  # m/s per unit of the motion cue's speed channel (DOS speeds are 0-14 m/s)
@@ -82,6 +91,8 @@ class ShortTermEntry:
     usage: torch.Tensor  # (B, N) cumulative normalised similarity (no grad)
     positions: torch.Tensor  # (B, N, 2) world position of each cell when written (zeros without placement)
     present: torch.Tensor  # (B,) bool: False where the frame lies before the sample's episode (a padded clip)
+    heat: torch.Tensor | None = None  # (B, H, W) M_p's object centres' heat when written (memory_object_map), no grad
+    pose: torch.Tensor | None = None  # (B, 3) the ego pose it was written at (memory_object_map)
 
 
 def _topk_mask(scores: torch.Tensor, k: int) -> torch.Tensor:
@@ -168,16 +179,39 @@ class MemoryBank:
         empty = long[0].new_zeros(b, self.cfg.short_term_frames - len(self.short), n, width)
         return torch.cat([packed.view(b, -1, n, width), empty, *(getattr(e, field)[:, None] for e in self.short)], dim=1)
 
+    def recalled_heat(self, pose: torch.Tensor, pixels: torch.Tensor) -> torch.Tensor | None:
+        """The short-term frames' object heat, each resampled into the ego frame at `pose` (B, 3) at the BEV
+        pixels' centres `pixels` (H, W, 2, ego frame), the hottest frame at every pixel: (B, 1, H, W); None before
+        the first write. A point outside a frame's grid reads zero there; so does an absent frame (zero heat)."""
+        entries = [e for e in self.short if e.heat is not None]
+        if not entries:
+            return None
+        heat = torch.stack([e.heat for e in entries], dim=1)  # (B, F, H, W)
+        then = torch.stack([e.pose for e in entries], dim=1)  # (B, F, 3)
+        b, f, h, w = heat.shape
+        turn = pose[:, None, 2] - then[..., 2]  # (B, F): the ego's heading change since each frame
+        shift = pose[:, None, :2] - then[..., :2]  # (B, F, 2) world
+        c, s = then[..., 2].cos(), then[..., 2].sin()
+        shift = torch.stack([c * shift[..., 0] + s * shift[..., 1], -s * shift[..., 0] + c * shift[..., 1]], dim=-1)
+        ct, st = turn.cos()[..., None, None], turn.sin()[..., None, None]  # (B, F, 1, 1)
+        x, y = pixels[..., 0], pixels[..., 1]  # (H, W)
+        where = torch.stack([ct * x - st * y, st * x + ct * y], dim=-1) + shift[:, :, None, None]  # (B, F, H, W, 2)
+        grid = ego_to_sample_grid(where, self.cfg.bev_back, h * self.cfg.bev_resolution, w * self.cfg.bev_resolution)
+        sampled = nn.functional.grid_sample(heat.reshape(b * f, 1, h, w), grid.reshape(b * f, h, w, 2), align_corners=False)
+        return sampled.view(b, f, h, w).amax(dim=1, keepdim=True)
+
     def record_usage(self, usage: torch.Tensor) -> None:
         """Accumulate the (B, F, N) usage of a readout of `frames()` into the short-term entries."""
         for entry, u in zip(self.short, usage[:, usage.shape[1] - len(self.short) :].unbind(1)):
             entry.usage = entry.usage + u.detach()
 
     def write(self, keys: torch.Tensor, values: torch.Tensor, objectness: torch.Tensor,
-              present: torch.Tensor | None = None, positions: torch.Tensor | None = None) -> None:
+              present: torch.Tensor | None = None, positions: torch.Tensor | None = None,
+              heat: torch.Tensor | None = None, pose: torch.Tensor | None = None) -> None:
         """Append a frame (keys (B, N, Ck), values (B, N, Cv), objectness (B, N), the cells' world positions
-        (B, N, 2) or None); evict and select. `present` (B,) bool: False for a sample whose clip has not reached
-        its episode's first frame yet (stored as an empty slot, never moved to the long-term buffer)."""
+        (B, N, 2) or None, and for `recalled_heat` M_p's object heat (B, H, W) with the ego pose (B, 3)); evict and
+        select. `present` (B,) bool: False for a sample whose clip has not reached its episode's first frame yet
+        (stored as an empty slot, never moved to the long-term buffer)."""
         b, self.cells = keys.shape[:2]
         if not self.long_keys:
             self.long_keys = [keys.new_zeros(0, keys.shape[-1]) for _ in range(b)]
@@ -189,7 +223,9 @@ class MemoryBank:
             present = torch.ones(b, dtype=torch.bool, device=keys.device)
         else:  # an empty slot holds zeros, as a slot not yet filled
             keys, values = keys * present[:, None, None], values * present[:, None, None]
-        self.short.append(ShortTermEntry(keys, values, objectness.detach(), keys.new_zeros(b, self.cells), positions, present))
+            heat = None if heat is None else heat * present[:, None, None]
+        self.short.append(ShortTermEntry(keys, values, objectness.detach(), keys.new_zeros(b, self.cells), positions, present,
+                                         None if heat is None else heat.detach(), pose))
         while len(self.short) > self.cfg.short_term_frames:
             self._to_long_term(self.short.pop(0))
 
@@ -206,6 +242,21 @@ class MemoryBank:
             self.long_keys[i], self.long_values[i], self.long_positions[i] = k[drop:], v[drop:], p[drop:]
 
 
+def bev_cue(channels: int, cfg: ReasonNetConfig) -> nn.Sequential:
+    """A map on the 1 m BEV grid (B, channels, H, W) -> an addition to the 5 m feature cells' value (B, C, h, w):
+    two 3x3 convolutions, folded into the feature grid (pixel-unshuffle, so the sub-cell place survives) and a 1x1
+    convolution that starts at zero, so that stage 2 starts as it would without the cue."""
+    hidden, s = 16, cfg.feature_stride
+    net = nn.Sequential(
+        nn.Conv2d(channels, hidden, 3, padding=1), nn.ReLU(inplace=True),
+        nn.Conv2d(hidden, hidden, 3, padding=1), nn.ReLU(inplace=True), nn.PixelUnshuffle(s),
+        nn.Conv2d(hidden * s * s, cfg.dim, 1),
+    )
+    nn.init.zeros_(net[-1].weight)
+    nn.init.zeros_(net[-1].bias)
+    return net
+
+
 class MotionCue(nn.Module):
     """Stage 1's object maps of now and of `motion_lag` frames ago, side by side (`motion_lag` > 0, a departure).
 
@@ -214,21 +265,12 @@ class MotionCue(nn.Module):
     the shipped model's M_p speed of that truck lagged its braking by more than a second, and its plan with
     it; a first version of this cue, on the 5 m perception features, did not change that. Here the cue reads
     the frozen stage-1 BEV head's maps (1 m cells, with sub-cell offsets), where 0.5 s of braking moves a
-    truck's centre by a cell, and the ego's speed (in the ego frame a standing object moves by it): two 3x3
-    convolutions on the BEV grid, folded into the feature grid (pixel-unshuffle) and projected by a 1x1
-    convolution that starts at zero, so that stage 2 starts as it would without the cue. Its output is added
-    to the current value before the fusion GRU."""
+    truck's centre by a cell, and the ego's speed (in the ego frame a standing object moves by it), through
+    `bev_cue`. Its output is added to the current value before the fusion GRU."""
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__()
-        hidden, s = 16, cfg.feature_stride
-        self.net = nn.Sequential(
-            nn.Conv2d(2 * BEV_CHANNELS + 1, hidden, 3, padding=1), nn.ReLU(inplace=True),
-            nn.Conv2d(hidden, hidden, 3, padding=1), nn.ReLU(inplace=True), nn.PixelUnshuffle(s),
-            nn.Conv2d(hidden * s * s, cfg.dim, 1),
-        )
-        nn.init.zeros_(self.net[-1].weight)
-        nn.init.zeros_(self.net[-1].bias)
+        self.net = bev_cue(2 * BEV_CHANNELS + 1, cfg)
 
     def forward(self, now: torch.Tensor, past: torch.Tensor, speed: torch.Tensor) -> torch.Tensor:
         """now, past: (B, 8, H, W) stage-1 BEV maps; speed: (B,) m/s -> (B, C, h, w) added to the value."""
@@ -243,9 +285,11 @@ class TemporalReasoning(nn.Module):
 
     `attention` holds the last readout's weights (B, F, N_query, N_memory), oldest memory frame first, for
     dashboards (None while the memory is empty); the readout computes them anyway, so keeping a reference
-    until the next frame costs nothing."""
+    until the next frame costs nothing. `recalled` holds the last frame's recalled object heat (B, 1, H, W) with
+    `memory_object_map` (None otherwise or before the first write)."""
 
     attention: torch.Tensor | None = None
+    recalled: torch.Tensor | None = None
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__()
@@ -270,14 +314,19 @@ class TemporalReasoning(nn.Module):
         rows, cols = torch.meshgrid(torch.arange(cfg.grid_h), torch.arange(cfg.grid_w), indexing="ij")
         x, y = cell_centre(rows.flatten(), cols.flatten(), cfg.bev_back, cfg.bev_w * cfg.bev_resolution, cell)
         self.register_buffer("cell_centres", torch.stack([x, y], dim=-1).float(), persistent=False)
+        # the recalled object heat (memory_object_map): M_p's heat of the short-term frames on the BEV grid, placed by
+        # the ego's motion (MemoryBank.recalled_heat), read as a cue added to the current value before the fusion GRU
+        self.recall = bev_cue(1, cfg) if cfg.memory_object_map and cfg.short_term_frames else None
+        if self.recall is not None:
+            rows, cols = torch.meshgrid(torch.arange(cfg.bev_h), torch.arange(cfg.bev_w), indexing="ij")
+            x, y = cell_centre(rows, cols, cfg.bev_back, cfg.bev_w * cfg.bev_resolution, cfg.bev_resolution)
+            self.register_buffer("pixel_centres", torch.stack([x, y], dim=-1).float(), persistent=False)  # (H, W, 2)
 
     def _cell_offsets(self, pose: torch.Tensor | None) -> torch.Tensor | None:
         """The feature cells' positions relative to the ego (B, N, 2), on world axes, at `pose` (B, 3); None
         without the placement term (`memory_alignment_sigma` 0)."""
         if not self.cfg.memory_alignment_sigma:
             return None
-        if pose is None:
-            raise ValueError("memory_alignment_sigma > 0: the temporal module needs the ego_pose measurement")
         c, s = pose[:, 2].cos()[:, None], pose[:, 2].sin()[:, None]
         x, y = self.cell_centres[:, 0], self.cell_centres[:, 1]
         return torch.stack([c * x - s * y, s * x + c * y], dim=-1)
@@ -300,6 +349,8 @@ class TemporalReasoning(nn.Module):
         `remember_only` (a clip's burn-in): only what changes the memory is computed, and None returned; a frame
         that does not write then only reads (its readout's usage feeds the long-term selection). `pose` (B, 3):
         the ego_pose measurement, which the placement term reads (`memory_alignment_sigma` > 0)."""
+        if pose is None and self.remembers and (self.cfg.memory_alignment_sigma or self.recall is not None):
+            raise ValueError("memory_alignment_sigma > 0 or memory_object_map: the temporal module needs the ego_pose measurement")
         pose = None if pose is None else pose.float()
         offsets = self._cell_offsets(pose) if self.remembers else None
         if remember_only and not write:
@@ -313,6 +364,9 @@ class TemporalReasoning(nn.Module):
             if motion is None:
                 raise ValueError(f"motion_lag={self.cfg.motion_lag}: the temporal module needs the motion cue's input")
             current = current + self.motion(*motion)
+        self.recalled = None if self.recall is None else memory.recalled_heat(pose, self.pixel_centres)
+        if self.recalled is not None:
+            current = current + self.recall(self.recalled)
         steps = [current.flatten(2).transpose(1, 2)[:, None]]  # current value, (B, 1, N, C)
         self.attention = None
         if self.remembers:
@@ -330,5 +384,6 @@ class TemporalReasoning(nn.Module):
             objectness = cell_objectness(m_p, s)
             value = self.value_encoder(torch.cat([m_fused, nn.functional.pixel_unshuffle(m_p, s)], dim=1))
             positions = None if offsets is None else pose[:, None, :2] + offsets  # world, (B, N, 2)
-            memory.write(query, value.flatten(2).transpose(1, 2), objectness, present, positions)
+            heat = None if self.recall is None else centre_heat(m_p[:, 0])
+            memory.write(query, value.flatten(2).transpose(1, 2), objectness, present, positions, heat, pose)
         return None if remember_only else (m_fused, m_p)
