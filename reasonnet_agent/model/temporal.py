@@ -257,6 +257,13 @@ def bev_cue(channels: int, cfg: ReasonNetConfig) -> nn.Sequential:
     return net
 
 
+def _grid_centres(cfg: ReasonNetConfig, rows: int, cols: int, cell: float) -> torch.Tensor:
+    """The ego-frame centres (rows, cols, 2) of a grid of `cell`-metre cells over the BEV extent."""
+    r, c = torch.meshgrid(torch.arange(rows), torch.arange(cols), indexing="ij")
+    x, y = cell_centre(r, c, cfg.bev_back, cfg.bev_w * cfg.bev_resolution, cell)
+    return torch.stack([x, y], dim=-1).float()
+
+
 class MotionCue(nn.Module):
     """Stage 1's object maps of now and of `motion_lag` frames ago, side by side (`motion_lag` > 0, a departure).
 
@@ -311,16 +318,12 @@ class TemporalReasoning(nn.Module):
             )
         # the feature cells' centres in the ego frame (N, 2), row-major as the grid is flattened; not a parameter
         cell = cfg.bev_resolution * cfg.feature_stride
-        rows, cols = torch.meshgrid(torch.arange(cfg.grid_h), torch.arange(cfg.grid_w), indexing="ij")
-        x, y = cell_centre(rows.flatten(), cols.flatten(), cfg.bev_back, cfg.bev_w * cfg.bev_resolution, cell)
-        self.register_buffer("cell_centres", torch.stack([x, y], dim=-1).float(), persistent=False)
-        # the recalled object heat (memory_object_map): M_p's heat of the short-term frames on the BEV grid, placed by
-        # the ego's motion (MemoryBank.recalled_heat), read as a cue added to the current value before the fusion GRU
+        self.register_buffer("cell_centres", _grid_centres(cfg, cfg.grid_h, cfg.grid_w, cell).flatten(0, 1), persistent=False)
+        # the recalled object heat (memory_object_map): M_p's object centres of the short-term frames on the BEV grid,
+        # placed by the ego's motion (MemoryBank.recalled_heat), a cue added to the current value before the fusion GRU
         self.recall = bev_cue(1, cfg) if cfg.memory_object_map and cfg.short_term_frames else None
-        if self.recall is not None:
-            rows, cols = torch.meshgrid(torch.arange(cfg.bev_h), torch.arange(cfg.bev_w), indexing="ij")
-            x, y = cell_centre(rows, cols, cfg.bev_back, cfg.bev_w * cfg.bev_resolution, cfg.bev_resolution)
-            self.register_buffer("pixel_centres", torch.stack([x, y], dim=-1).float(), persistent=False)  # (H, W, 2)
+        if self.recall is not None:  # (H, W, 2)
+            self.register_buffer("pixel_centres", _grid_centres(cfg, cfg.bev_h, cfg.bev_w, cfg.bev_resolution), persistent=False)
 
     def _cell_offsets(self, pose: torch.Tensor | None) -> torch.Tensor | None:
         """The feature cells' positions relative to the ego (B, N, 2), on world axes, at `pose` (B, 3); None
@@ -348,7 +351,8 @@ class TemporalReasoning(nn.Module):
         `present` (B,) bool: False for samples whose clip has not reached its episode yet (nothing written).
         `remember_only` (a clip's burn-in): only what changes the memory is computed, and None returned; a frame
         that does not write then only reads (its readout's usage feeds the long-term selection). `pose` (B, 3):
-        the ego_pose measurement, which the placement term reads (`memory_alignment_sigma` > 0)."""
+        the ego_pose measurement, which the placement term (`memory_alignment_sigma` > 0) and the object recall
+        (`memory_object_map`) read."""
         if pose is None and self.remembers and (self.cfg.memory_alignment_sigma or self.recall is not None):
             raise ValueError("memory_alignment_sigma > 0 or memory_object_map: the temporal module needs the ego_pose measurement")
         pose = None if pose is None else pose.float()
