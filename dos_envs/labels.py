@@ -19,6 +19,8 @@ Labels of frame t (`build_labels`):
   each object's centre cell so that a pedestrian smaller than a cell still leaves a mark.
 - "occupancy_hidden" (4, 50, 50) bool, when the ids of the actors hidden from the ego's sensors at t are
   given: the cells the occupancy of those actors alone covers (splits occupancy metrics into seen/unseen).
+- "bev_map_visible" (8, 50, 50) float32, with the same ids: "bev_map" of the objects the sensors see at t only,
+  the label of a single-frame detector (a hidden actor is nothing it can know of; it is what memory must add).
 - "future_valid" (4,) bool: False for the steps past the end of the episode (the last state is repeated).
 - "waypoints" (4, 2) float32: the ego's own positions at t + k·0.5 s in the frame-t ego frame.
 - "light_state" int64 (LightState), "stop_sign" int64 (0/1): passed through from the simulator.
@@ -90,10 +92,11 @@ def heat_radius(length: np.ndarray, width: np.ndarray, kind: np.ndarray) -> np.n
     return np.maximum(np.minimum(np.minimum(r1, r2), r3), MIN_RADIUS)
 
 
-def bev_map(scene: Scene) -> np.ndarray:
-    """The (8, 50, 50) CenterPoint target of `scene`'s objects in its own ego frame."""
+def bev_map(scene: Scene, actors: Actors | None = None) -> np.ndarray:
+    """The (8, 50, 50) CenterPoint target of the objects among `actors` (default: all of `scene`'s) in
+    `scene`'s ego frame."""
     out = np.zeros((BEV_CHANNELS, BEV_SIZE, BEV_SIZE), dtype=np.float32)
-    obj = objects(scene.actors)
+    obj = objects(scene.actors if actors is None else actors)
     if len(obj) == 0:
         return out
     centres = scene.to_ego_frame(obj.position)
@@ -159,7 +162,7 @@ def build_labels(
     hidden_ids: np.ndarray | None = None,
 ) -> dict[str, np.ndarray]:
     """All labels of frame `t` of an episode recorded as `scenes` at `frame_rate` Hz (see module docstring);
-    `hidden_ids`: ids of the actors the ego's sensors do not see at t (adds "occupancy_hidden")."""
+    `hidden_ids`: ids of the actors the ego's sensors do not see at t (adds "occupancy_hidden" and "bev_map_visible")."""
     if not 0 <= t < len(scenes):
         raise IndexError(f"frame {t} outside an episode of {len(scenes)} frames")
     now = scenes[t]
@@ -175,4 +178,5 @@ def build_labels(
     if hidden_ids is not None:
         hidden = [scenes[k].actors.subset(np.isin(scenes[k].actors.id, hidden_ids)) for k in idx]
         out["occupancy_hidden"] = np.stack([occupancy(a, now) > 0 for a in hidden])
+        out["bev_map_visible"] = bev_map(now, now.actors.subset(~np.isin(now.actors.id, hidden_ids)))
     return out

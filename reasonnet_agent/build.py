@@ -112,7 +112,7 @@ class RunData:
     def forward(self, net: torch.nn.Module, batch: dict[str, Any], augment: torch.Generator | None = None):
         """(outputs, targets) of a batch: raw observations (their images augmented with the generator
         `augment`, when given), or the cached features when the batch has them."""
-        obs, targets = to_model(batch, self.burn_in)
+        obs, targets = to_model(batch, self.burn_in, self.tc.bev_label)
         if augment is not None:
             obs = augment_images(obs, augment)
         feats = batch_features(batch)

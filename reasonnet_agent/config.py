@@ -75,7 +75,7 @@ class ReasonNetConfig:
     # content alone, and once the ego has driven on, the cell a pedestrian was seen in matches no query of the
     # place it stands hidden in; model/temporal.py l2_readout). 0: content alone, the paper.
     memory_alignment_sigma: float = 0.0
-    # True: every short-term memory frame also keeps the heat of M_p's object centres on the 1 m BEV grid, and each
+    # True: every short-term memory frame also keeps the heat of stage 1's object centres on the 1 m BEV grid, and each
     # frame reads back the hottest of them at every point, resampled into its own ego frame by the `ego_pose`
     # measurement (a departure, after BEVDet4D's ego-motion alignment; model/temporal.py, "Recalled object heat").
     # The feature cells are 5 m: a pedestrian seen 25 m ahead is one sub-cell of one, and after the ego has moved a

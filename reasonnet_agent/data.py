@@ -150,12 +150,15 @@ def balance_lights_at_rest(ds: ClipDataset, max_repeat: int = 4) -> None:
         ds.clips = np.concatenate([ds.clips, np.array(extra, dtype=np.int64).reshape(-1, 2)])
 
 
-def to_model(batch: Mapping[str, Any], burn_in: int = 0) -> tuple[dict[str, torch.Tensor], Targets]:
+def to_model(batch: Mapping[str, Any], burn_in: int = 0, bev_label: str = "bev_map") -> tuple[dict[str, torch.Tensor], Targets]:
     """A ClipDataset batch (B, T, ...) -> (observations (B, T, ...), Targets of frames burn_in..T-1).
 
     The dataset stores speed as (B, T); the model's observation is (B, T, 1) like the env's, and its ego pose
     (B, T, 3) is the stored ego position and heading. Waypoint targets count only where the frame's future was
-    driven without injected noise (`label_clean`) and the step lies inside the episode (`future_valid`)."""
+    driven without injected noise (`label_clean`) and the step lies inside the episode (`future_valid`). The BEV-map
+    target is the batch's `bev_label` array (`TrainConfig.bev_label`)."""
+    if bev_label not in batch:
+        raise DatasetError(f"the dataset has no {bev_label!r} label (bev_map_visible: collected with visibility, format 3)")
     obs = {k: batch[k] for k in SENSOR_KEYS if k in batch}
     obs.update(speed=batch["speed"][..., None], command=batch["command"], target_point=batch["target_point"],
                ego_pose=torch.cat([batch["ego_position"], batch["ego_heading"][..., None]], dim=-1).float())
@@ -164,7 +167,7 @@ def to_model(batch: Mapping[str, Any], burn_in: int = 0) -> tuple[dict[str, torc
     targets = Targets(
         waypoints=batch["waypoints"][:, t].float(),
         waypoint_valid=valid & batch["label_clean"][:, t, None].bool(),
-        bev_map=batch["bev_map"][:, t].float(),
+        bev_map=batch[bev_label][:, t].float(),
         occupancy=batch["occupancy"][:, t].float(),
         future_valid=valid,
         light_state=batch["light_state"][:, t].long(),

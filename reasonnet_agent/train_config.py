@@ -44,6 +44,10 @@ class TrainConfig:
     burn_in_grad: int = 0
     frame_stride: int = 1  # stage 1: train on every frame_stride-th frame (neighbours at 10 Hz are near-copies)
     augment: bool = True  # stage 1: random scale 0.9-1.1 and colour jitter of the camera images
+    # the BEV-map label: "bev_map", every object (occluded ones included, the paper's), or "bev_map_visible", those the
+    # sensors see at the frame: the label of a single-frame detector, which cannot know a hidden actor and, taught one,
+    # learns where hidden actors tend to be (a prior the memory's recall then repeats in a scene without them)
+    bev_label: str = "bev_map"
     balance_lights_at_rest: bool = False  # stage 1: as many green as red frames at rest (data.balance_lights_at_rest)
     cache_features: bool = True  # stage 2: compute the frozen perception once per frame
     val_every: int = 8  # every val_every-th procedural episode (by number) is validation
@@ -61,7 +65,8 @@ class TrainConfig:
                   "lr": self.lr > 0, "lr_image_backbone": self.lr_image_backbone > 0, "lr_reference_batch": self.lr_reference_batch >= 1,
                   "weight_decay": self.weight_decay >= 0, "grad_clip": self.grad_clip > 0, "checkpoint_every": self.checkpoint_every >= 1,
                   "log_every": self.log_every >= 1, "workers": self.workers >= 0, "threads": self.threads >= 1,
-                  "max_steps": self.max_steps >= 0, "val_every": self.val_every >= 0, "val_interval": self.val_interval >= 1}
+                  "max_steps": self.max_steps >= 0, "val_every": self.val_every >= 0, "val_interval": self.val_interval >= 1,
+                  "bev_label": self.bev_label in ("bev_map", "bev_map_visible")}
         bad = [k for k, ok in checks.items() if not ok]
         if bad:
             raise ValueError(f"train config: invalid value for {', '.join(f'{k}={getattr(self, k)!r}' for k in bad)}")

@@ -163,3 +163,14 @@ def test_hidden_occupancy_covers_only_the_hidden_actors():
     assert hidden.dtype == bool and hidden.shape == full.shape
     assert hidden[:, 30, 33].all() and not hidden[:, 30, 25].any() and full[:, 30, 25].all()
     assert "occupancy_hidden" not in build_labels([scene(rows=cars)], 0)
+
+
+def test_the_visible_bev_map_has_the_seen_actors_only():
+    cars = [dict(CAR, id=1, position=(10.0, 0.0), heading=0.0, velocity=(0.0, 0.0)),
+            dict(CAR, id=2, position=(10.0, 8.0), heading=0.0, velocity=(0.0, 0.0))]
+    out = build_labels([scene(rows=cars)], 0, hidden_ids=np.array([2]))
+    visible, full = out["bev_map_visible"], out["bev_map"]
+    assert visible.shape == full.shape and visible.dtype == np.float32
+    assert full[0, 30, 33] == 1 and visible[0, 30, 33] < 0.01  # car 2's centre: in the full map only
+    np.testing.assert_array_equal(visible[:, :, :29], full[:, :, :29])  # car 1, the same in both
+    assert "bev_map_visible" not in build_labels([scene(rows=cars)], 0)

@@ -23,7 +23,7 @@ from experts.dataset.collect import Args, collect
 from experts.dataset.index import read_index
 from reasonnet_agent import ReasonNet, get_config
 from reasonnet_agent.checkpoint import CheckpointError, check_sensors, load_model, read_checkpoint
-from reasonnet_agent.data import balance_lights_at_rest, clip_dataset, to_model
+from reasonnet_agent.data import DatasetError, balance_lights_at_rest, clip_dataset, to_model
 from reasonnet_agent.losses import reasonnet_loss
 from reasonnet_agent.build import build_model
 from reasonnet_agent.train import build_trainer, main
@@ -360,6 +360,16 @@ def test_bad_inputs_stop_with_one_clear_message(root, tmp_path, capsys):
     assert "stage 2 starts from a stage-1 checkpoint" in error_of(["--config", config, "stage=2"], capsys)
     assert "no checkpoint at" in error_of(["--config", config, "stage=2", f"init={tmp_path / 'none.pt'}"], capsys)
     assert "unknown sensor config key 'front.pixels'" in error_of(["--config", config, "sensors.front.pixels=3"], capsys)
+    assert "bev_label='bev'" in error_of(["--config", config, "bev_label=bev"], capsys)
+
+
+def test_the_bev_label_option_picks_the_visible_actors_map(root):
+    batch = next(iter(torch.utils.data.DataLoader(clip_dataset(root, "train", 4, 1, 1, None), batch_size=4)))
+    _, visible = to_model(batch, bev_label="bev_map_visible")
+    torch.testing.assert_close(visible.bev_map, batch["bev_map_visible"].float())
+    without = {k: v for k, v in batch.items() if k != "bev_map_visible"}
+    with pytest.raises(DatasetError, match="no 'bev_map_visible' label"):
+        to_model(without, bev_label="bev_map_visible")
 
 
 def test_balancing_the_lights_at_rest_gives_as_many_green_frames_at_rest_as_red_ones():

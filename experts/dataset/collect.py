@@ -56,7 +56,7 @@ from experts.dataset.recorder import EpisodeRecorder
 from experts.dataset.shard import SHARD_SUFFIX, remove_stale_tmp, write_shard
 from experts.dataset.stats import StatsArgs, dataset_stats, format_stats
 
-FORMAT_VERSION = 2  # 2: BEV heading as sin/cos (8 channels), occupancy_hidden
+FORMAT_VERSION = 3  # 2: BEV heading as sin/cos (8 channels), occupancy_hidden; 3: bev_map_visible
 SETTINGS_NAME = "dataset.json"
 SOURCES = ("procedural", "case")
 

@@ -9,7 +9,8 @@ Per-frame arrays the recorder adds to the shard layout of `shard.py` (T frames):
     bev_map (T, 8, 50, 50), occupancy (T, 4, 50, 50) float32, future_valid (T, 4) bool,
     waypoints (T, 4, 2) float32                                                            - `dos_envs.labels`
     actor_visible (M,) bool, rows aligned with the packed actors: visible to the ego's sensors, and
-    occupancy_hidden (T, 4, 50, 50) bool: the future occupancy of the actors hidden at t  - when recorded
+    occupancy_hidden (T, 4, 50, 50) bool: the future occupancy of the actors hidden at t, and
+    bev_map_visible (T, 8, 50, 50) float32: the BEV map of the actors visible at t                - when recorded
     label_clean (T,) bool: no noise was executed from t until the last waypoint, so the waypoints of
         frame t are the expert's own intention (mask the waypoint loss with it; the action label is always clean)
 """
@@ -26,6 +27,7 @@ from dos_envs.views import PrivilegedView
 from experts.dataset.shard import pack_roadmap, pack_scenes
 
 LABEL_KEYS = ("bev_map", "occupancy", "future_valid", "waypoints")
+VISIBILITY_LABEL_KEYS = ("occupancy_hidden", "bev_map_visible")  # labels that need the visibility flags
 FRAME_FIELDS = {  # per-frame values recorded at each step -> dtype
     "speed": np.float32, "command": np.int64, "target_point": np.float32, "light_state": np.int64,
     "stop_sign": np.int64, "expert_action": np.float32, "executed_action": np.float32, "noise_active": bool,
@@ -74,7 +76,7 @@ class EpisodeRecorder:
         hidden = [s.actors.id[~v] for s, v in zip(self.scenes, self.visible)] if self.record_visibility else None
         per_frame = [labels.build_labels(self.scenes, t, self.frame_rate, hidden_ids=None if hidden is None else hidden[t])
                      for t in range(len(self.scenes))]
-        keys = (*LABEL_KEYS, "occupancy_hidden") if self.record_visibility else LABEL_KEYS
+        keys = (*LABEL_KEYS, *VISIBILITY_LABEL_KEYS) if self.record_visibility else LABEL_KEYS
         out.update({k: np.stack([f[k] for f in per_frame]) for k in keys})
         if self.record_visibility:
             out["actor_visible"] = np.concatenate(self.visible)

@@ -115,10 +115,11 @@ class ReasonNet(nn.Module):
     def _reason(self, feats: PerceptionFeatures, obs: dict[str, torch.Tensor], memory: MemoryBank, frame: int,
                 maps: tuple[torch.Tensor, torch.Tensor] | None = None) -> Outputs:
         """Stage-2 outputs of one frame (`obs`: its speed (B, 1), target point (B, 2) and ego pose (B, 3)); reads and (every tau
-        frames) writes `memory`. `maps`, for the motion cue only: stage 1's BEV maps of this frame and of
+        frames) writes `memory`. `maps`, for the motion cue and the object recall: stage 1's BEV maps of this frame and of
         `motion_lag` frames before (the first frame's while the episode or clip is younger)."""
         m_fused, m_p = self.temporal(feats, memory, write=frame % self.cfg.memory_every == 0,
-                                     motion=_motion_cue(maps, obs["speed"]), pose=obs["ego_pose"])
+                                     motion=_motion_cue(maps, obs["speed"]), pose=obs["ego_pose"],
+                                     detections=None if maps is None else maps[0])
         target_point = obs["target_point"].float()
         out = {"bev_map": m_p}
         sign_feat, occupancy_cells = feats.sign, None
@@ -160,7 +161,7 @@ class ReasonNet(nn.Module):
             return {k: v.unflatten(0, (b, t)) for k, v in self._stage1_outputs(features, target).items()}
         memory = MemoryBank(self.cfg)
         maps = None
-        if self.cfg.motion_lag:  # stage 1's BEV maps of every frame (B, T, 8, H, W), frozen like the perception
+        if self.reads_stage1_maps:  # stage 1's BEV maps of every frame (B, T, 8, H, W), frozen like the perception
             with torch.no_grad():
                 maps = self.stage1_bev_head(features.bev, features.detail).unflatten(0, (b, t))
 
@@ -174,7 +175,7 @@ class ReasonNet(nn.Module):
                 self.temporal(_frame(features, b, i), memory, write=write,
                               motion=_motion_cue(motion_maps(i), obs["speed"][:, i]),
                               present=None if present is None else present[:, i], remember_only=True,
-                              pose=obs["ego_pose"][:, i])
+                              pose=obs["ego_pose"][:, i], detections=None if maps is None else maps[:, i])
         frames = [self._reason(_frame(features, b, i), {k: v[:, i] for k, v in obs.items()}, memory, i, motion_maps(i))
                   for i in range(burn_in, t)]
         return {k: torch.stack([f[k] for f in frames], dim=1) for k in frames[0]}
@@ -186,8 +187,14 @@ class ReasonNet(nn.Module):
         """Forget the memory; call at the start of every episode."""
         self.memory = None
         self.frame_index = 0
-        self.recent_maps: deque[torch.Tensor] = deque(maxlen=self.cfg.motion_lag + 1)  # stage-1 maps, for the motion cue
+        self.recent_maps: deque[torch.Tensor] = deque(maxlen=self.cfg.motion_lag + 1)  # stage-1 maps (reads_stage1_maps)
         self.recent_sweeps: deque[tuple[torch.Tensor, torch.Tensor]] = deque(maxlen=self.cfg.lidar_past_frames + 1)
+
+    @property
+    def reads_stage1_maps(self) -> bool:
+        """Stage 2 reads stage 1's BEV maps: the motion cue compares two of them, and the object recall
+        (`memory_object_map`) keeps the centres of what stage 1 detected."""
+        return bool(self.cfg.motion_lag or self.cfg.memory_object_map)
 
     @property
     def observation_keys(self) -> tuple[str, ...]:
@@ -210,7 +217,7 @@ class ReasonNet(nn.Module):
         if self.memory is None:
             self.memory = MemoryBank(self.cfg)
         maps = None
-        if self.cfg.motion_lag:
+        if self.reads_stage1_maps:
             self.recent_maps.append(self.stage1_bev_head(feats.bev, feats.detail))
             maps = (self.recent_maps[-1], self.recent_maps[0])
         out = self._reason(feats, obs, self.memory, self.frame_index, maps)

@@ -22,11 +22,13 @@ the readout fades to zero instead of returning the nearest edge cell.
 
 Recalled object heat (`memory_object_map`, a departure). Placement finds the 5 m cell again, not the place inside
 it: with the placed readout the cells near #1's hidden pedestrian still read out within 3-6 % of its twin's. So
-each short-term frame also keeps M_p's object centres on the 1 m grid (the heat of its local maxima, `centre_heat`:
-the whole heat map recalled a van's halo over the pedestrian beside it, 0.50 against 0.44 in the twin) with the
-pose it was written at, and every frame reads back the hottest of them at each of its pixels, resampled into its
-own ego frame (`MemoryBank.recalled_heat`): a pedestrian seen at a pixel stays a hot pixel at the same world point
-while it is hidden, as a tracker keeps an actor it saw. The map enters the current value through a small
+each short-term frame also keeps what stage 1 detected on the 1 m grid (the heat of its map's local maxima,
+`centre_heat`: the whole heat map recalled a van's halo over the pedestrian beside it) with the pose it was written
+at, and every frame reads back the hottest of them at each of its pixels, resampled into its own ego frame
+(`MemoryBank.recalled_heat`): a pedestrian seen at a pixel stays a hot pixel at the same world point while it is
+hidden, as a tracker keeps an actor it saw. The detections are stage 1's, not M_p's: M_p learns the hidden actors
+(its label has them), so its map also draws where they tend to be, and recalled, that prior told #1's twin of a
+pedestrian it never saw (0.40 against 0.31 in the original). The map enters the current value through a small
 convolution that starts at zero (`bev_cue`); what the fused features, M_p and the occupancy make of it is learnt.
 """
 
@@ -91,7 +93,7 @@ class ShortTermEntry:
     usage: torch.Tensor  # (B, N) cumulative normalised similarity (no grad)
     positions: torch.Tensor  # (B, N, 2) world position of each cell when written (zeros without placement)
     present: torch.Tensor  # (B,) bool: False where the frame lies before the sample's episode (a padded clip)
-    heat: torch.Tensor | None = None  # (B, H, W) M_p's object centres' heat when written (memory_object_map), no grad
+    heat: torch.Tensor | None = None  # (B, H, W) stage 1's object centres' heat when written (memory_object_map), no grad
     pose: torch.Tensor | None = None  # (B, 3) the ego pose it was written at (memory_object_map)
 
 
@@ -209,7 +211,7 @@ class MemoryBank:
               present: torch.Tensor | None = None, positions: torch.Tensor | None = None,
               heat: torch.Tensor | None = None, pose: torch.Tensor | None = None) -> None:
         """Append a frame (keys (B, N, Ck), values (B, N, Cv), objectness (B, N), the cells' world positions
-        (B, N, 2) or None, and for `recalled_heat` M_p's object heat (B, H, W) with the ego pose (B, 3)); evict and
+        (B, N, 2) or None, and for `recalled_heat` stage 1's object heat (B, H, W) with the ego pose (B, 3)); evict and
         select. `present` (B,) bool: False for a sample whose clip has not reached its episode's first frame yet
         (stored as an empty slot, never moved to the long-term buffer)."""
         b, self.cells = keys.shape[:2]
@@ -319,7 +321,7 @@ class TemporalReasoning(nn.Module):
         # the feature cells' centres in the ego frame (N, 2), row-major as the grid is flattened; not a parameter
         cell = cfg.bev_resolution * cfg.feature_stride
         self.register_buffer("cell_centres", _grid_centres(cfg, cfg.grid_h, cfg.grid_w, cell).flatten(0, 1), persistent=False)
-        # the recalled object heat (memory_object_map): M_p's object centres of the short-term frames on the BEV grid,
+        # the recalled object heat (memory_object_map): stage 1's object centres of the short-term frames on the BEV grid,
         # placed by the ego's motion (MemoryBank.recalled_heat), a cue added to the current value before the fusion GRU
         self.recall = bev_cue(1, cfg) if cfg.memory_object_map and cfg.short_term_frames else None
         if self.recall is not None:  # (H, W, 2)
@@ -345,16 +347,19 @@ class TemporalReasoning(nn.Module):
     def forward(self, feats: PerceptionFeatures, memory: MemoryBank, write: bool,
                 motion: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
                 present: torch.Tensor | None = None, remember_only: bool = False,
-                pose: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor] | None:
+                pose: torch.Tensor | None = None, detections: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor] | None:
         """Returns M_fused (B, C, h, w) and M_p (B, 8, H, W); updates `memory` in place. `motion`: the motion
         cue's input (stage-1 BEV maps now and `motion_lag` frames ago, (B, 8, H, W) each, and the speed (B,)).
         `present` (B,) bool: False for samples whose clip has not reached its episode yet (nothing written).
         `remember_only` (a clip's burn-in): only what changes the memory is computed, and None returned; a frame
         that does not write then only reads (its readout's usage feeds the long-term selection). `pose` (B, 3):
         the ego_pose measurement, which the placement term (`memory_alignment_sigma` > 0) and the object recall
-        (`memory_object_map`) read."""
+        (`memory_object_map`) read. `detections` (B, 8, H, W): stage 1's BEV map of this frame, whose object centres
+        the object recall writes."""
         if pose is None and self.remembers and (self.cfg.memory_alignment_sigma or self.recall is not None):
             raise ValueError("memory_alignment_sigma > 0 or memory_object_map: the temporal module needs the ego_pose measurement")
+        if detections is None and self.recall is not None and write:
+            raise ValueError("memory_object_map: the temporal module needs stage 1's BEV map of the frame (detections)")
         pose = None if pose is None else pose.float()
         offsets = self._cell_offsets(pose) if self.remembers else None
         if remember_only and not write:
@@ -388,6 +393,6 @@ class TemporalReasoning(nn.Module):
             objectness = cell_objectness(m_p, s)
             value = self.value_encoder(torch.cat([m_fused, nn.functional.pixel_unshuffle(m_p, s)], dim=1))
             positions = None if offsets is None else pose[:, None, :2] + offsets  # world, (B, N, 2)
-            heat = None if self.recall is None else centre_heat(m_p[:, 0])
+            heat = None if self.recall is None else centre_heat(detections[:, 0])
             memory.write(query, value.flatten(2).transpose(1, 2), objectness, present, positions, heat, pose)
         return None if remember_only else (m_fused, m_p)
