@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> None:
         if caches:  # the most complete cache (dos-train writes one per perception checkpoint)
             burn_in = get_config("cpu").burn_in
             clips = FeatureClips(clip_dataset(args.root, "train", 8, burn_in + args.loss_frames, args.loss_frames, None,
-                                              lead=burn_in), caches[-1])
+                                              lead=burn_in, label_frames=args.loss_frames), caches[-1])
             print(f"  stage 2 (cached features)      {loader_fps(clips, args.batch, args.workers, args.seconds, args.loss_frames):8.1f}")
 
 

@@ -101,9 +101,12 @@ class RunData:
 
     def _clips(self, split: str, clip_len: int, stride: int, sensors: dict[str, Any], past_frames: int):
         tc = self.tc
+        label_frames = clip_len - self.burn_in  # the burn-in is not supervised: its dense labels are not loaded
         if self.cache_dir is not None:
-            return FeatureClips(clip_dataset(tc.data, split, tc.val_every, clip_len, stride, None, lead=self.burn_in), self.cache_dir)
-        return clip_dataset(tc.data, split, tc.val_every, clip_len, stride, sensors, past_frames, lead=self.burn_in)
+            return FeatureClips(clip_dataset(tc.data, split, tc.val_every, clip_len, stride, None, lead=self.burn_in,
+                                             label_frames=label_frames), self.cache_dir)
+        return clip_dataset(tc.data, split, tc.val_every, clip_len, stride, sensors, past_frames, lead=self.burn_in,
+                            label_frames=label_frames)
 
     def loader(self, dataset, sampler) -> torch.utils.data.DataLoader:
         return torch.utils.data.DataLoader(dataset, batch_sampler=sampler, num_workers=self.tc.workers,

@@ -103,16 +103,18 @@ def past_sweep(sensors: Mapping[str, Any], frames: int) -> tuple[int, SensorRend
 
 
 def clip_dataset(root: str | os.PathLike, split: str, val_every: int, clip_len: int, stride: int,
-                 sensors: Mapping[str, Any] | None, past_frames: int = 0, lead: int = 0) -> ClipDataset:
+                 sensors: Mapping[str, Any] | None, past_frames: int = 0, lead: int = 0, label_frames: int = 0) -> ClipDataset:
     """The train or val clips of `root`; `sensors` (a sensor config) re-renders the cameras and LiDAR, and
     with `past_frames` the LiDAR sweep that many frames before each frame too (`past_sweep`); with `lead`,
-    clips start up to that many frames before their episode (`ClipDataset`)."""
+    clips start up to that many frames before their episode, and with `label_frames` only their last that many
+    frames carry the dense labels (`ClipDataset`)."""
     if split not in ("train", "val"):
         raise ValueError(f"split must be 'train' or 'val', got {split!r}")
     render = None if sensors is None else SensorRenderer(dict(sensors))
     past = None if sensors is None else past_sweep(sensors, past_frames)
     ds = ClipDataset(root, clip_len=clip_len, stride=stride, render=render, cache_shards=EpisodeBlockSampler.BLOCK + 1,
-                     select=lambda e: is_validation(e, val_every) == (split == "val"), past=past, lead=lead)
+                     select=lambda e: is_validation(e, val_every) == (split == "val"), past=past, lead=lead,
+                     label_frames=label_frames)
     if len(ds) == 0:
         raise DatasetError(f"dataset {root} has no {split} clips of {clip_len} frames "
                            f"({len(ds.entries)} {split} episodes; val_every={val_every})")
@@ -162,17 +164,23 @@ def to_model(batch: Mapping[str, Any], burn_in: int = 0, bev_label: str = "bev_m
     obs = {k: batch[k] for k in SENSOR_KEYS if k in batch}
     obs.update(speed=batch["speed"][..., None], command=batch["command"], target_point=batch["target_point"],
                ego_pose=torch.cat([batch["ego_position"], batch["ego_heading"][..., None]], dim=-1).float())
-    t = slice(burn_in, None)
-    valid = batch["future_valid"][:, t].bool()
+    n = batch["speed"].shape[1] - burn_in  # supervised frames: the last n of each label (a clip's dense labels may hold only those)
+    if batch[bev_label].shape[1] < n:
+        raise ValueError(f"the batch's labels hold {batch[bev_label].shape[1]} frames; burn_in={burn_in} supervises {n}")
+
+    def label(key: str) -> torch.Tensor:
+        return batch[key][:, -n:]
+
+    valid = label("future_valid").bool()
     targets = Targets(
-        waypoints=batch["waypoints"][:, t].float(),
-        waypoint_valid=valid & batch["label_clean"][:, t, None].bool(),
-        bev_map=batch[bev_label][:, t].float(),
-        occupancy=batch["occupancy"][:, t].float(),
+        waypoints=label("waypoints").float(),
+        waypoint_valid=valid & label("label_clean")[..., None].bool(),
+        bev_map=label(bev_label).float(),
+        occupancy=label("occupancy").float(),
         future_valid=valid,
-        light_state=batch["light_state"][:, t].long(),
-        stop_sign=batch["stop_sign"][:, t].long(),
-        occupancy_hidden=batch["occupancy_hidden"][:, t].bool() if "occupancy_hidden" in batch else None,
+        light_state=label("light_state").long(),
+        stop_sign=label("stop_sign").long(),
+        occupancy_hidden=label("occupancy_hidden").bool() if "occupancy_hidden" in batch else None,
     )
     return obs, targets
 

@@ -180,6 +180,15 @@ def test_clips_with_a_lead_start_before_their_episode_with_those_frames_absent(t
         ClipDataset(toy_root, clip_len=4, lead=4)
 
 
+def test_clips_with_label_frames_carry_their_dense_labels_for_those_last_frames_only(toy_root):
+    full, cut = ClipDataset(toy_root, clip_len=CLIP_LEN)[3], ClipDataset(toy_root, clip_len=CLIP_LEN, label_frames=2)[3]
+    assert cut["bev_map"].shape[0] == cut["occupancy"].shape[0] == 2 and cut["speed"].shape[0] == CLIP_LEN
+    torch.testing.assert_close(cut["occupancy"], full["occupancy"][-2:])
+    torch.testing.assert_close(cut["waypoints"], full["waypoints"])  # the small labels stay whole
+    with pytest.raises(ValueError, match="label_frames"):
+        ClipDataset(toy_root, clip_len=4, label_frames=5)
+
+
 def test_clip_dataset_renders_sensors_from_scene_and_roadmap(toy_root):
     def render(scene, roadmap):
         ahead = roadmap.lookup(scene.ego_position + np.array([[5.0, 0.0]]))

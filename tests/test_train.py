@@ -2,6 +2,7 @@
 burn-in, the optimiser groups, checkpoints and --resume after SIGKILL, 2-process DDP, clear errors."""
 from __future__ import annotations
 
+import dataclasses
 import csv
 import json
 import os
@@ -24,7 +25,7 @@ from experts.dataset.index import read_index
 from reasonnet_agent import ReasonNet, get_config
 from reasonnet_agent.checkpoint import CheckpointError, check_sensors, load_model, read_checkpoint
 from reasonnet_agent.data import DatasetError, balance_lights_at_rest, clip_dataset, to_model
-from reasonnet_agent.losses import reasonnet_loss
+from reasonnet_agent.losses import Targets, reasonnet_loss
 from reasonnet_agent.build import build_model
 from reasonnet_agent.train import build_trainer, main
 from reasonnet_agent.train_config import load_train_config
@@ -361,6 +362,17 @@ def test_bad_inputs_stop_with_one_clear_message(root, tmp_path, capsys):
     assert "no checkpoint at" in error_of(["--config", config, "stage=2", f"init={tmp_path / 'none.pt'}"], capsys)
     assert "unknown sensor config key 'front.pixels'" in error_of(["--config", config, "sensors.front.pixels=3"], capsys)
     assert "bev_label='bev'" in error_of(["--config", config, "bev_label=bev"], capsys)
+
+
+def test_clips_without_their_burn_ins_dense_labels_give_the_same_targets(root):
+    def first_batch(**kw):
+        return next(iter(torch.utils.data.DataLoader(clip_dataset(root, "train", 4, 6, 6, None, **kw), batch_size=3)))
+
+    full, cut = first_batch(), first_batch(label_frames=2)
+    for field in dataclasses.fields(Targets):
+        torch.testing.assert_close(getattr(to_model(cut, 4)[1], field.name), getattr(to_model(full, 4)[1], field.name))
+    with pytest.raises(ValueError, match="burn_in=3 supervises 3"):
+        to_model(cut, 3)
 
 
 def test_the_bev_label_option_picks_the_visible_actors_map(root):

@@ -10,6 +10,9 @@ gets what that renderer returns for frame t - k under `<key>_past` keys (zeros b
 frame, as a streaming agent has no earlier sweep then). Also `episode` (index position), `start` (first
 frame) and `present` ((clip_len,) bool). With `lead` > 0 clips also start up to `lead` frames before the
 episode (a memory's burn-in before its first frames): those frames repeat frame 0 and are not `present`.
+With `label_frames` > 0 the dense labels (the BEV maps and occupancies, `DENSE_LABELS`) hold only the clip's last
+`label_frames` frames: a memory's burn-in is not supervised, and those labels are most of a clip's bytes (about
+210 KB a frame, against 2 KB for everything else), which the loader workers copy to the trainer.
 
 Each loader worker keeps its last `cache_shards` episodes in memory; a shard that cannot be read raises
 `ShardError` naming the file (and with `verify=True` a shard whose sha256 differs from the index does too).
@@ -32,6 +35,7 @@ from experts.dataset.index import read_index
 from experts.dataset.shard import Shard, ShardError
 
 # Per-episode arrays that are not per-frame values (the packed actors and the road map).
+DENSE_LABELS = ("bev_map", "occupancy", "occupancy_hidden", "bev_map_visible")  # (T, C, 50, 50) each
 _EPISODE_KEYS = ("actor_offsets", "roadmap_grid", "roadmap_origin")
 Renderer = Callable[[Scene, RoadMap], Mapping[str, np.ndarray]]
 
@@ -66,7 +70,7 @@ class ClipDataset(Dataset):
     def __init__(self, root: str | os.PathLike, clip_len: int, stride: int = 1,
                  render: Renderer | None = None, scenarios: Sequence[str] | None = None,
                  cache_shards: int = 4, verify: bool = False, select: Callable[[dict], bool] | None = None,
-                 past: tuple[int, Renderer] | None = None, lead: int = 0):
+                 past: tuple[int, Renderer] | None = None, lead: int = 0, label_frames: int = 0):
         self.root = Path(root)
         self.clip_len, self.render, self.cache_shards, self.verify = clip_len, render, cache_shards, verify
         if past is not None and past[0] < 1:
@@ -76,6 +80,9 @@ class ClipDataset(Dataset):
                         and (select is None or select(e))]
         if not 0 <= lead < clip_len:
             raise ValueError(f"lead must be in [0, clip_len={clip_len}), got {lead}")
+        if not 0 <= label_frames <= clip_len:
+            raise ValueError(f"label_frames must be in [0, clip_len={clip_len}], got {label_frames}")
+        self.label_frames = label_frames
         starts = [(i, s) for i, e in enumerate(self.entries) for s in range(-lead, e["frames"] - clip_len + 1, stride)]
         self.clips = np.array(starts, dtype=np.int64).reshape(-1, 2)
         self._cache: OrderedDict[int, Shard] = OrderedDict()
@@ -104,7 +111,8 @@ class ClipDataset(Dataset):
         episode, start = (int(v) for v in self.clips[i])
         shard = self.shard(episode)
         frames = clip_frames(start, self.clip_len)
-        item = {k: torch.from_numpy(v[frames]) for k, v in shard.arrays.items()
+        labelled = frames[-self.label_frames:] if self.label_frames else frames
+        item = {k: torch.from_numpy(v[labelled if k in DENSE_LABELS else frames]) for k, v in shard.arrays.items()
                 if k not in _EPISODE_KEYS and not k.startswith("actor_")}
         roadmap = shard.roadmap if self.render is not None or self.past is not None else None
         if self.render is not None:

@@ -160,22 +160,32 @@ class ReasonNet(nn.Module):
             target = obs["target_point"].float().flatten(0, 1)
             return {k: v.unflatten(0, (b, t)) for k, v in self._stage1_outputs(features, target).items()}
         memory = MemoryBank(self.cfg)
-        maps = None
-        if self.reads_stage1_maps:  # stage 1's BEV maps of every frame (B, T, 8, H, W), frozen like the perception
-            with torch.no_grad():
-                maps = self.stage1_bev_head(features.bev, features.detail).unflatten(0, (b, t))
+        maps: dict[int, torch.Tensor] = {}  # stage 1's BEV maps (B, 8, H, W) of the frames read, frozen like the perception
+
+        def stage1_map(i: int) -> torch.Tensor:
+            if i not in maps:
+                with torch.no_grad():
+                    frame = _frame(features, b, i)
+                    maps[i] = self.stage1_bev_head(frame.bev, frame.detail)
+            return maps[i]
 
         def motion_maps(i: int) -> tuple[torch.Tensor, torch.Tensor] | None:
-            return None if maps is None else (maps[:, i], maps[:, max(i - self.cfg.motion_lag, 0)])
+            """Frame i's and motion_lag frames before's: every frame's for the motion cue, else the writing frames'
+            for the object recall (a fifth of them: the head on every frame was a fifth of a training step)."""
+            writes = self.cfg.memory_object_map and i % self.cfg.memory_every == 0
+            if not (self.cfg.motion_lag or writes):
+                return None
+            return stage1_map(i), stage1_map(max(i - self.cfg.motion_lag, 0))
 
         grad = torch.is_grad_enabled()
         for i in range(burn_in):
             write = i % self.cfg.memory_every == 0
+            stage1 = motion_maps(i)
             with torch.set_grad_enabled(grad and write and i >= burn_in - burn_in_grad):
                 self.temporal(_frame(features, b, i), memory, write=write,
-                              motion=_motion_cue(motion_maps(i), obs["speed"][:, i]),
+                              motion=_motion_cue(stage1, obs["speed"][:, i]),
                               present=None if present is None else present[:, i], remember_only=True,
-                              pose=obs["ego_pose"][:, i], detections=None if maps is None else maps[:, i])
+                              pose=obs["ego_pose"][:, i], detections=None if stage1 is None else stage1[0])
         frames = [self._reason(_frame(features, b, i), {k: v[:, i] for k, v in obs.items()}, memory, i, motion_maps(i))
                   for i in range(burn_in, t)]
         return {k: torch.stack([f[k] for f in frames], dim=1) for k in frames[0]}
