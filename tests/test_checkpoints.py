@@ -102,8 +102,9 @@ def weights_digest(state_dict: dict[str, torch.Tensor]) -> str:
 
 
 def test_the_shipped_checkpoint_loads_safely_and_drives_as_recorded():
-    """The weights are compared bit for bit; the actions to 1e-6, since another CPU type may round the same
-    weights' arithmetic differently (on the machine that recorded them they are equal bit for bit)."""
+    """The weights are compared bit for bit; the actions to 1e-5, since another CPU type may round the same
+    weights' arithmetic differently (on the machine that recorded them they are equal bit for bit; an AMD EPYC
+    host differed by up to 1.1e-6 over the 12 steps, from the commit that recorded them on)."""
     from reasonnet_agent.agent import DEFAULT_CHECKPOINT, ReasonNetAgent
 
     assert weights_digest(read_checkpoint(DEFAULT_CHECKPOINT)["model"]) == SHIPPED_WEIGHTS
@@ -115,4 +116,4 @@ def test_the_shipped_checkpoint_loads_safely_and_drives_as_recorded():
     for _ in SHIPPED_ACTIONS:
         actions.append(agent.act(obs, {}))
         obs, *_ = env.step(actions[-1])
-    np.testing.assert_allclose(np.array(actions), np.array(SHIPPED_ACTIONS, dtype=np.float32), rtol=0, atol=1e-6)
+    np.testing.assert_allclose(np.array(actions), np.array(SHIPPED_ACTIONS, dtype=np.float32), rtol=0, atol=1e-5)
