@@ -170,10 +170,8 @@ class ReasonNet(nn.Module):
             return maps[i]
 
         def motion_maps(i: int) -> tuple[torch.Tensor, torch.Tensor] | None:
-            """Frame i's and motion_lag frames before's: every frame's for the motion cue, else the writing frames'
-            for the object recall (a fifth of them: the head on every frame was a fifth of a training step)."""
-            writes = self.cfg.memory_object_map and i % self.cfg.memory_every == 0
-            if not (self.cfg.motion_lag or writes):
+            """Frame i's and motion_lag frames before's, where frame i reads them (`_reads_stage1_map`)."""
+            if not self._reads_stage1_map(i):
                 return None
             return stage1_map(i), stage1_map(max(i - self.cfg.motion_lag, 0))
 
@@ -197,14 +195,14 @@ class ReasonNet(nn.Module):
         """Forget the memory; call at the start of every episode."""
         self.memory = None
         self.frame_index = 0
-        self.recent_maps: deque[torch.Tensor] = deque(maxlen=self.cfg.motion_lag + 1)  # stage-1 maps (reads_stage1_maps)
+        self.recent_maps: deque[torch.Tensor] = deque(maxlen=self.cfg.motion_lag + 1)  # stage-1 maps (_reads_stage1_map)
         self.recent_sweeps: deque[tuple[torch.Tensor, torch.Tensor]] = deque(maxlen=self.cfg.lidar_past_frames + 1)
 
-    @property
-    def reads_stage1_maps(self) -> bool:
-        """Stage 2 reads stage 1's BEV maps: the motion cue compares two of them, and the object recall
-        (`memory_object_map`) keeps the centres of what stage 1 detected."""
-        return bool(self.cfg.motion_lag or self.cfg.memory_object_map)
+    def _reads_stage1_map(self, frame: int) -> bool:
+        """Stage 2 reads stage 1's BEV map of `frame`: the motion cue compares two of them at every frame, and the
+        object recall (`memory_object_map`) keeps the centres of what stage 1 detected at the frames that write
+        (a fifth of them: the head on every frame was a fifth of a training step)."""
+        return bool(self.cfg.motion_lag or (self.cfg.memory_object_map and frame % self.cfg.memory_every == 0))
 
     @property
     def observation_keys(self) -> tuple[str, ...]:
@@ -227,7 +225,7 @@ class ReasonNet(nn.Module):
         if self.memory is None:
             self.memory = MemoryBank(self.cfg)
         maps = None
-        if self.reads_stage1_maps:
+        if self._reads_stage1_map(self.frame_index):
             self.recent_maps.append(self.stage1_bev_head(feats.bev, feats.detail))
             maps = (self.recent_maps[-1], self.recent_maps[0])
         out = self._reason(feats, obs, self.memory, self.frame_index, maps)
