@@ -37,9 +37,9 @@ def build_model(tc: TrainConfig, device: torch.device = torch.device("cpu")) -> 
     if tc.model_overrides:  # reasoning-module ablations (or new modules) on top of the checkpoint's perception
         cfg = dataclasses.replace(model.cfg, **tc.model_overrides)
         fresh = ReasonNet(cfg, stage=2)
-        if meta["stage"] == 1:
-            fresh.perception.load_state_dict(model.perception.state_dict())
-            fresh.waypoint_decoder.load_state_dict(model.waypoint_decoder.state_dict())
+        if meta["stage"] == 1:  # every stage-1 module: stage 2 reads its BEV map (the motion cue, the object recall)
+            for mine, trained in zip(fresh.stage_modules(1), model.stage_modules(1)):
+                mine.load_state_dict(trained.state_dict())
         else:
             _continue_stage2(fresh, model, tc.init)
         model = fresh

@@ -160,6 +160,16 @@ def test_stage2_checkpoint_rebuilds_the_model_and_names_a_sensor_mismatch(root, 
             build_model(load_train_config(config, overrides))
 
 
+def test_stage2_with_model_overrides_keeps_every_stage1_module_of_its_init(root, stage1, tmp_path):
+    """Stage 2 reads stage 1's BEV map (the motion cue, the object recall): a run whose model_overrides add modules
+    must start from all of stage 1's weights, its heads included, not only the perception and the waypoint GRU."""
+    trained, _ = load_model(stage1)
+    config = str(config_file(tmp_path, root, stage=2, init=str(stage1)))
+    grown, _ = build_model(load_train_config(config, ["model_overrides.memory_object_map=true"]))
+    for mine, theirs in zip(grown.stage_modules(1), trained.stage_modules(1)):
+        assert all(torch.equal(v, theirs.state_dict()[k]) for k, v in mine.state_dict().items())
+
+
 @pytest.mark.parametrize("override", ["lidar_detail_channels=3", "lidar_past_frames=2"])
 def test_a_perception_option_is_cached_for_stage_2_and_gives_the_losses_of_an_uncached_run(root, tmp_path, override):
     """The feature cache renders what the perception reads (the detail map; the earlier sweep of every frame)
