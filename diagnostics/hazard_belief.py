@@ -17,7 +17,9 @@ Per scenario it prints
   both "wiped" and "twin");
 - "occupancy" and "twin": the predicted occupancy (any horizon) at the hazard's cell over those hidden steps;
 - "recalled" and "twin": over the same steps, the memory's recalled object heat (a checkpoint with
-  `memory_object_map`; "-" without) at its hottest within `--radius` of the spot;
+  `memory_object_map`; "-" without) at its hottest within `--radius` of the spot; "sighting" and "twin": the
+  same within `--radius` of the point the hazard was last seen at inside the grid (a pedestrian walks on while
+  hidden, and the recall keeps where it was seen);
 - "min speed" and "wiped": the ego's lowest speed while the hazard was hidden, with and without the memory.
 The wiped drive sees the same frames as the full one until their actions differ, so "held" against "wiped" is
 an inference-time intervention on the memory alone; the twin is identical to every sensor while the hazard is
@@ -67,6 +69,7 @@ class Reading:
     heat: float  # the strongest predicted object centre within the radius
     occupancy: float  # the predicted occupancy at the spot's cell, any horizon
     recalled: float | None  # the memory's recalled object heat near the spot (None without memory_object_map)
+    recalled_at_sighting: float | None  # the same near the point of the last sighting (None: no sighting yet)
     speed: float  # the ego's
 
 
@@ -76,12 +79,12 @@ class HazardStep:
 
     world: np.ndarray  # (2,) the hazard's world position
     visible: bool
-    seen_before: bool  # it was visible inside the grid at an earlier step
+    sighting: np.ndarray | None  # (2,) the world point it was last visible at inside the grid before this step (None: never)
     reading: Reading
 
     @property
     def held(self) -> bool:
-        return not self.visible and self.seen_before
+        return not self.visible and self.sighting is not None
 
 
 def spot_heat(bev: torch.Tensor, xy: np.ndarray, cfg: ReasonNetConfig, radius: float) -> float:
@@ -95,29 +98,48 @@ def spot_heat(bev: torch.Tensor, xy: np.ndarray, cfg: ReasonNetConfig, radius: f
     return float(heat.max()) if len(heat) else 0.0
 
 
-def read_spot(step: Step, agent: ReasonNetAgent, world: np.ndarray, radius: float) -> Reading | None:
-    """The model's belief at the world point `world` after this step's frame, None where it is outside the grid."""
-    p, out, cfg = step.info["privileged"], agent.outputs, agent.model.cfg
-    xy = p.scene.to_ego_frame(world[None]).reshape(2)
-    if not out or not (X_RANGE[0] <= xy[0] < X_RANGE[1] and Y_RANGE[0] <= xy[1] < Y_RANGE[1]):
-        return None
+def inside_grid(xy: np.ndarray) -> bool:
+    return bool(X_RANGE[0] <= xy[0] < X_RANGE[1] and Y_RANGE[0] <= xy[1] < Y_RANGE[1])
+
+
+def spot_cell(xy: np.ndarray, cfg: ReasonNetConfig) -> tuple[int, int]:
     row, col = ego_to_cell(torch.tensor(float(xy[0])), torch.tensor(float(xy[1])), cfg.bev_back,
                            cfg.bev_w * cfg.bev_resolution, cfg.bev_resolution)
-    occupancy = float(out["occupancy"][0, :, int(row), int(col)].max()) if "occupancy" in out else float("nan")
+    return int(row), int(col)
+
+
+def recalled_near(recalled: torch.Tensor | None, xy: np.ndarray, cfg: ReasonNetConfig, radius: float) -> float | None:
+    """The hottest pixel of the recalled object heat (1, 1, H, W) within `radius` of the ego-frame point `xy` (a
+    square of it: a few pixels); None without a recalled map or outside the grid."""
+    if recalled is None or not inside_grid(xy):
+        return None
+    (row, col), r = spot_cell(xy, cfg), int(np.ceil(radius / cfg.bev_resolution))
+    return float(recalled[0, 0, max(row - r, 0):row + r + 1, max(col - r, 0):col + r + 1].max())
+
+
+def read_spot(step: Step, agent: ReasonNetAgent, world: np.ndarray, radius: float,
+              sighting: np.ndarray | None = None) -> Reading | None:
+    """The model's belief at the world point `world` after this step's frame (and the recall at the world point
+    `sighting`), None where `world` is outside the grid."""
+    p, out, cfg = step.info["privileged"], agent.outputs, agent.model.cfg
+    xy = p.scene.to_ego_frame(world[None]).reshape(2)
+    if not out or not inside_grid(xy):
+        return None
+    row, col = spot_cell(xy, cfg)
+    occupancy = float(out["occupancy"][0, :, row, col].max()) if "occupancy" in out else float("nan")
     recalled = agent.model.temporal.recalled
-    if recalled is not None:  # the hottest recalled pixel within the radius (a square of it: a few pixels)
-        r = int(np.ceil(radius / cfg.bev_resolution))
-        recalled = float(recalled[0, 0, max(int(row) - r, 0):int(row) + r + 1, max(int(col) - r, 0):int(col) + r + 1].max())
-    return Reading(spot_heat(out["bev_map"][0].float(), xy, cfg, radius), occupancy, recalled, float(p.ego_speed))
+    at_sighting = None if sighting is None else recalled_near(recalled, p.scene.to_ego_frame(sighting[None]).reshape(2), cfg, radius)
+    return Reading(spot_heat(out["bev_map"][0].float(), xy, cfg, radius), occupancy, recalled_near(recalled, xy, cfg, radius),
+                   at_sighting, float(p.ego_speed))
 
 
 def drive_hazard_member(env: gym.Env, agent: ReasonNetAgent, case: int, radius: float) -> dict[int, HazardStep]:
     """The hazard member's steps (by index) with the hazard ahead and inside the grid."""
     steps: dict[int, HazardStep] = {}
-    seen = False
+    sighting: np.ndarray | None = None
 
     def on_step(step: Step) -> bool:
-        nonlocal seen
+        nonlocal sighting
         p = step.info["privileged"]
         hazard = np.flatnonzero(p.scene.actors.hazard)
         if len(hazard) == 0:
@@ -125,26 +147,29 @@ def drive_hazard_member(env: gym.Env, agent: ReasonNetAgent, case: int, radius: 
         world = p.scene.actors.position[hazard[0]].copy()
         if p.scene.to_ego_frame(world[None]).reshape(2)[0] < 0:  # passed: nothing ahead to believe in
             return True
-        reading = read_spot(step, agent, world, radius)
+        reading = read_spot(step, agent, world, radius, sighting)
         if reading is not None:
             visible = bool(p.visible[hazard[0]])
-            steps[step.index] = HazardStep(world, visible, seen, reading)
-            seen |= visible
+            steps[step.index] = HazardStep(world, visible, sighting, reading)
+            if visible:
+                sighting = world
         return False
 
     rollout(env, agent, case=case, on_step=on_step)
     return steps
 
 
-def drive_twin(env: gym.Env, agent: ReasonNetAgent, case: int, spots: dict[int, np.ndarray],
+def drive_twin(env: gym.Env, agent: ReasonNetAgent, case: int, spots: dict[int, HazardStep],
                radius: float) -> dict[int, Reading]:
-    """The twin's belief at each step's spot (the hazard member's hazard position at the same step)."""
+    """The twin's belief at each step's spot (the hazard member's hazard position at the same step, and its last
+    sighting)."""
     readings: dict[int, Reading] = {}
 
     def on_step(step: Step) -> bool:
         if step.index > max(spots, default=-1):
             return True
-        if step.index in spots and (reading := read_spot(step, agent, spots[step.index], radius)) is not None:
+        if step.index in spots and (reading := read_spot(step, agent, spots[step.index].world, radius,
+                                                         spots[step.index].sighting)) is not None:
             readings[step.index] = reading
         return False
 
@@ -160,17 +185,18 @@ def main(argv: list[str] | None = None) -> None:
     args = parse_args(Args, argv, description=__doc__)
     agents = {wiped: ReasonNetAgent(args.checkpoint, wipe_memory=wiped) for wiped in (False, True)}
     print(f"checkpoint {args.checkpoint}; heat of the strongest predicted object within {args.radius} m of the spot")
-    columns = ("seen", "twin", "held", "wiped", "twin", "occupancy", "twin", "recalled", "twin", "min speed", "wiped")
+    columns = ("seen", "twin", "held", "wiped", "twin", "occupancy", "twin", "recalled", "twin", "sighting", "twin",
+               "min speed", "wiped")
     print(f"{'scenario':<18} {'cases':>5} " + " ".join(f"{c:>9}" for c in columns))
     for name in args.scenario_names:
         env = gym.make(dos_envs.env_id(name), config=ReasonNetAgent.env_config_for(args.checkpoint))
         rows: dict[str, list[float]] = {c: [] for c in ("seen", "seen_twin", "held", "held_wiped", "held_twin",
                                                          "occupancy", "occupancy_twin", "recalled", "recalled_twin",
-                                                         "min_speed", "min_speed_wiped")}
+                                                         "sighting", "sighting_twin", "min_speed", "min_speed_wiped")}
         for case in args.case_range:
             full = drive_hazard_member(env, agents[False], case, args.radius)
             wiped = drive_hazard_member(env, agents[True], case, args.radius)
-            twin = drive_twin(env, agents[False], case, {i: s.world for i, s in full.items()}, args.radius)
+            twin = drive_twin(env, agents[False], case, full, args.radius)
             for i, s in full.items():
                 if s.visible:
                     rows["seen"].append(s.reading.heat)
@@ -179,13 +205,15 @@ def main(argv: list[str] | None = None) -> None:
                 elif s.held:
                     rows["held"].append(s.reading.heat)
                     rows["occupancy"].append(s.reading.occupancy)
-                    if s.reading.recalled is not None:
-                        rows["recalled"].append(s.reading.recalled)
+                    for key, value in (("recalled", s.reading.recalled), ("sighting", s.reading.recalled_at_sighting)):
+                        if value is not None:
+                            rows[key].append(value)
                     if i in twin:
                         rows["held_twin"].append(twin[i].heat)
                         rows["occupancy_twin"].append(twin[i].occupancy)
-                        if twin[i].recalled is not None:
-                            rows["recalled_twin"].append(twin[i].recalled)
+                        for key, value in (("recalled_twin", twin[i].recalled), ("sighting_twin", twin[i].recalled_at_sighting)):
+                            if value is not None:
+                                rows[key].append(value)
             rows["held_wiped"] += [s.reading.heat for s in wiped.values() if s.held]
             for key, member in (("min_speed", full), ("min_speed_wiped", wiped)):
                 speeds = [s.reading.speed for s in member.values() if s.held]

@@ -1,4 +1,5 @@
-"""`diagnostics/hazard_belief.py`'s reading of the BEV map at a spot: the strongest object centre near it, whatever its size."""
+"""`diagnostics/hazard_belief.py`'s readings at a spot: the strongest object centre near it, whatever its size; the recalled heat
+near it."""
 from __future__ import annotations
 
 import importlib.util
@@ -39,3 +40,16 @@ def test_the_strongest_object_centre_near_the_spot_counts_whatever_its_size():
     assert belief.spot_heat(bev, np.array([20.3, -5.2]), cfg, 1.5) == np.float32(0.7)
     assert belief.spot_heat(bev, np.array([20.3, -5.2]), cfg, 0.8) == np.float32(0.4)
     assert belief.spot_heat(bev, np.array([14.0, -5.2]), cfg, 1.5) == 0.0
+
+
+def test_the_recalled_heat_near_a_spot_is_its_hottest_pixel_within_the_radius_and_none_outside_the_grid():
+    belief, cfg = load_script(), get_config("cpu")
+    recalled = torch.zeros(1, 1, cfg.bev_h, cfg.bev_w)
+    row, col = belief.spot_cell(np.array([20.3, -5.2]), cfg)
+    recalled[0, 0, row + 1, col] = 0.3  # a metre ahead of the spot
+    recalled[0, 0, row + 4, col] = 0.9  # four metres ahead
+    assert belief.recalled_near(recalled, np.array([20.3, -5.2]), cfg, 1.5) == np.float32(0.3)
+    assert belief.recalled_near(recalled, np.array([20.3, -5.2]), cfg, 4.0) == np.float32(0.9)
+    assert belief.recalled_near(recalled, np.array([14.0, -5.2]), cfg, 1.5) == 0.0
+    assert belief.recalled_near(recalled, np.array([40.0, -5.2]), cfg, 1.5) is None
+    assert belief.recalled_near(None, np.array([20.3, -5.2]), cfg, 1.5) is None
