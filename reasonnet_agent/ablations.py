@@ -50,6 +50,8 @@ class Variant:
     wipe_memory: bool = False
 
 
+FROZEN_STAGE1 = ("perception.", "stage1_bev_head.", "stage1_sign_head.")  # state-dict prefixes stage 2 never trains
+
 VARIANTS = (
     Variant("full", {}, (63, 73, 80, 70), "the config's memory, full selection, global reasoning, consistency loss"),
     Variant("no-temporal", {"short_term_frames": 0, "long_term_frames": 0}, (22, 28, 26, 25), "T_s = T_l = 0"),
@@ -123,13 +125,14 @@ def train_command(args: Args, variant: Variant, seed: int, run_dir: Path) -> lis
 
 
 def check_perception(model: Path, init: str) -> None:
-    """A trained variant must stand on the config's stage-1 perception, which stage 2 freezes: one trained on
-    another stage 1 (an earlier recipe's) would enter the table as if it were comparable."""
+    """A trained variant must stand on the config's stage 1, whose perception and heads stage 2 freezes (it reads
+    their BEV map for the motion cue and the object recall): one trained on another stage 1 (an earlier recipe's, or
+    a run before stage 2 kept stage 1's heads) would enter the table as if it were comparable."""
     trained, stage1 = (read_checkpoint(path)["model"] for path in (model, init))
-    keys = sorted({k for k in (*trained, *stage1) if k.startswith("perception.")})  # another architecture: other keys
+    keys = sorted({k for k in (*trained, *stage1) if k.startswith(FROZEN_STAGE1)})  # another architecture: other keys
     differ = [k for k in keys if k not in trained or k not in stage1 or not torch.equal(trained[k], stage1[k])]
     if differ:
-        raise ValueError(f"{model} was trained on another stage-1 perception than init={init} ({differ[0]} differs): "
+        raise ValueError(f"{model} was trained on another stage 1 than init={init} ({differ[0]} differs): "
                          f"move {model.parents[1]} aside or choose another --out")
 
 

@@ -81,6 +81,11 @@ class ReasonNetConfig:
     # The feature cells are 5 m: a pedestrian seen 25 m ahead is one sub-cell of one, and after the ego has moved a
     # few metres no readout of features finds the sub-cell it was in. False: the paper's memory of features alone.
     memory_object_map: bool = False
+    # the recall keeps stage 1's centres of at least this heat: every frame's map has local maxima of noise, and the
+    # hottest of 8 frames' near a spot is 0.22 at #1's gap in the twin, against 0.32 where its pedestrian was seen; at
+    # 0.3 the twin's falls to 0.10 and the pedestrian's stays (docs/experiments.md, "stage 2 had never loaded stage 1's
+    # heads"). 0: every centre.
+    memory_object_min_heat: float = 0.0
 
     # --- global reasoning ---
     use_global_reasoning: bool = True
@@ -137,6 +142,8 @@ class ReasonNetConfig:
             raise ValueError(f"lidar_past_frames must be >= 0 (0: one sweep), got {self.lidar_past_frames}")
         if self.memory_alignment_sigma < 0:
             raise ValueError(f"memory_alignment_sigma must be >= 0 (0: content alone), got {self.memory_alignment_sigma}")
+        if not 0.0 <= self.memory_object_min_heat < 1.0:
+            raise ValueError(f"memory_object_min_heat must be in [0, 1) (0: every centre), got {self.memory_object_min_heat}")
         if self.motion_lag < 0:
             raise ValueError(f"motion_lag must be >= 0 (0: no motion cue), got {self.motion_lag}")
         if self.dim % self.heads or (self.dim % self.gat_heads):

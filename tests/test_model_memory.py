@@ -203,3 +203,16 @@ def test_recalled_heat_stays_at_the_world_point_it_was_seen_at():
     expected = (int((x + cfg.bev_back) // cfg.bev_resolution), int((y + cfg.bev_w * cfg.bev_resolution / 2) // cfg.bev_resolution))
     assert expected != (row, col) and hottest == expected and recalled[0].max() > 0.2
     assert recalled[1].abs().sum() == 0
+
+
+def test_the_recall_keeps_only_centres_of_at_least_the_floor_heat():
+    """`memory_object_min_heat`: a centre below the floor (a local maximum of noise) is not kept; a halo pixel beside
+    a centre never is; a floor outside [0, 1) is an error naming the field."""
+    from reasonnet_agent.model.heads import centre_heat
+    heat = torch.zeros(1, 9, 9)
+    heat[0, 2, 2], heat[0, 2, 3] = 0.4, 0.3  # a centre and its halo
+    heat[0, 6, 6] = 0.15  # a centre of noise
+    assert torch.equal(centre_heat(heat).nonzero(), torch.tensor([[0, 2, 2], [0, 6, 6]]))
+    assert torch.equal(centre_heat(heat, 0.3).nonzero(), torch.tensor([[0, 2, 2]]))
+    with pytest.raises(ValueError, match="memory_object_min_heat"):
+        get_config("tiny", memory_object_min_heat=1.0)

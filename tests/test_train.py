@@ -326,7 +326,7 @@ def test_ablations_train_each_variant_drive_it_and_resume_without_redoing_anythi
     with pytest.raises(SystemExit) as e:
         main(["ablations", "--config", str(other), *argv[3:]])
     assert e.value.code == 2
-    assert "trained on another stage-1 perception" in capsys.readouterr().err
+    assert "trained on another stage 1" in capsys.readouterr().err
     del state["model"]["perception.sign_query"]  # a stage 1 of another architecture
     torch.save(state, tmp_path / "other_stage1.pt")
     with pytest.raises(SystemExit) as e:

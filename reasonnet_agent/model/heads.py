@@ -57,10 +57,10 @@ def cell_objectness(bev_map: torch.Tensor, stride: int) -> torch.Tensor:
     return nn.functional.max_pool2d(bev_map[:, :1], stride).flatten(1)
 
 
-def centre_heat(heat: torch.Tensor) -> torch.Tensor:
-    """(B, H, W) object heat -> the heat of the objects' centres (the 3 x 3 local maxima), zero elsewhere: a van's
-    Gaussian halo reaches the pedestrian standing at its end, and in the heat map itself outshines it."""
-    return heat * (heat == nn.functional.max_pool2d(heat[:, None], 3, 1, 1)[:, 0])
+def centre_heat(heat: torch.Tensor, floor: float = 0.0) -> torch.Tensor:
+    """(B, H, W) object heat -> the heat of the objects' centres (the 3 x 3 local maxima of at least `floor`), zero
+    elsewhere: a van's Gaussian halo reaches the pedestrian standing at its end, and in the heat map itself outshines it."""
+    return heat * ((heat == nn.functional.max_pool2d(heat[:, None], 3, 1, 1)[:, 0]) & (heat >= floor))
 
 
 class SignHead(nn.Module):

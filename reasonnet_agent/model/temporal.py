@@ -28,8 +28,10 @@ at, and every frame reads back the hottest of them at each of its pixels, resamp
 (`MemoryBank.recalled_heat`): a pedestrian seen at a pixel stays a hot pixel at the same world point while it is
 hidden, as a tracker keeps an actor it saw. The detections are stage 1's, not M_p's: M_p learns the hidden actors
 (its label has them), so its map also draws where they tend to be, and recalled, that prior told #1's twin of a
-pedestrian it never saw (0.40 against 0.31 in the original). The map enters the current value through a small
-convolution that starts at zero (`bev_cue`); what the fused features, M_p and the occupancy make of it is learnt.
+pedestrian it never saw (0.40 against 0.31 in the original). `memory_object_min_heat` drops the centres below a
+floor: a single frame's map has local maxima of noise everywhere, and the hottest of 8 frames' is one near any
+spot. The map enters the current value through a small convolution that starts at zero (`bev_cue`); what the fused
+features, M_p and the occupancy make of it is learnt.
 """
 
 from __future__ import annotations
@@ -393,6 +395,6 @@ class TemporalReasoning(nn.Module):
             objectness = cell_objectness(m_p, s)
             value = self.value_encoder(torch.cat([m_fused, nn.functional.pixel_unshuffle(m_p, s)], dim=1))
             positions = None if offsets is None else pose[:, None, :2] + offsets  # world, (B, N, 2)
-            heat = None if self.recall is None else centre_heat(detections[:, 0])
+            heat = None if self.recall is None else centre_heat(detections[:, 0], self.cfg.memory_object_min_heat)
             memory.write(query, value.flatten(2).transpose(1, 2), objectness, present, positions, heat, pose)
         return None if remember_only else (m_fused, m_p)
