@@ -34,7 +34,7 @@ import numpy as np
 import torch
 
 import dos_envs
-from dos_envs.labels import X_RANGE, Y_RANGE
+from dos_envs.labels import inside_grid
 from dos_envs.plumbing.cli import option, parse_args
 from dos_envs.rollout import Step, rollout
 from reasonnet_agent.agent import DEFAULT_CHECKPOINT, ReasonNetAgent
@@ -98,10 +98,6 @@ def spot_heat(bev: torch.Tensor, xy: np.ndarray, cfg: ReasonNetConfig, radius: f
     return float(heat.max()) if len(heat) else 0.0
 
 
-def inside_grid(xy: np.ndarray) -> bool:
-    return bool(X_RANGE[0] <= xy[0] < X_RANGE[1] and Y_RANGE[0] <= xy[1] < Y_RANGE[1])
-
-
 def spot_cell(xy: np.ndarray, cfg: ReasonNetConfig) -> tuple[int, int]:
     row, col = ego_to_cell(torch.tensor(float(xy[0])), torch.tensor(float(xy[1])), cfg.bev_back,
                            cfg.bev_w * cfg.bev_resolution, cfg.bev_resolution)
@@ -111,7 +107,7 @@ def spot_cell(xy: np.ndarray, cfg: ReasonNetConfig) -> tuple[int, int]:
 def recalled_near(recalled: torch.Tensor | None, xy: np.ndarray, cfg: ReasonNetConfig, radius: float) -> float | None:
     """The hottest pixel of the recalled object heat (1, 1, H, W) within `radius` of the ego-frame point `xy` (a
     square of it: a few pixels); None without a recalled map or outside the grid."""
-    if recalled is None or not inside_grid(xy):
+    if recalled is None or not inside_grid(*xy):
         return None
     (row, col), r = spot_cell(xy, cfg), int(np.ceil(radius / cfg.bev_resolution))
     return float(recalled[0, 0, max(row - r, 0):row + r + 1, max(col - r, 0):col + r + 1].max())
@@ -123,7 +119,7 @@ def read_spot(step: Step, agent: ReasonNetAgent, world: np.ndarray, radius: floa
     `sighting`), None where `world` is outside the grid."""
     p, out, cfg = step.info["privileged"], agent.outputs, agent.model.cfg
     xy = p.scene.to_ego_frame(world[None]).reshape(2)
-    if not out or not inside_grid(xy):
+    if not out or not inside_grid(*xy):
         return None
     row, col = spot_cell(xy, cfg)
     occupancy = float(out["occupancy"][0, :, row, col].max()) if "occupancy" in out else float("nan")

@@ -60,6 +60,11 @@ def grid_index(points_ego: np.ndarray) -> np.ndarray:
     return np.floor((p - origin) / RES).astype(np.int64)
 
 
+def inside_grid(x, y):
+    """Whether ego-frame points (x, y) (scalars or arrays alike) lie inside the BEV grid."""
+    return (x >= X_RANGE[0]) & (x < X_RANGE[1]) & (y >= Y_RANGE[0]) & (y < Y_RANGE[1])
+
+
 def cell_centres(cells: np.ndarray) -> np.ndarray:
     """Integer (row, col) cells (..., 2) -> ego-frame (x, y) of the cell centres."""
     origin = np.array([X_RANGE[0], Y_RANGE[0]])

@@ -36,6 +36,7 @@ from dos_envs.benchmark.summary import Summary
 from dos_envs.plumbing.cli import option
 
 from .checkpoint import read_checkpoint
+from .model.reasonnet import STAGE1_ONLY
 from .train_config import OVERRIDES_HELP, TrainConfig, load_train_config
 from .validation import evaluate
 
@@ -49,8 +50,6 @@ class Variant:
     # an inference-time intervention on the `full` variant's model of the same seed (not trained again)
     wipe_memory: bool = False
 
-
-FROZEN_STAGE1 = ("perception.", "stage1_bev_head.", "stage1_sign_head.")  # state-dict prefixes stage 2 never trains
 
 VARIANTS = (
     Variant("full", {}, (63, 73, 80, 70), "the config's memory, full selection, global reasoning, consistency loss"),
@@ -129,7 +128,7 @@ def check_perception(model: Path, init: str) -> None:
     their BEV map for the motion cue and the object recall): one trained on another stage 1 (an earlier recipe's, or
     a run before stage 2 kept stage 1's heads) would enter the table as if it were comparable."""
     trained, stage1 = (read_checkpoint(path)["model"] for path in (model, init))
-    keys = sorted({k for k in (*trained, *stage1) if k.startswith(FROZEN_STAGE1)})  # another architecture: other keys
+    keys = sorted({k for k in (*trained, *stage1) if k.startswith(tuple(f"{name}." for name in STAGE1_ONLY))})  # another architecture: other keys
     differ = [k for k in keys if k not in trained or k not in stage1 or not torch.equal(trained[k], stage1[k])]
     if differ:
         raise ValueError(f"{model} was trained on another stage 1 than init={init} ({differ[0]} differs): "

@@ -16,7 +16,7 @@ import gymnasium as gym
 import numpy as np
 
 from dos_envs.agent import Agent
-from dos_envs.labels import X_RANGE, Y_RANGE
+from dos_envs.labels import inside_grid
 from dos_envs.rollout import Step, rollout
 from dos_envs.views import PrivilegedView
 
@@ -68,7 +68,7 @@ def measure(env: gym.Env, agent: Agent, case: int | None = None, seed: int | Non
         hazard = p.scene.actors.hazard
         visible.append(bool(np.any(p.visible[hazard])))
         x, y = p.scene.to_ego_frame(p.scene.actors.position[hazard]).reshape(-1, 2).T
-        in_grid.append(bool(np.any(p.visible[hazard] & (x >= X_RANGE[0]) & (x < X_RANGE[1]) & (y >= Y_RANGE[0]) & (y < Y_RANGE[1]))))
+        in_grid.append(bool(np.any(p.visible[hazard] & inside_grid(x, y))))
         if entered is None and hazard_in_path(p):
             entered = now
         return False

@@ -40,6 +40,9 @@ SENSED = tuple(k for k in FRAME_SHAPES if k not in PAST_SWEEP)  # what the env g
 MEASUREMENTS = ("speed", "target_point", "ego_pose")  # what a forward from cached perception features still reads
 
 
+STAGE1_ONLY = ("perception", "stage1_bev_head", "stage1_sign_head")  # stage 1's modules that stage 2 never trains
+
+
 class ReasonNet(nn.Module):
     """The full model. Outputs per frame:
     waypoints (B, T_f, 2); bev_map (B, 8, H, W), channel 0 a probability; light_logits (B, 4);
@@ -66,7 +69,7 @@ class ReasonNet(nn.Module):
     def stage_modules(self, stage: int) -> list[nn.Module]:
         """The modules trained in `stage` (1 or 2)."""
         if stage == 1:
-            return [self.perception, self.stage1_bev_head, self.stage1_sign_head, self.waypoint_decoder]
+            return [*(getattr(self, name) for name in STAGE1_ONLY), self.waypoint_decoder]
         if stage == 2:
             decoder = self.waypoint_decoder if self.cfg.stage2_trains_waypoint_decoder else None
             modules = (self.temporal, self.global_reasoning, self.plan_readout, self.sign_head, decoder)
