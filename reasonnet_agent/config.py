@@ -86,6 +86,12 @@ class ReasonNetConfig:
     # 0.3 the twin's falls to 0.10 and the pedestrian's stays (docs/experiments.md, "stage 2 had never loaded stage 1's
     # heads"). 0: every centre.
     memory_object_min_heat: float = 0.0
+    # True: every recalled centre (above that floor) is also an object node of the global-reasoning graph. Trained
+    # without it, the recall told #1's members apart (0.32 against 0.10) and the occupancy there stayed the twin's:
+    # M_p's heat at the hidden pedestrian is 0.12, below `object_threshold`, so it was never a node, and the learnt
+    # cue carried the vans both members share (docs/experiments.md, "a floor under the recall"). Needs
+    # memory_object_map and a floor above 0 (every frame's map has centres of noise everywhere).
+    memory_recall_nodes: bool = False
 
     # --- global reasoning ---
     use_global_reasoning: bool = True
@@ -144,6 +150,9 @@ class ReasonNetConfig:
             raise ValueError(f"memory_alignment_sigma must be >= 0 (0: content alone), got {self.memory_alignment_sigma}")
         if not 0.0 <= self.memory_object_min_heat < 1.0:
             raise ValueError(f"memory_object_min_heat must be in [0, 1) (0: every centre), got {self.memory_object_min_heat}")
+        if self.memory_recall_nodes and not (self.memory_object_map and self.memory_object_min_heat > 0):
+            raise ValueError("memory_recall_nodes needs memory_object_map and memory_object_min_heat > 0, got "
+                             f"memory_object_map={self.memory_object_map}, memory_object_min_heat={self.memory_object_min_heat}")
         if self.motion_lag < 0:
             raise ValueError(f"motion_lag must be >= 0 (0: no motion cue), got {self.motion_lag}")
         if self.dim % self.heads or (self.dim % self.gat_heads):

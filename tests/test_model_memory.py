@@ -216,3 +216,27 @@ def test_the_recall_keeps_only_centres_of_at_least_the_floor_heat():
     assert torch.equal(centre_heat(heat, 0.3).nonzero(), torch.tensor([[0, 2, 2]]))
     with pytest.raises(ValueError, match="memory_object_min_heat"):
         get_config("tiny", memory_object_min_heat=1.0)
+
+
+def test_recalled_centres_are_object_nodes_of_the_graph():
+    """`memory_recall_nodes`: every feature cell holding a recalled centre reaches the graph with objectness 1 (a
+    valid object node whatever M_p draws there); without it the graph gets M_p's objectness alone; the option
+    without a floor on the recall is an error naming it."""
+    torch.manual_seed(0)
+    cfg = get_config("tiny", memory_object_map=True, memory_object_min_heat=0.05, memory_recall_nodes=True)
+    model = ReasonNet(cfg).eval()
+    seen = []
+    forward = model.global_reasoning.forward
+    model.global_reasoning.forward = lambda m_fused, objectness: seen.append(objectness) or forward(m_fused, objectness)
+    model.reset()
+    with torch.no_grad():
+        for t in range(3):
+            out = model.step(synthetic_observation((1,), front=32, side=32, points=256, seed=t))
+    recalled = model.temporal.recalled
+    marked = torch.nn.functional.max_pool2d((recalled > 0).float(), cfg.feature_stride).flatten(1).bool()  # (1, h*w)
+    assert 0 < int(marked.sum()) < marked.numel()
+    assert torch.all(seen[-1][marked] == 1.0)
+    own = torch.nn.functional.max_pool2d(out["bev_map"][:, :1], cfg.feature_stride).flatten(1)  # M_p's objectness
+    assert torch.allclose(seen[-1][~marked], own[~marked])
+    with pytest.raises(ValueError, match="memory_recall_nodes"):
+        get_config("tiny", memory_object_map=True, memory_recall_nodes=True)

@@ -10,7 +10,8 @@ from reasonnet_agent.synthetic import synthetic_observation
 @pytest.mark.parametrize("overrides", [{}, {"long_term_selection": "usage", "memory_every": 2}, {"use_global_reasoning": False},
                                        {"plan_reads_reasoning": True}, {"motion_lag": 3, "plan_reads_reasoning": True},
                                        {"lidar_past_frames": 2}, {"memory_alignment_sigma": 2.5},
-                                       {"memory_object_map": True, "memory_alignment_sigma": 2.5}])
+                                       {"memory_object_map": True, "memory_alignment_sigma": 2.5},
+                                       {"memory_object_map": True, "memory_object_min_heat": 0.05, "memory_recall_nodes": True}])
 def test_clip_forward_equals_streaming(overrides):
     torch.manual_seed(0)
     # object_threshold 0.3 keeps some (not all) cells as objects, so selection and object nodes matter.
