@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from reasonnet_agent import MemoryBank, ReasonNet, get_config, l2_readout
+from reasonnet_agent.model.heads import cell_objectness
 from reasonnet_agent.model.temporal import Placement
 from reasonnet_agent.synthetic import synthetic_observation
 
@@ -233,10 +234,10 @@ def test_recalled_centres_are_object_nodes_of_the_graph():
         for t in range(3):
             out = model.step(synthetic_observation((1,), front=32, side=32, points=256, seed=t))
     recalled = model.temporal.recalled
-    marked = torch.nn.functional.max_pool2d((recalled > 0).float(), cfg.feature_stride).flatten(1).bool()  # (1, h*w)
+    marked = cell_objectness((recalled > 0).float(), cfg.feature_stride).bool()  # (1, h*w)
     assert 0 < int(marked.sum()) < marked.numel()
     assert torch.all(seen[-1][marked] == 1.0)
-    own = torch.nn.functional.max_pool2d(out["bev_map"][:, :1], cfg.feature_stride).flatten(1)  # M_p's objectness
+    own = cell_objectness(out["bev_map"], cfg.feature_stride)  # M_p's
     assert torch.allclose(seen[-1][~marked], own[~marked])
     with pytest.raises(ValueError, match="memory_recall_nodes"):
         get_config("tiny", memory_object_map=True, memory_recall_nodes=True)
