@@ -92,6 +92,12 @@ class ReasonNetConfig:
     # cue carried the vans both members share (docs/experiments.md, "a floor under the recall"). Needs
     # memory_object_map and a floor above 0 (every frame's map has centres of noise everywhere).
     memory_recall_nodes: bool = False
+    # True: the recall also enters the occupancy decoder's output directly, two 5x5 convolutions on the 1 m grid added
+    # to the occupancy logits of every horizon (a departure; model/global_reasoning.py). Through the graph, the
+    # recall moved the occupancy at #1's hidden pedestrian by 0.01-0.03, alike in both members, while telling them
+    # apart itself (docs/experiments.md, "a floor under the recall"): the path from a 1 m recall through 5 m cells,
+    # nodes and queries back to a 1 m occupancy was too long to learn. Needs memory_object_map.
+    memory_recall_occupancy: bool = False
 
     # --- global reasoning ---
     use_global_reasoning: bool = True
@@ -153,6 +159,8 @@ class ReasonNetConfig:
         if self.memory_recall_nodes and not (self.memory_object_map and self.memory_object_min_heat > 0):
             raise ValueError("memory_recall_nodes needs memory_object_map and memory_object_min_heat > 0, got "
                              f"memory_object_map={self.memory_object_map}, memory_object_min_heat={self.memory_object_min_heat}")
+        if self.memory_recall_occupancy and not self.memory_object_map:
+            raise ValueError("memory_recall_occupancy needs memory_object_map (the recall it reads)")
         if self.motion_lag < 0:
             raise ValueError(f"motion_lag must be >= 0 (0: no motion cue), got {self.motion_lag}")
         if self.dim % self.heads or (self.dim % self.gat_heads):

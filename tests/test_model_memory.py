@@ -228,7 +228,7 @@ def test_recalled_centres_are_object_nodes_of_the_graph():
     model = ReasonNet(cfg).eval()
     seen = []
     forward = model.global_reasoning.forward
-    model.global_reasoning.forward = lambda m_fused, objectness: seen.append(objectness) or forward(m_fused, objectness)
+    model.global_reasoning.forward = lambda m_fused, objectness, recalled: seen.append(objectness) or forward(m_fused, objectness, recalled)
     model.reset()
     with torch.no_grad():
         for t in range(3):
@@ -241,3 +241,29 @@ def test_recalled_centres_are_object_nodes_of_the_graph():
     assert torch.allclose(seen[-1][~marked], own[~marked])
     with pytest.raises(ValueError, match="memory_recall_nodes"):
         get_config("tiny", memory_object_map=True, memory_recall_nodes=True)
+
+
+def test_the_recall_enters_the_occupancy_within_4_m_of_its_centres():
+    """`memory_recall_occupancy`: the recall changes the occupancy of every horizon near a recalled centre (two 5 x 5
+    convolutions on the 1 m grid reach 4 pixels) and nowhere else; the option without the recall is an error naming it."""
+    torch.manual_seed(0)
+    cfg = get_config("tiny", memory_object_map=True, memory_object_min_heat=0.05, memory_recall_occupancy=True)
+    model = ReasonNet(cfg).eval()
+    torch.nn.init.normal_(model.global_reasoning.recall_occupancy[-1].weight, std=0.5)  # as after training
+
+    def occupancy() -> torch.Tensor:
+        model.reset()
+        with torch.no_grad():
+            for t in range(3):
+                out = model.step(synthetic_observation((1,), front=32, side=32, points=256, seed=t))
+        return out["occupancy"]
+
+    with_recall = occupancy()
+    near = torch.nn.functional.max_pool2d((model.temporal.recalled > 0).float(), 9, 1, 4).bool()  # (1, 1, H, W)
+    torch.nn.init.zeros_(model.global_reasoning.recall_occupancy[-1].weight)
+    change = (with_recall - occupancy()).abs()  # (1, T_f, H, W)
+    assert 0 < int(near.sum()) < near.numel()
+    assert torch.all(change.amax(dim=(0, 2, 3)) > 1e-3)
+    assert float(change.masked_select(~near.expand_as(change)).max()) == 0.0
+    with pytest.raises(ValueError, match="memory_recall_occupancy"):
+        get_config("tiny", memory_recall_occupancy=True)

@@ -11,7 +11,8 @@ from reasonnet_agent.synthetic import synthetic_observation
                                        {"plan_reads_reasoning": True}, {"motion_lag": 3, "plan_reads_reasoning": True},
                                        {"lidar_past_frames": 2}, {"memory_alignment_sigma": 2.5},
                                        {"memory_object_map": True, "memory_alignment_sigma": 2.5},
-                                       {"memory_object_map": True, "memory_object_min_heat": 0.05, "memory_recall_nodes": True}])
+                                       {"memory_object_map": True, "memory_object_min_heat": 0.05, "memory_recall_nodes": True},
+                                       {"memory_object_map": True, "memory_object_min_heat": 0.05, "memory_recall_occupancy": True}])
 def test_clip_forward_equals_streaming(overrides):
     torch.manual_seed(0)
     # object_threshold 0.3 keeps some (not all) cells as objects, so selection and object nodes matter.
@@ -19,7 +20,8 @@ def test_clip_forward_equals_streaming(overrides):
     model = ReasonNet(cfg).eval()
     if model.plan_readout is not None:  # as after training: its zero-initialised output would hide the readout
         torch.nn.init.normal_(model.plan_readout.out.weight, std=0.5)
-    for cue in (model.temporal.motion and model.temporal.motion.net, model.temporal.recall):  # likewise the cues'
+    for cue in (model.temporal.motion and model.temporal.motion.net, model.temporal.recall,
+                model.global_reasoning and model.global_reasoning.recall_occupancy):  # likewise the cues'
         if cue is not None:
             torch.nn.init.normal_(cue[-1].weight, std=0.5)
     clip_len = 7  # long enough to fill the short-term buffer and move frames to the long-term one

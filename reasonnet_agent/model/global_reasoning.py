@@ -45,7 +45,9 @@ class GlobalReasoning(nn.Module):
     """Graph of object nodes (M_fused at likely-object cells) and environment nodes (pooled M_fused),
     GAT interaction modelling, then an occupancy decoder whose learnable positional queries attend to
     the GAT outputs -> occupancy O (B, T_f, H, W) in [0, 1], a traffic-sign feature (B, C) and the decoder's
-    occupancy feature of every cell (B, h*w, C), which the plan reads with `plan_reads_reasoning`."""
+    occupancy feature of every cell (B, h*w, C), which the plan reads with `plan_reads_reasoning`. With
+    `memory_recall_occupancy` the memory's recalled object heat (B, 1, H, W) is also convolved into the occupancy
+    logits on the 1 m grid; its last convolution starts at zero, so stage 2 starts as it would without it."""
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__()
@@ -57,6 +59,12 @@ class GlobalReasoning(nn.Module):
         self.queries = nn.Parameter(torch.randn(cfg.grid_h * cfg.grid_w + 1, cfg.dim) * 0.02)
         self.decoder = transformer_decoder(cfg, cfg.occupancy_decoder_layers)
         self.occupancy_head = GridHead(cfg.dim, cfg.future_steps, cfg.feature_stride, prior_channels=cfg.future_steps)
+        # no biases: no recall (an empty memory, a wiped one) adds nothing; 5x5 twice reaches 4 m, a pedestrian's 2 s walk
+        self.recall_occupancy = nn.Sequential(
+            nn.Conv2d(1, 16, 5, padding=2, bias=False), nn.ReLU(inplace=True), nn.Conv2d(16, cfg.future_steps, 5, padding=2, bias=False),
+        ) if cfg.memory_recall_occupancy else None
+        if self.recall_occupancy is not None:
+            nn.init.zeros_(self.recall_occupancy[-1].weight)
 
     def graph_nodes(self, m_fused: torch.Tensor, objectness: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """m_fused: (B, C, h, w); objectness: (B, h*w). Returns nodes (B, K + E, C) and valid (B, K + E).
@@ -79,7 +87,8 @@ class GlobalReasoning(nn.Module):
         valid = torch.cat([prob > cfg.object_threshold, torch.ones(env.shape[:2], dtype=torch.bool, device=env.device)], dim=1)
         return torch.cat([objects, env], dim=1), valid
 
-    def forward(self, m_fused: torch.Tensor, objectness: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def forward(self, m_fused: torch.Tensor, objectness: torch.Tensor,
+                recalled: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         b, c, h, w = m_fused.shape
         x, valid = self.graph_nodes(m_fused, objectness)
         # Fully connected graph over the valid nodes (object-object, object-environment, environment-
@@ -91,5 +100,7 @@ class GlobalReasoning(nn.Module):
         x = self.norm(x)
         out = self.decoder(self.queries.expand(b, -1, -1), x, memory_key_padding_mask=~valid)
         cells = out[:, :-1]  # (B, h*w, C)
-        occupancy = torch.sigmoid(self.occupancy_head(cells.transpose(1, 2).reshape(b, c, h, w)))
-        return occupancy, out[:, -1], cells
+        logits = self.occupancy_head(cells.transpose(1, 2).reshape(b, c, h, w))  # (B, T_f, H, W)
+        if self.recall_occupancy is not None and recalled is not None:
+            logits = logits + self.recall_occupancy(recalled)
+        return torch.sigmoid(logits), out[:, -1], cells

@@ -131,7 +131,7 @@ class ReasonNet(nn.Module):
             recalled = self.temporal.recalled  # (B, 1, H, W) or None: this frame's recall, zero below the floor
             if self.cfg.memory_recall_nodes and recalled is not None:  # a remembered object is a node (config.py)
                 objectness = torch.maximum(objectness, cell_objectness((recalled > 0).float(), self.cfg.feature_stride))
-            out["occupancy"], global_sign, occupancy_cells = self.global_reasoning(m_fused, objectness)
+            out["occupancy"], global_sign, occupancy_cells = self.global_reasoning(m_fused, objectness, recalled)
             if self.cfg.use_global_sign_feature:
                 sign_feat = torch.cat([sign_feat, global_sign], dim=1)
         plan = feats.waypoints if self.plan_readout is None else self.plan_readout(feats.waypoints, m_fused, occupancy_cells)
