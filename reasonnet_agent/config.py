@@ -92,8 +92,8 @@ class ReasonNetConfig:
     # cue carried the vans both members share (docs/experiments.md, "a floor under the recall"). Needs
     # memory_object_map and a floor above 0 (every frame's map has centres of noise everywhere).
     memory_recall_nodes: bool = False
-    # True: the recall also enters the occupancy decoder's output directly, two 5x5 convolutions on the 1 m grid added
-    # to the occupancy logits of every horizon (a departure; model/global_reasoning.py). Through the graph, the
+    # True: the recall also enters the occupancy decoder's output directly, convolutions on the 1 m grid added to the
+    # occupancy logits of every horizon (a departure; model/global_reasoning.py RecallOccupancy). Through the graph, the
     # recall moved the occupancy at #1's hidden pedestrian by 0.01-0.03, alike in both members, while telling them
     # apart itself (docs/experiments.md, "a floor under the recall"): the path from a 1 m recall through 5 m cells,
     # nodes and queries back to a 1 m occupancy was too long to learn. Needs memory_object_map.

@@ -243,13 +243,13 @@ def test_recalled_centres_are_object_nodes_of_the_graph():
         get_config("tiny", memory_object_map=True, memory_recall_nodes=True)
 
 
-def test_the_recall_enters_the_occupancy_within_4_m_of_its_centres():
-    """`memory_recall_occupancy`: the recall changes the occupancy of every horizon near a recalled centre (two 5 x 5
-    convolutions on the 1 m grid reach 4 pixels) and nowhere else; the option without the recall is an error naming it."""
+def test_the_recall_enters_the_occupancy_within_6_m_of_its_centres():
+    """`memory_recall_occupancy`: the recall changes the occupancy of every horizon near a recalled centre (its
+    convolutions on the 1 m grid reach 6 pixels) and nowhere else; the option without the recall is an error naming it."""
     torch.manual_seed(0)
     cfg = get_config("tiny", memory_object_map=True, memory_object_min_heat=0.05, memory_recall_occupancy=True)
     model = ReasonNet(cfg).eval()
-    torch.nn.init.normal_(model.global_reasoning.recall_occupancy[-1].weight, std=0.5)  # as after training
+    torch.nn.init.normal_(model.global_reasoning.recall_occupancy.net[-1].weight, std=0.5)  # as after training
 
     def occupancy() -> torch.Tensor:
         model.reset()
@@ -259,8 +259,8 @@ def test_the_recall_enters_the_occupancy_within_4_m_of_its_centres():
         return out["occupancy"]
 
     with_recall = occupancy()
-    near = torch.nn.functional.max_pool2d((model.temporal.recalled > 0).float(), 9, 1, 4).bool()  # (1, 1, H, W)
-    torch.nn.init.zeros_(model.global_reasoning.recall_occupancy[-1].weight)
+    near = torch.nn.functional.max_pool2d((model.temporal.recalled > 0).float(), 13, 1, 6).bool()  # (1, 1, H, W)
+    torch.nn.init.zeros_(model.global_reasoning.recall_occupancy.net[-1].weight)
     change = (with_recall - occupancy()).abs()  # (1, T_f, H, W)
     assert 0 < int(near.sum()) < near.numel()
     assert torch.all(change.amax(dim=(0, 2, 3)) > 1e-3)

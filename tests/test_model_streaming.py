@@ -20,8 +20,9 @@ def test_clip_forward_equals_streaming(overrides):
     model = ReasonNet(cfg).eval()
     if model.plan_readout is not None:  # as after training: its zero-initialised output would hide the readout
         torch.nn.init.normal_(model.plan_readout.out.weight, std=0.5)
+    recall_occupancy = model.global_reasoning and model.global_reasoning.recall_occupancy
     for cue in (model.temporal.motion and model.temporal.motion.net, model.temporal.recall,
-                model.global_reasoning and model.global_reasoning.recall_occupancy):  # likewise the cues'
+                recall_occupancy and recall_occupancy.net):  # likewise the cues'
         if cue is not None:
             torch.nn.init.normal_(cue[-1].weight, std=0.5)
     clip_len = 7  # long enough to fill the short-term buffer and move frames to the long-term one

@@ -7,6 +7,7 @@ import math
 import torch
 from torch import nn
 
+from ..bev_grid import cell_centre
 from ..config import ReasonNetConfig
 
 
@@ -61,3 +62,10 @@ def transformer_decoder(cfg: ReasonNetConfig, layers: int) -> nn.TransformerDeco
 
 def conv_bn_relu(c_in: int, c_out: int, stride: int = 1) -> nn.Sequential:
     return nn.Sequential(nn.Conv2d(c_in, c_out, 3, stride, 1, bias=False), nn.BatchNorm2d(c_out), nn.ReLU(inplace=True))
+
+
+def grid_centres(cfg: ReasonNetConfig, rows: int, cols: int, cell: float) -> torch.Tensor:
+    """The ego-frame centres (rows, cols, 2) of a grid of `cell`-metre cells over the BEV extent."""
+    r, c = torch.meshgrid(torch.arange(rows), torch.arange(cols), indexing="ij")
+    x, y = cell_centre(r, c, cfg.bev_back, cfg.bev_w * cfg.bev_resolution, cell)
+    return torch.stack([x, y], dim=-1).float()

@@ -6,7 +6,7 @@ import torch
 from torch import nn
 
 from ..config import ReasonNetConfig
-from .common import grid_encoding, grid_positions, sinusoidal_2d, transformer_decoder
+from .common import grid_centres, grid_encoding, grid_positions, sinusoidal_2d, transformer_decoder
 from .heads import GridHead
 
 
@@ -41,13 +41,35 @@ class GATLayer(nn.Module):
         return torch.einsum("bijh,bjhd->bihd", alpha, h).reshape(b, n, -1)
 
 
+class RecallOccupancy(nn.Module):
+    """The memory's recalled object heat (B, 1, H, W) -> an addition to the occupancy logits (B, T_f, H, W) on the
+    1 m grid (`memory_recall_occupancy`, a departure). Its input is the heat and the heat times the pixel's ego-frame
+    position (in units of half the grid's width): a convolution alone is blind to which side of the road a hidden pedestrian stands
+    on, and so to which way it will walk. A 5 x 5 convolution and a 5 x 5 one dilated by 2 reach 6 m, a pedestrian's
+    walk over the recall's 4 s and the occupancy's 2 s. No biases: no recall (an empty or wiped memory) adds nothing;
+    the output convolution starts at zero, so stage 2 starts as it would without it."""
+
+    def __init__(self, cfg: ReasonNetConfig) -> None:
+        super().__init__()
+        hidden = 16
+        self.net = nn.Sequential(nn.Conv2d(3, hidden, 5, padding=2, bias=False), nn.ReLU(inplace=True),
+                                 nn.Conv2d(hidden, cfg.future_steps, 5, padding=4, dilation=2, bias=False))
+        nn.init.zeros_(self.net[-1].weight)
+        half_width = cfg.bev_w * cfg.bev_resolution / 2
+        position = grid_centres(cfg, cfg.bev_h, cfg.bev_w, cfg.bev_resolution).permute(2, 0, 1) / half_width  # (2, H, W)
+        self.register_buffer("position", position, persistent=False)
+
+    def forward(self, recalled: torch.Tensor) -> torch.Tensor:
+        return self.net(torch.cat([recalled, recalled * self.position], dim=1))
+
+
 class GlobalReasoning(nn.Module):
     """Graph of object nodes (M_fused at likely-object cells) and environment nodes (pooled M_fused),
     GAT interaction modelling, then an occupancy decoder whose learnable positional queries attend to
     the GAT outputs -> occupancy O (B, T_f, H, W) in [0, 1], a traffic-sign feature (B, C) and the decoder's
     occupancy feature of every cell (B, h*w, C), which the plan reads with `plan_reads_reasoning`. With
-    `memory_recall_occupancy` the memory's recalled object heat (B, 1, H, W) is also convolved into the occupancy
-    logits on the 1 m grid; its last convolution starts at zero, so stage 2 starts as it would without it."""
+    `memory_recall_occupancy` the memory's recalled object heat (B, 1, H, W) also enters the occupancy logits
+    (`RecallOccupancy`)."""
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__()
@@ -59,12 +81,7 @@ class GlobalReasoning(nn.Module):
         self.queries = nn.Parameter(torch.randn(cfg.grid_h * cfg.grid_w + 1, cfg.dim) * 0.02)
         self.decoder = transformer_decoder(cfg, cfg.occupancy_decoder_layers)
         self.occupancy_head = GridHead(cfg.dim, cfg.future_steps, cfg.feature_stride, prior_channels=cfg.future_steps)
-        # no biases: no recall (an empty memory, a wiped one) adds nothing; 5x5 twice reaches 4 m, a pedestrian's 2 s walk
-        self.recall_occupancy = nn.Sequential(
-            nn.Conv2d(1, 16, 5, padding=2, bias=False), nn.ReLU(inplace=True), nn.Conv2d(16, cfg.future_steps, 5, padding=2, bias=False),
-        ) if cfg.memory_recall_occupancy else None
-        if self.recall_occupancy is not None:
-            nn.init.zeros_(self.recall_occupancy[-1].weight)
+        self.recall_occupancy = RecallOccupancy(cfg) if cfg.memory_recall_occupancy else None
 
     def graph_nodes(self, m_fused: torch.Tensor, objectness: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """m_fused: (B, C, h, w); objectness: (B, h*w). Returns nodes (B, K + E, C) and valid (B, K + E).

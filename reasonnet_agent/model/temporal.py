@@ -43,7 +43,8 @@ import torch
 from torch import nn
 
 from ..config import ReasonNetConfig
-from ..bev_grid import cell_centre, ego_to_sample_grid
+from ..bev_grid import ego_to_sample_grid
+from .common import grid_centres
 from .heads import BEV_CHANNELS, BEVMapHead, cell_objectness, centre_heat
 from .perception import PerceptionFeatures
 
@@ -261,13 +262,6 @@ def bev_cue(channels: int, cfg: ReasonNetConfig) -> nn.Sequential:
     return net
 
 
-def _grid_centres(cfg: ReasonNetConfig, rows: int, cols: int, cell: float) -> torch.Tensor:
-    """The ego-frame centres (rows, cols, 2) of a grid of `cell`-metre cells over the BEV extent."""
-    r, c = torch.meshgrid(torch.arange(rows), torch.arange(cols), indexing="ij")
-    x, y = cell_centre(r, c, cfg.bev_back, cfg.bev_w * cfg.bev_resolution, cell)
-    return torch.stack([x, y], dim=-1).float()
-
-
 class MotionCue(nn.Module):
     """Stage 1's object maps of now and of `motion_lag` frames ago, side by side (`motion_lag` > 0, a departure).
 
@@ -322,12 +316,12 @@ class TemporalReasoning(nn.Module):
             )
         # the feature cells' centres in the ego frame (N, 2), row-major as the grid is flattened; not a parameter
         cell = cfg.bev_resolution * cfg.feature_stride
-        self.register_buffer("cell_centres", _grid_centres(cfg, cfg.grid_h, cfg.grid_w, cell).flatten(0, 1), persistent=False)
+        self.register_buffer("cell_centres", grid_centres(cfg, cfg.grid_h, cfg.grid_w, cell).flatten(0, 1), persistent=False)
         # the recalled object heat (memory_object_map): stage 1's object centres of the short-term frames on the BEV grid,
         # placed by the ego's motion (MemoryBank.recalled_heat), a cue added to the current value before the fusion GRU
         self.recall = bev_cue(1, cfg) if cfg.memory_object_map and cfg.short_term_frames else None
         if self.recall is not None:  # (H, W, 2)
-            self.register_buffer("pixel_centres", _grid_centres(cfg, cfg.bev_h, cfg.bev_w, cfg.bev_resolution), persistent=False)
+            self.register_buffer("pixel_centres", grid_centres(cfg, cfg.bev_h, cfg.bev_w, cfg.bev_resolution), persistent=False)
 
     def _cell_offsets(self, pose: torch.Tensor | None) -> torch.Tensor | None:
         """The feature cells' positions relative to the ego (B, N, 2), on world axes, at `pose` (B, 3); None
