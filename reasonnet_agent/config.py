@@ -98,6 +98,12 @@ class ReasonNetConfig:
     # apart itself (docs/experiments.md, "a floor under the recall"): the path from a 1 m recall through 5 m cells,
     # nodes and queries back to a 1 m occupancy was too long to learn. Needs memory_object_map.
     memory_recall_occupancy: bool = False
+    # True: that term also reads the recall where nothing is seen now (no centre of M_p, the frame's BEV map, of at
+    # least the floor within 2 m; model/heads.py hidden_now). Trained without it, the term added nearly as much
+    # occupancy in #1's twin as beside its hidden pedestrian (0.39 against 0.43): the vans both members share are
+    # recalled objects too, and a van in view and a pedestrian gone from it were the same input (docs/experiments.md,
+    # "the recall straight into the occupancy"). Needs memory_recall_occupancy and a floor above 0.
+    memory_recall_hidden: bool = False
 
     # --- global reasoning ---
     use_global_reasoning: bool = True
@@ -161,6 +167,10 @@ class ReasonNetConfig:
                              f"memory_object_map={self.memory_object_map}, memory_object_min_heat={self.memory_object_min_heat}")
         if self.memory_recall_occupancy and not self.memory_object_map:
             raise ValueError("memory_recall_occupancy needs memory_object_map (the recall it reads)")
+        if self.memory_recall_hidden and not (self.memory_recall_occupancy and self.memory_object_min_heat > 0):
+            raise ValueError("memory_recall_hidden needs memory_recall_occupancy and memory_object_min_heat > 0, got "
+                             f"memory_recall_occupancy={self.memory_recall_occupancy}, "
+                             f"memory_object_min_heat={self.memory_object_min_heat}")
         if self.motion_lag < 0:
             raise ValueError(f"motion_lag must be >= 0 (0: no motion cue), got {self.motion_lag}")
         if self.dim % self.heads or (self.dim % self.gat_heads):

@@ -267,3 +267,22 @@ def test_the_recall_enters_the_occupancy_within_6_m_of_its_centres():
     assert float(change.masked_select(~near.expand_as(change)).max()) == 0.0
     with pytest.raises(ValueError, match="memory_recall_occupancy"):
         get_config("tiny", memory_recall_occupancy=True)
+
+
+def test_the_hidden_recall_is_the_recall_where_no_centre_is_seen_now():
+    """`hidden_now`: a recalled centre with a centre of this frame's heat (of at least the floor) within 2 pixels is
+    seen, one without is hidden, and a centre below the floor or a halo pixel does not count as seen; with
+    `memory_recall_hidden` the occupancy term reads both maps, and the option without the term is an error naming it."""
+    from reasonnet_agent.model.heads import hidden_now
+    recalled = torch.zeros(1, 1, 12, 12)
+    recalled[0, 0, 2, 2] = recalled[0, 0, 8, 8] = recalled[0, 0, 2, 7] = 0.4  # (2, 7): 2 from the halo, 3 from the centre
+    heat = torch.zeros(1, 12, 12)
+    heat[0, 3, 4], heat[0, 3, 5] = 0.6, 0.5  # a van's centre 2 pixels from (2, 2), and its halo
+    heat[0, 8, 9] = 0.2  # a centre below the floor beside (8, 8)
+    hidden = hidden_now(recalled, heat, 0.3)
+    assert hidden[0, 0, 2, 2] == 0 and hidden[0, 0, 8, 8] == 0.4 and hidden[0, 0, 2, 7] == 0.4
+    cfg = get_config("tiny", memory_object_map=True, memory_object_min_heat=0.05, memory_recall_occupancy=True,
+                     memory_recall_hidden=True)
+    assert ReasonNet(cfg).global_reasoning.recall_occupancy.net[0].in_channels == 6
+    with pytest.raises(ValueError, match="memory_recall_hidden"):
+        get_config("tiny", memory_object_map=True, memory_object_min_heat=0.05, memory_recall_hidden=True)

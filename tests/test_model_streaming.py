@@ -12,7 +12,9 @@ from reasonnet_agent.synthetic import synthetic_observation
                                        {"lidar_past_frames": 2}, {"memory_alignment_sigma": 2.5},
                                        {"memory_object_map": True, "memory_alignment_sigma": 2.5},
                                        {"memory_object_map": True, "memory_object_min_heat": 0.05, "memory_recall_nodes": True},
-                                       {"memory_object_map": True, "memory_object_min_heat": 0.05, "memory_recall_occupancy": True}])
+                                       {"memory_object_map": True, "memory_object_min_heat": 0.05, "memory_recall_occupancy": True},
+                                       {"memory_object_map": True, "memory_object_min_heat": 0.05, "memory_recall_occupancy": True,
+                                        "memory_recall_hidden": True}])
 def test_clip_forward_equals_streaming(overrides):
     torch.manual_seed(0)
     # object_threshold 0.3 keeps some (not all) cells as objects, so selection and object nodes matter.

@@ -42,8 +42,9 @@ class GATLayer(nn.Module):
 
 
 class RecallOccupancy(nn.Module):
-    """The memory's recalled object heat (B, 1, H, W) -> an addition to the occupancy logits (B, T_f, H, W) on the
-    1 m grid (`memory_recall_occupancy`, a departure). Its input is the heat and the heat times the pixel's ego-frame
+    """The memory's recalled object heat (B, K, H, W: the recall, and with `memory_recall_hidden` the recall where
+    nothing is seen now) -> an addition to the occupancy logits (B, T_f, H, W) on the 1 m grid
+    (`memory_recall_occupancy`, a departure). Its input is each map and the map times the pixel's ego-frame
     position (in units of half the grid's width): a convolution alone is blind to which side of the road a hidden pedestrian stands
     on, and so to which way it will walk. A 5 x 5 convolution and a 5 x 5 one dilated by 2 reach 6 m, a pedestrian's
     walk over the recall's 4 s and the occupancy's 2 s. No biases: no recall (an empty or wiped memory) adds nothing;
@@ -52,7 +53,8 @@ class RecallOccupancy(nn.Module):
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__()
         hidden = 16
-        self.net = nn.Sequential(nn.Conv2d(3, hidden, 5, padding=2, bias=False), nn.ReLU(inplace=True),
+        maps = 2 if cfg.memory_recall_hidden else 1
+        self.net = nn.Sequential(nn.Conv2d(3 * maps, hidden, 5, padding=2, bias=False), nn.ReLU(inplace=True),
                                  nn.Conv2d(hidden, cfg.future_steps, 5, padding=4, dilation=2, bias=False))
         nn.init.zeros_(self.net[-1].weight)
         half_width = cfg.bev_w * cfg.bev_resolution / 2
@@ -60,7 +62,9 @@ class RecallOccupancy(nn.Module):
         self.register_buffer("position", position, persistent=False)
 
     def forward(self, recalled: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([recalled, recalled * self.position], dim=1))
+        b, k, h, w = recalled.shape
+        placed = (recalled[:, :, None] * self.position).reshape(b, 2 * k, h, w)  # (B, 2K, H, W)
+        return self.net(torch.cat([recalled, placed], dim=1))
 
 
 class GlobalReasoning(nn.Module):

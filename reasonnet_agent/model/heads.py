@@ -63,6 +63,14 @@ def centre_heat(heat: torch.Tensor, floor: float = 0.0) -> torch.Tensor:
     return heat * ((heat == nn.functional.max_pool2d(heat[:, None], 3, 1, 1)[:, 0]) & (heat >= floor))
 
 
+def hidden_now(recalled: torch.Tensor, heat: torch.Tensor, floor: float) -> torch.Tensor:
+    """The recall (B, 1, H, W) where nothing is seen now: zero within 2 pixels of a centre of this frame's object heat
+    (B, H, W) of at least `floor`, the recall elsewhere. A parked van in view is recalled and seen; a pedestrian it
+    hides is recalled alone."""
+    seen = nn.functional.max_pool2d((centre_heat(heat, floor) > 0).float()[:, None], 5, 1, 2)
+    return recalled * (1.0 - seen)
+
+
 class SignHead(nn.Module):
     """2-layer MLP traffic-sign classifier: light-state logits (B, 4) and stop-sign logit (B,)."""
 

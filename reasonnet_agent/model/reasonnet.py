@@ -22,7 +22,7 @@ from dos_envs.contract import CAMERA_NAMES
 
 from ..config import ReasonNetConfig
 from .global_reasoning import GlobalReasoning
-from .heads import BEVMapHead, PlanReadout, SignHead, WaypointGRU, cell_objectness
+from .heads import BEVMapHead, PlanReadout, SignHead, WaypointGRU, cell_objectness, hidden_now
 from .perception import Perception, PerceptionFeatures
 from .temporal import MemoryBank, TemporalReasoning
 
@@ -131,6 +131,8 @@ class ReasonNet(nn.Module):
             recalled = self.temporal.recalled  # (B, 1, H, W) or None: this frame's recall, zero below the floor
             if self.cfg.memory_recall_nodes and recalled is not None:  # a remembered object is a node (config.py)
                 objectness = torch.maximum(objectness, cell_objectness((recalled > 0).float(), self.cfg.feature_stride))
+            if self.cfg.memory_recall_hidden and recalled is not None:  # what was seen and is not now (config.py)
+                recalled = torch.cat([recalled, hidden_now(recalled, m_p[:, 0].detach(), self.cfg.memory_object_min_heat)], dim=1)
             out["occupancy"], global_sign, occupancy_cells = self.global_reasoning(m_fused, objectness, recalled)
             if self.cfg.use_global_sign_feature:
                 sign_feat = torch.cat([sign_feat, global_sign], dim=1)
