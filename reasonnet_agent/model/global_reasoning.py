@@ -44,18 +44,17 @@ class GATLayer(nn.Module):
 class RecallOccupancy(nn.Module):
     """The memory's recalled object heat (B, K, H, W: the recall, and with `memory_recall_hidden` the recall where
     nothing is seen now) -> an addition to the occupancy logits (B, T_f, H, W) on the 1 m grid
-    (`memory_recall_occupancy`, a departure). Its input is each map and the map times the pixel's ego-frame
-    position (in units of half the grid's width): a convolution alone is blind to which side of the road a hidden pedestrian stands
-    on, and so to which way it will walk. A 5 x 5 convolution and a 5 x 5 one dilated by 2 reach 6 m, a pedestrian's
-    walk over the recall's 4 s and the occupancy's 2 s. No biases: no recall (an empty or wiped memory) adds nothing;
-    the output convolution starts at zero, so stage 2 starts as it would without it."""
+    (`memory_recall_occupancy`, a departure). Its input is each map and the map times the pixel's ego-frame position
+    (in units of half the grid's width): a convolution alone is blind to which side of the road a hidden pedestrian
+    stands on, and so to which way it will walk. A 5 x 5 convolution and a 5 x 5 one dilated by 2 reach 6 m, a
+    pedestrian's walk over the recall's 4 s. No biases: no recall (an empty or wiped memory) adds nothing; the output
+    convolution starts at zero, so stage 2 starts as it would without it."""
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
         super().__init__()
-        hidden = 16
-        maps = 2 if cfg.memory_recall_hidden else 1
-        self.net = nn.Sequential(nn.Conv2d(3 * maps, hidden, 5, padding=2, bias=False), nn.ReLU(inplace=True),
-                                 nn.Conv2d(hidden, cfg.future_steps, 5, padding=4, dilation=2, bias=False))
+        width, maps = 16, 2 if cfg.memory_recall_hidden else 1
+        self.net = nn.Sequential(nn.Conv2d(3 * maps, width, 5, padding=2, bias=False), nn.ReLU(inplace=True),
+                                 nn.Conv2d(width, cfg.future_steps, 5, padding=4, dilation=2, bias=False))
         nn.init.zeros_(self.net[-1].weight)
         half_width = cfg.bev_w * cfg.bev_resolution / 2
         position = grid_centres(cfg, cfg.bev_h, cfg.bev_w, cfg.bev_resolution).permute(2, 0, 1) / half_width  # (2, H, W)
@@ -72,7 +71,7 @@ class GlobalReasoning(nn.Module):
     GAT interaction modelling, then an occupancy decoder whose learnable positional queries attend to
     the GAT outputs -> occupancy O (B, T_f, H, W) in [0, 1], a traffic-sign feature (B, C) and the decoder's
     occupancy feature of every cell (B, h*w, C), which the plan reads with `plan_reads_reasoning`. With
-    `memory_recall_occupancy` the memory's recalled object heat (B, 1, H, W) also enters the occupancy logits
+    `memory_recall_occupancy` the memory's recalled object heat (B, K, H, W) also enters the occupancy logits
     (`RecallOccupancy`)."""
 
     def __init__(self, cfg: ReasonNetConfig) -> None:
