@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from reasonnet_agent import MemoryBank, ReasonNet, get_config, l2_readout
-from reasonnet_agent.model.heads import cell_objectness
+from reasonnet_agent.model.heads import cell_objectness, hidden_now
 from reasonnet_agent.model.temporal import Placement
 from reasonnet_agent.synthetic import synthetic_observation
 
@@ -273,7 +273,6 @@ def test_the_hidden_recall_is_the_recall_where_no_centre_is_seen_now():
     """`hidden_now`: a recalled centre with a centre of this frame's heat (of at least the floor) within 2 pixels is
     seen, one without is hidden, and a centre below the floor or a halo pixel does not count as seen; with
     `memory_recall_hidden` the occupancy term reads both maps, and the option without the term is an error naming it."""
-    from reasonnet_agent.model.heads import hidden_now
     recalled = torch.zeros(1, 1, 12, 12)
     recalled[0, 0, 2, 2] = recalled[0, 0, 8, 8] = recalled[0, 0, 2, 7] = 0.4  # (2, 7): 2 from the halo, 3 from the centre
     heat = torch.zeros(1, 12, 12)

@@ -131,9 +131,10 @@ class ReasonNet(nn.Module):
             recalled = self.temporal.recalled  # (B, 1, H, W) or None: this frame's recall, zero below the floor
             if self.cfg.memory_recall_nodes and recalled is not None:  # a remembered object is a node (config.py)
                 objectness = torch.maximum(objectness, cell_objectness((recalled > 0).float(), self.cfg.feature_stride))
+            recall_maps = recalled  # (B, K, H, W) what the occupancy reads of the recall
             if self.cfg.memory_recall_hidden and recalled is not None:  # what was seen and is not now (config.py)
-                recalled = torch.cat([recalled, hidden_now(recalled, m_p[:, 0].detach(), self.cfg.memory_object_min_heat)], dim=1)
-            out["occupancy"], global_sign, occupancy_cells = self.global_reasoning(m_fused, objectness, recalled)
+                recall_maps = torch.cat([recalled, hidden_now(recalled, m_p[:, 0].detach(), self.cfg.memory_object_min_heat)], dim=1)
+            out["occupancy"], global_sign, occupancy_cells = self.global_reasoning(m_fused, objectness, recall_maps)
             if self.cfg.use_global_sign_feature:
                 sign_feat = torch.cat([sign_feat, global_sign], dim=1)
         plan = feats.waypoints if self.plan_readout is None else self.plan_readout(feats.waypoints, m_fused, occupancy_cells)
